@@ -1,0 +1,124 @@
+//! The typed error of every fallible function in the crate.
+//!
+//! Messages name the argument, what was expected and what came, so that the Python
+//! bindings can pass them on unchanged as `ValueError`s.
+
+use thiserror::Error;
+
+/// Everything that can go wrong in shapeatlas on bad input or an ill-posed problem.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An array argument has the wrong shape.
+    #[error("Expected `{name}` to have shape {expected}, got {got}")]
+    Shape {
+        /// Name of the argument.
+        name: &'static str,
+        /// The expected shape, e.g. `(2000, 3)` or `(n, 3)`.
+        expected: String,
+        /// The shape that was given.
+        got: String,
+    },
+    /// An array argument contains NaN or infinity.
+    #[error("Expected `{name}` to contain only finite values, got a non-finite value in row {row}")]
+    NonFinite {
+        /// Name of the argument.
+        name: &'static str,
+        /// First row (point, shape) holding a non-finite value.
+        row: usize,
+    },
+    /// Not enough points, shapes or centres for the problem to be determined.
+    #[error("Expected `{name}` to have at least {min} {what}, got {got}")]
+    TooFew {
+        /// Name of the argument.
+        name: &'static str,
+        /// Minimum count.
+        min: usize,
+        /// What is counted ("points", "shapes", ...).
+        what: &'static str,
+        /// Count that was given.
+        got: usize,
+    },
+    /// A scalar or option has a value outside its domain.
+    #[error("Invalid value for `{name}`: expected {expected}, got {got}")]
+    InvalidArgument {
+        /// Name of the argument.
+        name: &'static str,
+        /// Description of the accepted values.
+        expected: String,
+        /// The value that was given.
+        got: String,
+    },
+    /// Two rows of a point set that must be distinct are equal.
+    #[error("Expected the rows of `{name}` to be distinct, got duplicates: rows {first} and {second} are equal; the system is singular (rank {rank}, expected {expected})")]
+    DuplicatePoints {
+        /// Name of the argument.
+        name: &'static str,
+        /// First row of the duplicate pair.
+        first: usize,
+        /// Second row of the duplicate pair.
+        second: usize,
+        /// Rank of the linear system (at most).
+        rank: usize,
+        /// Size of the linear system.
+        expected: usize,
+    },
+    /// A linear system is singular or too ill-conditioned to solve.
+    #[error("Singular system: rank {rank}, expected {expected}: {reason}")]
+    SingularSystem {
+        /// Numerical rank found.
+        rank: usize,
+        /// Rank needed for a unique solution.
+        expected: usize,
+        /// Why the system is singular, in words.
+        reason: String,
+    },
+    /// A decomposition failed to converge or produced non-finite values.
+    #[error("Numerical failure in {what}: {detail}")]
+    Numerical {
+        /// The operation that failed.
+        what: &'static str,
+        /// Details.
+        detail: String,
+    },
+}
+
+/// Result type of the crate.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Checks that every value of a row-major `(rows, cols)` buffer is finite.
+pub(crate) fn check_finite_rows(name: &'static str, data: &[f64], cols: usize) -> Result<()> {
+    if let Some(pos) = data.iter().position(|v| !v.is_finite()) {
+        return Err(Error::NonFinite {
+            name,
+            row: pos / cols.max(1),
+        });
+    }
+    Ok(())
+}
+
+/// Checks that every value of a matrix is finite.
+pub(crate) fn check_finite_mat(name: &'static str, m: faer::MatRef<'_, f64>) -> Result<()> {
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            if !m[(i, j)].is_finite() {
+                return Err(Error::NonFinite { name, row: i });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Formats a shape tuple like numpy does: `(3, 2)`.
+pub(crate) fn shape_str(dims: &[usize]) -> String {
+    match dims.len() {
+        1 => format!("({},)", dims[0]),
+        _ => format!(
+            "({})",
+            dims.iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}

@@ -1,0 +1,49 @@
+//! # shapeatlas
+//!
+//! The numeric core of shapeatlas: statistical shape atlases and deformable registration of
+//! anatomy, in pure Rust (no Python dependency).
+//!
+//! - [`pca`]: PCA statistical shape models (thin SVD or the Gram eigenproblem),
+//! - [`procrustes`]: similarity / rigid fits and generalized Procrustes analysis,
+//! - [`rbf`]: radial-basis-function warps (thin-plate splines, scipy's kernels, compactly
+//!   supported Wendland functions with a sparse solver, least squares on a subset of centres).
+//!
+//! Matrices are [`faer`] matrices; point sets are `(n, D)` matrices (one point per row). A
+//! row-major buffer, as numpy stores a C-contiguous array, is viewed without copying with
+//! [`faer::MatRef::from_row_major_slice`].
+//!
+//! ```
+//! use faer::MatRef;
+//! use shapeatlas::rbf::{Rbf, RbfOptions};
+//!
+//! // four corners of a square pushed outwards at one corner
+//! let src = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
+//! let dst = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.2, 1.3];
+//! let tps = Rbf::fit(
+//!     MatRef::from_row_major_slice(&src, 4, 2),
+//!     MatRef::from_row_major_slice(&dst, 4, 2),
+//!     &RbfOptions::default(),
+//! )
+//! .unwrap();
+//! let y = tps.evaluate(MatRef::from_row_major_slice(&[1.0, 1.0], 1, 2)).unwrap();
+//! assert!((y[(0, 0)] - 1.2).abs() < 1e-9 && (y[(0, 1)] - 1.3).abs() < 1e-9);
+//! ```
+
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod pca;
+pub mod procrustes;
+pub mod random;
+pub mod rbf;
+pub mod spatial;
+
+pub use error::{Error, Result};
+pub use pca::{PcaMethod, PcaModel, PcaOptions};
+pub use procrustes::{fit_similarity, generalized_procrustes, GpaOptions, GpaResult, Similarity};
+pub use rbf::{Centers, Kernel, Rbf, RbfOptions};
+
+/// Re-export of the linear algebra crate used in the public API.
+pub use faer;
+/// Re-export of the small-matrix crate used in the public API.
+pub use nalgebra;
