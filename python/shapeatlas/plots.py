@@ -1,0 +1,133 @@
+"""Headless figures (matplotlib, Agg): shaded renderings of meshes and model modes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["draw_mesh", "plot_modes"]
+
+_VIEWS = {
+    "front": (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])),  # screen x, screen y
+    "side": (np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])),
+    "top": (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])),
+}
+
+
+def draw_mesh(
+    ax: Any,
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    view: str = "front",
+    color: tuple[float, float, float] = (0.85, 0.8, 0.7),
+    scalars: NDArray[np.float64] | None = None,
+    cmap: str = "coolwarm",
+    vlim: float | None = None,
+) -> None:
+    """Draw a shaded mesh on a 2D matplotlib axis (orthographic, painter's algorithm).
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    vertices : (V, 3) float64
+    faces : (F, 3) int
+    view : {"front", "side", "top"}
+    color : RGB
+        Base colour (ignored when ``scalars`` is given).
+    scalars : (V,) float64, optional
+        Per-vertex values to colour by (e.g. signed displacement along the normal).
+    """
+    from matplotlib import colormaps
+    from matplotlib.collections import PolyCollection
+
+    sx, sy = _VIEWS[view]
+    depth_axis = np.cross(sx, sy)
+    tri = vertices[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    light = 0.6 * depth_axis + 0.4 * sy + 0.3 * sx
+    light /= np.linalg.norm(light)
+    shade = 0.35 + 0.65 * np.clip(n @ light, 0, 1)
+    facing = n @ depth_axis > 0
+    depth = tri.mean(axis=1) @ depth_axis
+    order = np.argsort(depth)
+    order = order[facing[order]]
+    xy = np.stack([tri @ sx, tri @ sy], axis=-1)[order]
+    if scalars is not None:
+        s = np.asarray(scalars)[faces].mean(axis=1)[order]
+        lim = float(vlim if vlim is not None else max(np.abs(s).max(), 1e-9))
+        base = colormaps[cmap](0.5 + 0.5 * np.clip(s / lim, -1, 1))[:, :3]
+    else:
+        base = np.tile(np.asarray(color, dtype=float), (len(order), 1))
+    rgb = np.clip(base * shade[order, None], 0, 1)
+    pc = PolyCollection(list(xy), facecolors=rgb, edgecolors="none", antialiased=False)
+    ax.add_collection(pc)
+    ax.set_xlim(xy[..., 0].min() - 2, xy[..., 0].max() + 2)
+    ax.set_ylim(xy[..., 1].min() - 2, xy[..., 1].max() + 2)
+    ax.set_aspect("equal")
+    ax.axis("off")
+
+
+def plot_modes(model: Any, path: str, n_modes: int = 3, sd: float = 3.0, view: str = "front") -> str:
+    """Write a PNG of the mean and ``mean ± sd·σ`` along the first modes of a mesh model.
+
+    Each row is a mode: ``-sd`` | mean | ``+sd``, coloured by the displacement along the
+    mean's vertex normals (mm).
+
+    Parameters
+    ----------
+    model : ShapeModel
+        A model with faces.
+    path : str
+        Output PNG path.
+    n_modes : int
+        Number of modes (rows).
+    sd : float
+        Standard deviations shown.
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if model.faces is None:
+        raise ValueError("Expected a model with `faces` (built from meshes), got faces=None")
+    k = min(n_modes, model.n_modes)
+    mean = model.mean
+    faces = model.faces
+    # vertex normals of the mean
+    tri = mean[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    vn = np.zeros_like(mean)
+    for c in range(3):
+        np.add.at(vn, faces[:, c], fn)
+    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
+    fig, axes = plt.subplots(k, 3, figsize=(7.5, 3.2 * k), squeeze=False)
+    ratio = model.explained_variance_ratio
+    for m in range(k):
+        disp_lim = 0.0
+        shapes = []
+        for s in (-sd, 0.0, sd):
+            beta = np.zeros(m + 1)
+            beta[m] = s
+            x = model.instance(beta)
+            shapes.append(x)
+            disp_lim = max(disp_lim, float(np.abs(((x - mean) * vn).sum(axis=1)).max()))
+        for j, (x, s) in enumerate(zip(shapes, (-sd, 0.0, sd), strict=True)):
+            ax = axes[m][j]
+            disp = ((x - mean) * vn).sum(axis=1)
+            draw_mesh(ax, x, faces, view=view, scalars=disp, vlim=max(disp_lim, 1e-6))
+            label = "mean" if s == 0 else f"{s:+.0f} sd"
+            ax.set_title(f"mode {m + 1} ({100 * ratio[m]:.1f}%): {label}", fontsize=9)
+    fig.suptitle("Shape model: mean ± %g sd along the first modes" % sd, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,232 @@
+"""Procrustes analysis: similarity and rigid fits, generalized Procrustes analysis (GPA)."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from ._validation import as_array, as_points, as_vector, check_positive_int, check_real
+
+__all__ = ["SimilarityTransform", "procrustes", "generalized_procrustes", "GpaResult"]
+
+
+class SimilarityTransform:
+    """A similarity transform ``y = scale * R @ x + t`` in D dimensions. Immutable.
+
+    Parameters
+    ----------
+    rotation : (D, D) float64
+        Orthogonal matrix ``R``.
+    scale : float
+        Isotropic scale, positive.
+    translation : (D,) float64
+        Translation ``t``.
+    rms : float
+        Root-mean-square residual of the fit that produced it (NaN if none).
+    """
+
+    __slots__ = ("_rotation", "_scale", "_translation", "_rms")
+
+    def __init__(self, rotation: Any, scale: float, translation: Any, rms: float = float("nan")):
+        r = as_array(rotation, "rotation")
+        if r.ndim != 2 or r.shape[0] != r.shape[1]:
+            raise ValueError(f"Expected `rotation` to have shape (D, D), got {r.shape}")
+        t = as_vector(translation, "translation", n=r.shape[0])
+        s = check_real(scale, "scale")
+        if s <= 0:
+            raise ValueError(f"Expected `scale` to be positive, got {s}")
+        r.setflags(write=False)
+        t.setflags(write=False)
+        self._rotation = r
+        self._scale = s
+        self._translation = t
+        self._rms = float(rms)
+
+    @classmethod
+    def identity(cls, dim: int = 3) -> SimilarityTransform:
+        """The identity in ``dim`` dimensions."""
+        return cls(np.eye(dim), 1.0, np.zeros(dim), 0.0)
+
+    @classmethod
+    def from_matrix(cls, matrix: Any) -> SimilarityTransform:
+        """From a ``(D+1, D+1)`` homogeneous matrix ``[[s R, t], [0, 1]]``."""
+        m = as_array(matrix, "matrix")
+        if m.ndim != 2 or m.shape[0] != m.shape[1] or m.shape[0] < 2:
+            raise ValueError(f"Expected `matrix` to have shape (D+1, D+1), got {m.shape}")
+        d = m.shape[0] - 1
+        sr = m[:d, :d]
+        s = abs(np.linalg.det(sr)) ** (1.0 / d)
+        r = sr / s
+        if not np.allclose(r @ r.T, np.eye(d), atol=1e-8):
+            raise ValueError("Expected `matrix` to be a similarity (s·R with R orthogonal)")
+        return cls(r, s, m[:d, d])
+
+    @property
+    def rotation(self) -> NDArray[np.float64]:
+        """(D, D) orthogonal matrix."""
+        return self._rotation
+
+    @property
+    def scale(self) -> float:
+        """Isotropic scale."""
+        return self._scale
+
+    @property
+    def translation(self) -> NDArray[np.float64]:
+        """(D,) translation."""
+        return self._translation
+
+    @property
+    def rms(self) -> float:
+        """RMS residual of the fit (NaN when not from a fit)."""
+        return self._rms
+
+    @property
+    def dim(self) -> int:
+        """Dimension D."""
+        return int(self._translation.shape[0])
+
+    @property
+    def matrix(self) -> NDArray[np.float64]:
+        """(D+1, D+1) homogeneous matrix ``[[s R, t], [0, 1]]``."""
+        d = self.dim
+        m = np.eye(d + 1)
+        m[:d, :d] = self._scale * self._rotation
+        m[:d, d] = self._translation
+        return m
+
+    def apply(self, points: Any) -> NDArray[np.float64]:
+        """Transform ``points`` (n, D); returns (n, D). A mesh gives its vertices."""
+        p = as_points(points, "points", dim=self.dim, min_points=0)
+        return p @ (self._scale * self._rotation).T + self._translation
+
+    __call__ = apply
+
+    def inverse(self) -> SimilarityTransform:
+        """The inverse transform ``x = R.T @ (y - t) / s``."""
+        rt = self._rotation.T
+        return SimilarityTransform(rt, 1.0 / self._scale, -(rt @ self._translation) / self._scale)
+
+    def __matmul__(self, other: SimilarityTransform) -> SimilarityTransform:
+        """Composition ``self @ other``: apply ``other`` first."""
+        if not isinstance(other, SimilarityTransform):
+            return NotImplemented
+        return SimilarityTransform(
+            self._rotation @ other._rotation,
+            self._scale * other._scale,
+            self._scale * self._rotation @ other._translation + self._translation,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"SimilarityTransform(dim={self.dim}, scale={self._scale:.6g}, "
+            f"translation={np.array2string(self._translation, precision=4)}, rms={self._rms:.4g})"
+        )
+
+
+def procrustes(
+    source: Any,
+    target: Any,
+    scaling: bool = True,
+    reflection: bool = False,
+    weights: Any = None,
+) -> SimilarityTransform:
+    """Least-squares similarity (or rigid) transform of ``source`` onto ``target``.
+
+    Minimizes ``sum_i w_i ||s R source_i + t - target_i||^2`` (Umeyama 1991).
+
+    Parameters
+    ----------
+    source, target : (n, D) array_like or meshes
+        Corresponding points, ``n >= 2``.
+    scaling : bool
+        Fit the scale (otherwise ``scale = 1``: a rigid fit).
+    reflection : bool
+        Allow ``R`` to be a reflection when that fits better (never otherwise).
+    weights : (n,) array_like, optional
+        Non-negative weights, not all zero.
+
+    Returns
+    -------
+    SimilarityTransform
+        With ``rms`` the weighted root-mean-square residual.
+    """
+    src = as_points(source, "source", min_points=2)
+    tgt = as_points(target, "target", dim=src.shape[1], n=src.shape[0])
+    w = None if weights is None else as_vector(weights, "weights", n=src.shape[0])
+    r, s, t, rms = _core.procrustes_fit(src, tgt, w, bool(scaling), bool(reflection))
+    return SimilarityTransform(r, s, t, rms)
+
+
+class GpaResult(NamedTuple):
+    """Result of :func:`generalized_procrustes` (unpacks as ``aligned, mean, transforms``)."""
+
+    aligned: NDArray[np.float64]
+    """(N, V, D) the shapes in the common frame."""
+    mean: NDArray[np.float64]
+    """(V, D) the Procrustes mean."""
+    transforms: list[SimilarityTransform]
+    """For each shape, the transform onto its aligned version (``rms`` to the mean)."""
+
+
+def generalized_procrustes(
+    shapes: Any,
+    scaling: bool = True,
+    tol: float = 1e-10,
+    max_iter: int = 100,
+) -> GpaResult:
+    """Generalized Procrustes analysis: align a population to its converged mean.
+
+    Shapes are centred (and, with ``scaling``, scaled to unit centroid size), then aligned in
+    turn to the current mean, which is recomputed until the Procrustes sum of squares changes
+    by less than ``tol`` (relative). With ``scaling`` this is full GPA (Gower 1975; Dryden &
+    Mardia's ``procGPA``), whose mean is the full Procrustes mean. Results are expressed in the
+    input's units: the mean has the average centroid size of the inputs, the orientation of the
+    first shape, and its centroid at the origin.
+
+    Parameters
+    ----------
+    shapes : (N, V, D) array_like or sequence of (V, D) arrays or meshes
+        ``N >= 2`` shapes in correspondence.
+    scaling : bool
+        Fit a scale per shape (otherwise rotations and translations only).
+    tol : float
+        Relative tolerance on the Procrustes sum of squares.
+    max_iter : int
+        Maximum number of iterations (a ``RuntimeWarning`` if reached without converging).
+
+    Returns
+    -------
+    GpaResult
+        ``(aligned (N, V, D), mean (V, D), transforms)``.
+    """
+    from .model import stack_shapes
+
+    data, _ = stack_shapes(shapes)
+    n = data.shape[0]
+    if n < 2:
+        raise ValueError(f"Expected `shapes` to hold at least 2 shapes, got {n}")
+    if data.shape[1] < 2:
+        raise ValueError(f"Expected `shapes` to have at least 2 points per shape, got {data.shape}")
+    tol = check_real(tol, "tol")
+    if tol <= 0:
+        raise ValueError(f"Expected `tol` to be positive, got {tol}")
+    max_iter = check_positive_int(max_iter, "max_iter")
+    aligned, mean, rots, scales, trans, iters, converged = _core.gpa(
+        data, bool(scaling), tol, max_iter
+    )
+    if not converged:
+        warnings.warn(
+            f"generalized_procrustes did not converge in {iters} iterations (tol={tol})",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    rms = np.sqrt(((aligned - mean) ** 2).sum(axis=2).mean(axis=1))
+    transforms = [
+        SimilarityTransform(rots[i], float(scales[i]), trans[i], float(rms[i])) for i in range(n)
+    ]
+    return GpaResult(aligned, mean, transforms)

@@ -1,0 +1,382 @@
+"""Reproducible synthetic populations: a parametric proximal femur.
+
+The femur is the smooth union of a head sphere, a neck (a truncated cone along the neck axis),
+a shaft (a cylinder with rounded ends) and a greater-trochanter bulge, as an implicit
+(signed-distance-like) function, following seed 002's geometric femur model. The anatomical
+parameters — head radius, neck length, neck–shaft angle, anteversion, shaft radius — are drawn
+from normal distributions (with a common size factor), truncated at ±2.5 sd.
+
+Meshes of a population are in correspondence by construction: a reference template (marching
+cubes of the mean femur) is carried onto each instance by a blend of the per-part transforms,
+then projected onto the instance's surface. All meshes are closed, consistently oriented
+triangle meshes in millimetres; the shaft axis is ``+z`` (proximal), the neck points medially
+towards ``+x`` and anteversion turns it towards ``+y`` (anterior).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "FEMUR_PARAMETERS",
+    "FemurPopulation",
+    "femur_parameters",
+    "femur_sdf",
+    "femur_template",
+    "femur_mesh",
+    "femur_population",
+]
+
+#: name → (mean, standard deviation, unit): the anatomical parameter distributions.
+FEMUR_PARAMETERS: dict[str, tuple[float, float, str]] = {
+    "head_radius": (23.5, 2.0, "mm"),
+    "neck_length": (52.0, 4.0, "mm"),
+    "neck_shaft_angle": (127.0, 5.0, "deg"),
+    "anteversion": (13.0, 7.0, "deg"),
+    "shaft_radius": (13.5, 1.2, "mm"),
+}
+_SIZE_LOADING = {"head_radius": 0.8, "neck_length": 0.6, "shaft_radius": 0.7}
+_SHAFT_LENGTH = 110.0  # mm below the neck junction
+_SHAFT_TOP = 14.0  # mm above the neck junction
+_BLEND = 7.0  # mm, smooth-union radius
+
+Params = dict[str, float]
+
+
+def femur_parameters(n: int, seed: int | None = 0) -> dict[str, NDArray[np.float64]]:
+    """Draw ``n`` parameter sets.
+
+    Parameters
+    ----------
+    n : int
+        Number of femurs.
+    seed : int, optional
+        Seed (same seed, same population).
+
+    Returns
+    -------
+    dict of name → (n,) float64
+        Keys of :data:`FEMUR_PARAMETERS`.
+    """
+    rng = np.random.default_rng(seed)
+    size = np.clip(rng.standard_normal(n), -2.5, 2.5)
+    out = {}
+    for name, (mu, sd, _) in FEMUR_PARAMETERS.items():
+        z = np.clip(rng.standard_normal(n), -2.5, 2.5)
+        a = _SIZE_LOADING.get(name, 0.0)
+        out[name] = mu + sd * (a * size + np.sqrt(1.0 - a * a) * z)
+    return out
+
+
+def _mean_params() -> Params:
+    return {k: v[0] for k, v in FEMUR_PARAMETERS.items()}
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    junction: NDArray[np.float64]
+    axis: NDArray[np.float64]
+    head: NDArray[np.float64]
+    head_radius: float
+    neck_base_radius: float
+    neck_radius: float
+    neck_length: float
+    shaft_radius: float
+    troch_centre: NDArray[np.float64]
+    troch_radius: float
+
+
+def _geometry(p: Params) -> _Geometry:
+    alpha = np.deg2rad(180.0 - p["neck_shaft_angle"])
+    av = np.deg2rad(p["anteversion"])
+    axis = np.array([np.sin(alpha) * np.cos(av), np.sin(alpha) * np.sin(av), np.cos(alpha)])
+    rs = p["shaft_radius"]
+    junction = np.array([0.25 * rs, 0.0, 0.0])
+    head = junction + p["neck_length"] * axis
+    return _Geometry(
+        junction=junction,
+        axis=axis,
+        head=head,
+        head_radius=p["head_radius"],
+        neck_base_radius=1.05 * rs,
+        neck_radius=0.62 * p["head_radius"],
+        neck_length=p["neck_length"],
+        shaft_radius=rs,
+        troch_centre=np.array([-0.55 * rs, -0.15 * rs, _SHAFT_TOP - 0.2 * rs]),
+        troch_radius=0.95 * rs,
+    )
+
+
+def _sd_capsule(x: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64], r: float):
+    ba = b - a
+    h = np.clip((x - a) @ ba / (ba @ ba), 0.0, 1.0)
+    return np.linalg.norm(x - a - h[:, None] * ba, axis=1) - r
+
+
+def _sd_round_cone(x, a, b, r1: float, r2: float):
+    # Inigo Quilez's exact round-cone distance
+    ba = b - a
+    l2 = ba @ ba
+    rr = r1 - r2
+    a2 = l2 - rr * rr
+    il2 = 1.0 / l2
+    pa = x - a
+    y = pa @ ba
+    z = y - l2
+    q = pa * l2 - np.outer(y, ba)
+    x2 = np.einsum("ij,ij->i", q, q)
+    y2 = y * y * l2
+    z2 = z * z * l2
+    k = np.sign(rr) * rr * rr * x2
+    d3 = (np.sqrt(np.maximum(x2 * a2 * il2, 0.0)) + y * rr) * il2 - r1
+    d1 = np.sqrt(x2 + z2) * il2 - r2
+    d2 = np.sqrt(x2 + y2) * il2 - r1
+    return np.where(np.sign(z) * a2 * z2 > k, d1, np.where(np.sign(y) * a2 * y2 < k, d2, d3))
+
+
+def _smin(a, b, k: float):
+    h = np.maximum(k - np.abs(a - b), 0.0) / k
+    return np.minimum(a, b) - h * h * k * 0.25
+
+
+def _parts(g: _Geometry, x: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    shaft = _sd_capsule(
+        x,
+        np.array([0.0, 0.0, -_SHAFT_LENGTH]),
+        np.array([0.0, 0.0, _SHAFT_TOP - g.shaft_radius]),
+        g.shaft_radius,
+    )
+    neck = _sd_round_cone(x, g.junction, g.head, g.neck_base_radius, g.neck_radius)
+    head = np.linalg.norm(x - g.head, axis=1) - g.head_radius
+    troch = np.linalg.norm(x - g.troch_centre, axis=1) - g.troch_radius
+    return {"shaft": shaft, "neck": neck, "head": head, "troch": troch}
+
+
+def femur_sdf(params: Params | None = None) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
+    """The implicit function of a femur: negative inside, zero on the surface.
+
+    Parameters
+    ----------
+    params : dict, optional
+        One value per key of :data:`FEMUR_PARAMETERS` (default: the means).
+
+    Returns
+    -------
+    callable
+        ``f(points (n, 3)) -> (n,)`` (a smooth union of distances, not an exact distance).
+    """
+    g = _geometry(_mean_params() if params is None else _full(params))
+
+    def f(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+        p = _parts(g, x)
+        d = _smin(p["shaft"], p["troch"], _BLEND)
+        d = _smin(d, p["neck"], _BLEND)
+        return _smin(d, p["head"], 0.5 * _BLEND)
+
+    return f
+
+
+def _full(params: Params) -> Params:
+    missing = set(FEMUR_PARAMETERS) - set(params)
+    if missing:
+        raise ValueError(f"Expected `params` to give {sorted(FEMUR_PARAMETERS)}, missing {sorted(missing)}")
+    return {k: float(params[k]) for k in FEMUR_PARAMETERS}
+
+
+def _marching_cubes(f, lo, hi, spacing: float, offset: NDArray[np.float64] | None = None):
+    from skimage.measure import marching_cubes
+
+    lo = np.asarray(lo, dtype=np.float64)
+    if offset is not None:
+        lo = lo + offset
+    shape = np.ceil((np.asarray(hi) - lo) / spacing).astype(int) + 1
+    axes = [lo[i] + spacing * np.arange(shape[i]) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    vol = -f(grid).reshape(shape)  # positive inside
+    verts, faces, _, _ = marching_cubes(vol, level=0.0, spacing=(spacing,) * 3)
+    verts = verts + lo
+    faces = faces.astype(np.int64)
+    # outward orientation: the signed volume must be positive
+    v0, v1, v2 = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    if np.einsum("ij,ij->i", v0, np.cross(v1, v2)).sum() < 0:
+        faces = faces[:, ::-1].copy()
+    return verts, faces
+
+
+def _bounds(g: _Geometry, margin: float = 6.0):
+    lo = np.minimum(
+        [-g.shaft_radius, -g.shaft_radius, -_SHAFT_LENGTH - g.shaft_radius],
+        g.head - g.head_radius,
+    )
+    lo = np.minimum(lo, g.troch_centre - g.troch_radius)
+    hi = np.maximum([g.shaft_radius, g.shaft_radius, _SHAFT_TOP], g.head + g.head_radius)
+    return lo - margin, hi + margin
+
+
+def femur_template(
+    resolution: float = 2.0, params: Params | None = None, offset: Any = None
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """A femur surface by marching cubes of its implicit function.
+
+    Parameters
+    ----------
+    resolution : float
+        Grid spacing in mm (smaller: more triangles; 2 mm gives about 5,000 vertices).
+    params : dict, optional
+        Femur parameters (default: the means).
+    offset : (3,) array_like, optional
+        Shift of the sampling grid (different offsets give different tessellations).
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+        Closed, outward-oriented.
+    """
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"Expected `resolution` to be a positive number of mm, got {resolution}")
+    p = _mean_params() if params is None else _full(params)
+    g = _geometry(p)
+    lo, hi = _bounds(g)
+    off = None if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
+    return _marching_cubes(femur_sdf(p), lo, hi, float(resolution), off)
+
+
+def _rotation_between(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    v = np.cross(a, b)
+    c = float(a @ b)
+    s = np.linalg.norm(v)
+    if s < 1e-12:
+        return np.eye(3)
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx * ((1 - c) / (s * s))
+
+
+def _gradient(f, x: NDArray[np.float64], h: float = 1e-4) -> NDArray[np.float64]:
+    g = np.empty_like(x)
+    for d in range(3):
+        e = np.zeros(3)
+        e[d] = h
+        g[:, d] = (f(x + e) - f(x - e)) / (2 * h)
+    return g
+
+
+def femur_mesh(
+    params: Params,
+    template: tuple[NDArray[np.float64], NDArray[np.int64]] | None = None,
+    *,
+    iterations: int = 8,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The femur with ``params``, tessellated like ``template`` (vertex i ↔ vertex i).
+
+    Parameters
+    ----------
+    params : dict
+        One value per key of :data:`FEMUR_PARAMETERS`.
+    template : (vertices, faces), optional
+        A mesh of the *mean* femur (default: ``femur_template()``).
+    iterations : int
+        Newton steps projecting the carried vertices onto the surface.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+        The template's faces.
+    """
+    p = _full(params)
+    ref = _geometry(_mean_params())
+    g = _geometry(p)
+    tv, tf = femur_template() if template is None else template
+    x = np.asarray(tv, dtype=np.float64)
+    parts = _parts(ref, x)
+    names = ["shaft", "neck", "head", "troch"]
+    d = np.stack([parts[k] for k in names], axis=1)
+    tau = 2.0
+    w = np.exp(-(d - d.min(axis=1, keepdims=True)) / tau)
+    w /= w.sum(axis=1, keepdims=True)
+
+    s_xy = g.shaft_radius / ref.shaft_radius
+    shaft_map = x * np.array([s_xy, s_xy, 1.0])
+    troch_map = g.troch_centre + (x - ref.troch_centre) * s_xy
+    rot = _rotation_between(ref.axis, g.axis)
+    rel = x - ref.junction
+    axial = rel @ ref.axis
+    radial = rel - np.outer(axial, ref.axis)
+    s_ax = g.neck_length / ref.neck_length
+    s_rad = g.neck_radius / ref.neck_radius
+    neck_map = g.junction + (np.outer(axial * s_ax, ref.axis) + radial * s_rad) @ rot.T
+    head_map = g.head + ((x - ref.head) * (g.head_radius / ref.head_radius)) @ rot.T
+    maps = np.stack([shaft_map, neck_map, head_map, troch_map], axis=1)
+    y = np.einsum("nk,nkd->nd", w, maps)
+
+    f = femur_sdf(p)
+    for _ in range(iterations):
+        val = f(y)
+        grad = _gradient(f, y)
+        y = y - (val / np.maximum(np.einsum("ij,ij->i", grad, grad), 1e-12))[:, None] * grad
+    return y, np.asarray(tf, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class FemurPopulation:
+    """A synthetic femur population.
+
+    Attributes
+    ----------
+    vertices : (N, V, 3) float64
+        The meshes' vertices, in correspondence (vertex i is the same point on every femur).
+    faces : (F, 3) int64
+        The shared triangles.
+    parameters : dict of name → (N,) float64
+        The anatomical parameters of each femur.
+    """
+
+    vertices: NDArray[np.float64]
+    faces: NDArray[np.int64]
+    parameters: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def meshes(self) -> list[Any]:
+        """The femurs as ``trimesh.Trimesh`` objects."""
+        import trimesh
+
+        return [trimesh.Trimesh(v, self.faces, process=False) for v in self.vertices]
+
+
+def femur_population(n: int = 20, seed: int | None = 0, resolution: float = 2.0) -> FemurPopulation:
+    """A reproducible population of ``n`` proximal femurs in correspondence.
+
+    Parameters
+    ----------
+    n : int
+        Number of femurs.
+    seed : int, optional
+        Seed of the parameter draw.
+    resolution : float
+        Template grid spacing in mm.
+
+    Returns
+    -------
+    FemurPopulation
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"Expected `n` to be a positive integer, got {n!r}")
+    params = femur_parameters(int(n), seed)
+    template = femur_template(resolution)
+    verts = np.stack(
+        [
+            femur_mesh({k: float(v[i]) for k, v in params.items()}, template)[0]
+            for i in range(int(n))
+        ]
+    )
+    return FemurPopulation(verts, template[1], params)
