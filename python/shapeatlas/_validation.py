@@ -118,7 +118,9 @@ def as_index_array(x: Any, name: str, *, upper: int) -> NDArray[np.uint64]:
     """Convert ``x`` to a 1D array of indices in ``[0, upper)``."""
     arr = np.asarray(x)
     if arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.integer):
-        raise TypeError(f"Expected `{name}` to be an array of integer indices, got dtype {arr.dtype}")
+        raise TypeError(
+            f"Expected `{name}` to be an array of integer indices, got dtype {arr.dtype}"
+        )
     if arr.ndim != 1:
         raise ValueError(f"Expected `{name}` to have shape (m,), got {arr.shape}")
     if arr.size and (arr.min() < 0 or arr.max() >= upper):

@@ -58,7 +58,7 @@ def stack_shapes(
         )
     if len(shapes) == 0:
         raise ValueError(f"Expected `{name}` to hold at least 1 shape, got 0")
-    items = []
+    items: list[NDArray[np.float64]] = []
     for i, s in enumerate(shapes):
         if is_mesh_like(s):
             if faces is None:
@@ -132,7 +132,7 @@ class ShapeModel:
         if basis_a.shape != (p, k):
             raise ValueError(f"Expected `basis` to have shape ({p}, {k}), got {basis_a.shape}")
         if k and not (var > 0).all():
-            raise ValueError("Expected `variance` to hold positive values, got " f"{var.min()}")
+            raise ValueError(f"Expected `variance` to hold positive values, got {var.min()}")
         self._mean = _readonly(mean_a)
         self._basis = _readonly(basis_a)
         self._variance = _readonly(var)
@@ -167,7 +167,8 @@ class ShapeModel:
         Parameters
         ----------
         shapes : (N, V, D) array_like, or sequence of N (V, D) arrays or meshes
-            The training shapes, ``N >= 2``; meshes (``trimesh.Trimesh``) keep the first one's faces.
+            The training shapes, ``N >= 2``; meshes (``trimesh.Trimesh``) keep the first
+            one's faces.
         n_modes : int, optional
             Keep at most this many modes.
         variance_kept : float, optional
@@ -346,7 +347,9 @@ class ShapeModel:
             raise ValueError(f"Expected `shape` to have shape {self._mean.shape}, got {a.shape}")
         return float(np.linalg.norm(self.project(a)))
 
-    def sample(self, n: int = 1, seed: int | np.random.Generator | None = None) -> NDArray[np.float64]:
+    def sample(
+        self, n: int = 1, seed: int | np.random.Generator | None = None
+    ) -> NDArray[np.float64]:
         """Random shapes with ``beta ~ N(0, I)``.
 
         Parameters

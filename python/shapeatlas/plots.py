@@ -70,7 +70,9 @@ def draw_mesh(
     ax.axis("off")
 
 
-def plot_modes(model: Any, path: str, n_modes: int = 3, sd: float = 3.0, view: str = "front") -> str:
+def plot_modes(
+    model: Any, path: str, n_modes: int = 3, sd: float = 3.0, view: str = "front"
+) -> str:
     """Write a PNG of the mean and ``mean ± sd·σ`` along the first modes of a mesh model.
 
     Each row is a mode: ``-sd`` | mean | ``+sd``, coloured by the displacement along the
@@ -126,7 +128,7 @@ def plot_modes(model: Any, path: str, n_modes: int = 3, sd: float = 3.0, view: s
             draw_mesh(ax, x, faces, view=view, scalars=disp, vlim=max(disp_lim, 1e-6))
             label = "mean" if s == 0 else f"{s:+.0f} sd"
             ax.set_title(f"mode {m + 1} ({100 * ratio[m]:.1f}%): {label}", fontsize=9)
-    fig.suptitle("Shape model: mean ± %g sd along the first modes" % sd, fontsize=11)
+    fig.suptitle(f"Shape model: mean ± {sd:g} sd along the first modes", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

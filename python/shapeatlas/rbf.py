@@ -118,7 +118,9 @@ class RbfWarp:
                     f"Expected `epsilon` (the {what}) to be given for the {kernel!r} kernel"
                 )
         else:
-            if isinstance(epsilon, bool) or not np.isscalar(epsilon):
+            if isinstance(epsilon, bool) or not isinstance(
+                epsilon, (int, float, np.integer, np.floating)
+            ):
                 raise TypeError(f"Expected `epsilon` to be a number, got {type(epsilon).__name__}")
             epsilon = float(epsilon)
             if not (np.isfinite(epsilon) and epsilon > 0):
@@ -140,7 +142,9 @@ class RbfWarp:
         if sm.ndim == 0:
             sm = sm.reshape(1)
         elif sm.shape != (n,):
-            raise ValueError(f"Expected `smoothing` to be a scalar or have shape ({n},), got {sm.shape}")
+            raise ValueError(
+                f"Expected `smoothing` to be a scalar or have shape ({n},), got {sm.shape}"
+            )
         if (sm < 0).any():
             raise ValueError(f"Expected `smoothing` to be non-negative, got {sm.min()}")
         if sm.shape == (1,) and sm[0] == 0.0:

@@ -185,7 +185,9 @@ def femur_sdf(params: Params | None = None) -> Callable[[NDArray[np.float64]], N
 def _full(params: Params) -> Params:
     missing = set(FEMUR_PARAMETERS) - set(params)
     if missing:
-        raise ValueError(f"Expected `params` to give {sorted(FEMUR_PARAMETERS)}, missing {sorted(missing)}")
+        raise ValueError(
+            f"Expected `params` to give {sorted(FEMUR_PARAMETERS)}, missing {sorted(missing)}"
+        )
     return {k: float(params[k]) for k in FEMUR_PARAMETERS}
 
 

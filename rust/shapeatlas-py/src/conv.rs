@@ -2,10 +2,11 @@
 
 use faer::MatRef;
 use numpy::ndarray::{Array1, Array2, Array3};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-
 
 /// Maps a core error to `ValueError` with the core's message.
 pub fn to_py_err(e: shapeatlas::Error) -> PyErr {
@@ -37,19 +38,26 @@ pub fn detached<T: Send, F: Send + FnOnce() -> shapeatlas::Result<T>>(
 /// A C-contiguous 2D array as a slice, or a `ValueError` naming the argument.
 pub fn slice2<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [f64]> {
     a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!("Expected `{name}` to be a C-contiguous float64 array"))
+        PyValueError::new_err(format!(
+            "Expected `{name}` to be a C-contiguous float64 array"
+        ))
     })
 }
 
 /// A C-contiguous 3D array as a slice.
 pub fn slice3<'a>(a: &'a PyReadonlyArray3<'_, f64>, name: &str) -> PyResult<&'a [f64]> {
     a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!("Expected `{name}` to be a C-contiguous float64 array"))
+        PyValueError::new_err(format!(
+            "Expected `{name}` to be a C-contiguous float64 array"
+        ))
     })
 }
 
 /// A contiguous 1D array as a slice.
-pub fn slice1<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, name: &str) -> PyResult<&'a [T]> {
+pub fn slice1<'a, T: numpy::Element>(
+    a: &'a PyReadonlyArray1<'_, T>,
+    name: &str,
+) -> PyResult<&'a [T]> {
     a.as_slice()
         .map_err(|_| PyValueError::new_err(format!("Expected `{name}` to be a contiguous array")))
 }
@@ -67,7 +75,12 @@ pub fn mat_to_py<'py>(py: Python<'py>, m: MatRef<'_, f64>) -> Bound<'py, PyArray
 }
 
 /// A row-major buffer as a `(n, d)` numpy array.
-pub fn vec2_to_py(py: Python<'_>, v: Vec<f64>, n: usize, d: usize) -> PyResult<Bound<'_, PyArray2<f64>>> {
+pub fn vec2_to_py(
+    py: Python<'_>,
+    v: Vec<f64>,
+    n: usize,
+    d: usize,
+) -> PyResult<Bound<'_, PyArray2<f64>>> {
     let a = Array2::from_shape_vec((n, d), v)
         .map_err(|e| PyRuntimeError::new_err(format!("internal shape error: {e}")))?;
     Ok(a.into_pyarray(py))

@@ -2,8 +2,8 @@
 
 use crate::conv::{detached, mat_to_py, slice2, vec1_to_py, view};
 use numpy::PyReadonlyArray2;
-use pyo3::exceptions::PyValueError;
 use numpy::PyUntypedArrayMethods;
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use shapeatlas::pca::{PcaMethod, PcaModel, PcaOptions};

@@ -1,8 +1,8 @@
 //! Bindings of `shapeatlas::procrustes`.
 
 use crate::conv::{detached, slice1, slice2, slice3, vec1_to_py, vec2_to_py, vec3_to_py, view};
-use numpy::{PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use numpy::PyUntypedArrayMethods;
+use numpy::{PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 use shapeatlas::faer::MatRef;
 use shapeatlas::procrustes::{
@@ -20,7 +20,12 @@ fn rot_vec(t: &Similarity) -> Vec<f64> {
     v
 }
 
-type SimilarityParts<'py> = (Bound<'py, PyArray2<f64>>, f64, Bound<'py, PyArray1<f64>>, f64);
+type SimilarityParts<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    f64,
+    Bound<'py, PyArray1<f64>>,
+    f64,
+);
 
 /// Similarity fit of `source (n, D)` onto `target (n, D)`; returns
 /// `(rotation (D, D), scale, translation (D,), rms)`.
@@ -46,7 +51,9 @@ fn procrustes_fit<'py>(
         scaling,
         reflection,
     };
-    let (tr, rms) = detached(py, || fit_similarity(view(s, n, d), view(t, nt, dt), w, &opts))?;
+    let (tr, rms) = detached(py, || {
+        fit_similarity(view(s, n, d), view(t, nt, dt), w, &opts)
+    })?;
     Ok((
         vec2_to_py(py, rot_vec(&tr), d, d)?,
         tr.scale,

@@ -1,8 +1,8 @@
 //! Bindings of `shapeatlas::rbf`.
 
 use crate::conv::{detached, slice1, slice2, vec1_to_py, vec2_to_py, view};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use numpy::PyUntypedArrayMethods;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use shapeatlas::rbf::{Centers, Kernel, Rbf, RbfOptions};
 
@@ -36,9 +36,9 @@ impl RbfCore {
         let s = slice2(&source, "source")?;
         let t = slice2(&target, "target")?;
         let centers = match (&center_indices, n_centers) {
-            (Some(ix), _) => Centers::Indices(
-                slice1(ix, "centers")?.iter().map(|&i| i as usize).collect(),
-            ),
+            (Some(ix), _) => {
+                Centers::Indices(slice1(ix, "centers")?.iter().map(|&i| i as usize).collect())
+            }
             (None, Some(m)) => Centers::Count(m),
             (None, None) => Centers::All,
         };
@@ -142,7 +142,12 @@ impl RbfCore {
     /// Affine part `(D+1, k)`: constant row, then the linear map.
     #[getter]
     fn affine<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        vec2_to_py(py, self.inner.affine(), self.inner.dim() + 1, self.inner.out_dim())
+        vec2_to_py(
+            py,
+            self.inner.affine(),
+            self.inner.dim() + 1,
+            self.inner.out_dim(),
+        )
     }
 }
 

@@ -20,7 +20,9 @@ pub enum Error {
         got: String,
     },
     /// An array argument contains NaN or infinity.
-    #[error("Expected `{name}` to contain only finite values, got a non-finite value in row {row}")]
+    #[error(
+        "Expected `{name}` to contain only finite values, got a non-finite value in row {row}"
+    )]
     NonFinite {
         /// Name of the argument.
         name: &'static str,

@@ -30,6 +30,8 @@
 //! ```
 
 #![warn(missing_docs)]
+// Numeric kernels index several arrays in lockstep; explicit index loops read best there.
+#![allow(clippy::needless_range_loop)]
 
 pub mod error;
 pub mod pca;
@@ -47,3 +49,8 @@ pub use rbf::{Centers, Kernel, Rbf, RbfOptions};
 pub use faer;
 /// Re-export of the small-matrix crate used in the public API.
 pub use nalgebra;
+
+/// The code blocks of the repository README, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+pub struct ReadmeDoctests;

@@ -459,10 +459,12 @@ fn gram_decomposition(x: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>, Mat<f64
         1.0,
         Par::rayon(0),
     );
-    let evd = g.self_adjoint_eigen(Side::Lower).map_err(|e| Error::Numerical {
-        what: "Gram eigendecomposition",
-        detail: format!("{e:?}"),
-    })?;
+    let evd = g
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| Error::Numerical {
+            what: "Gram eigendecomposition",
+            detail: format!("{e:?}"),
+        })?;
     let vals = evd.S().column_vector();
     let vecs = evd.U();
     // ascending → descending

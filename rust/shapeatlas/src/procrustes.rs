@@ -353,7 +353,7 @@ pub fn generalized_procrustes(
             got: v,
         });
     }
-    if !(options.tol > 0.0) {
+    if options.tol.is_nan() || options.tol <= 0.0 {
         return Err(Error::InvalidArgument {
             name: "tol",
             expected: "a positive number".into(),
@@ -524,9 +524,13 @@ mod tests {
         y[(9, 0)] += 100.0; // an outlier
         let mut w = vec![1.0; 10];
         w[9] = 0.0;
-        let (t, rms) =
-            fit_similarity(x.as_ref(), y.as_ref(), Some(&w), &ProcrustesOptions::default())
-                .unwrap();
+        let (t, rms) = fit_similarity(
+            x.as_ref(),
+            y.as_ref(),
+            Some(&w),
+            &ProcrustesOptions::default(),
+        )
+        .unwrap();
         assert!(rms < 1e-10);
         assert!((t.scale - 1.0).abs() < 1e-12);
     }
@@ -536,9 +540,7 @@ mod tests {
         let base = random_points(12, 3, 4);
         let mut rng = Rng::new(9);
         let shapes: Vec<Mat<f64>> = (0..8)
-            .map(|_| {
-                Mat::from_fn(12, 3, |i, a| base[(i, a)] + rng.normal())
-            })
+            .map(|_| Mat::from_fn(12, 3, |i, a| base[(i, a)] + rng.normal()))
             .collect();
         let refs: Vec<MatRef<'_, f64>> = shapes.iter().map(|s| s.as_ref()).collect();
         let a = generalized_procrustes(&refs, &GpaOptions::default()).unwrap();

@@ -20,7 +20,12 @@ impl UniformGrid {
         assert!((1..=3).contains(&dim) && cell > 0.0);
         let n = points.len() / dim;
         let mut keyed: Vec<([i64; 3], u32)> = (0..n)
-            .map(|i| (Self::key_of(&points[i * dim..(i + 1) * dim], cell), i as u32))
+            .map(|i| {
+                (
+                    Self::key_of(&points[i * dim..(i + 1) * dim], cell),
+                    i as u32,
+                )
+            })
             .collect();
         keyed.sort_unstable();
         let mut cells = HashMap::with_capacity(n / 2 + 1);
@@ -75,7 +80,7 @@ impl UniformGrid {
 /// point farthest from the centroid, each next point the one farthest from those chosen.
 pub fn farthest_point_sampling(points: &[f64], dim: usize, k: usize) -> Vec<usize> {
     use rayon::prelude::*;
-    let n = if dim == 0 { 0 } else { points.len() / dim };
+    let n = points.len().checked_div(dim).unwrap_or(0);
     let k = k.min(n);
     if k == 0 {
         return Vec::new();
@@ -95,7 +100,11 @@ pub fn farthest_point_sampling(points: &[f64], dim: usize, k: usize) -> Vec<usiz
             .sum()
     };
     let first = (0..n)
-        .max_by(|&a, &b| d2(a, &centroid).total_cmp(&d2(b, &centroid)).then(b.cmp(&a)))
+        .max_by(|&a, &b| {
+            d2(a, &centroid)
+                .total_cmp(&d2(b, &centroid))
+                .then(b.cmp(&a))
+        })
         .unwrap_or(0);
     let mut chosen = vec![first];
     let mut dist: Vec<f64> = vec![f64::INFINITY; n];

@@ -80,7 +80,11 @@ pub(crate) fn solve_exact<K: RadialFn>(
             for k in 0..out_dim {
                 let mut s = 0.0;
                 for j in 0..n {
-                    let v = if i >= j { a[j * size + i] } else { a[i * size + j] };
+                    let v = if i >= j {
+                        a[j * size + i]
+                    } else {
+                        a[i * size + j]
+                    };
                     s += v * w[j * out_dim + k];
                 }
                 for t in 0..q {

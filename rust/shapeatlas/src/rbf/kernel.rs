@@ -197,9 +197,15 @@ mod tests {
         assert!(close(Kernel::Quintic.eval(r), -r.powi(5)));
         assert!(close(Kernel::Gaussian.eval(r), (-r * r).exp()));
         assert!(close(Kernel::Multiquadric.eval(r), -(1.0 + r * r).sqrt()));
-        assert!(close(Kernel::InverseMultiquadric.eval(r), 1.0 / (1.0 + r * r).sqrt()));
+        assert!(close(
+            Kernel::InverseMultiquadric.eval(r),
+            1.0 / (1.0 + r * r).sqrt()
+        ));
         assert!(close(Kernel::InverseQuadratic.eval(r), 1.0 / (1.0 + r * r)));
-        assert!(close(Kernel::Wendland.eval(r), (0.3f64).powi(4) * (4.0 * r + 1.0)));
+        assert!(close(
+            Kernel::Wendland.eval(r),
+            (0.3f64).powi(4) * (4.0 * r + 1.0)
+        ));
         assert_eq!(Kernel::Wendland.eval(1.5), 0.0);
         assert_eq!(Kernel::ThinPlateSpline.eval(0.0), 0.0);
     }

@@ -179,7 +179,16 @@ pub(crate) fn solve_subset(
     };
     let (g, h) = dispatch_kernel!(
         kernel,
-        accumulate::<_>(src, &scaled, tgt, dim, out_dim, &centres_scaled, poly, chunk)
+        accumulate::<_>(
+            src,
+            &scaled,
+            tgt,
+            dim,
+            out_dim,
+            &centres_scaled,
+            poly,
+            chunk
+        )
     );
     // KKT system [[G + λ[Φcc 0; 0 0], Cᵀ], [C, 0]] with C = [P_cᵀ 0].
     let size = m + q + q;

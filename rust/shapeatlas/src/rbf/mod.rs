@@ -160,7 +160,11 @@ impl Rbf {
     /// `centers`), [`Error::DuplicatePoints`] (equal centres without smoothing: the system is
     /// singular), [`Error::SingularSystem`] (the polynomial part is not determined by the
     /// points, or the kernel matrix is not positive definite), [`Error::Numerical`].
-    pub fn fit(source: MatRef<'_, f64>, target: MatRef<'_, f64>, options: &RbfOptions) -> Result<Self> {
+    pub fn fit(
+        source: MatRef<'_, f64>,
+        target: MatRef<'_, f64>,
+        options: &RbfOptions,
+    ) -> Result<Self> {
         let (n, dim) = source.shape();
         if dim == 0 {
             return Err(Error::Shape {
@@ -403,7 +407,9 @@ impl Rbf {
         let x = to_row_major(points);
         let mut out = vec![0.0; points.nrows() * self.out_dim];
         self.evaluate_into(&x, &mut out)?;
-        Ok(Mat::from_fn(points.nrows(), self.out_dim, |i, j| out[i * self.out_dim + j]))
+        Ok(Mat::from_fn(points.nrows(), self.out_dim, |i, j| {
+            out[i * self.out_dim + j]
+        }))
     }
 
     /// Evaluates at `points (M, D)` row-major, writing `(M, k)` row-major into `out`.
@@ -434,14 +440,12 @@ impl Rbf {
             self.epsilon
         };
         match &self.evaluator {
-            Evaluator::Dense(c) => dispatch_kernel!(
-                self.kernel,
-                dense_eval::<_>(c, coord_scale, points, out)
-            ),
-            Evaluator::Compact(c) => dispatch_kernel!(
-                self.kernel,
-                compact_eval::<_>(c, coord_scale, points, out)
-            ),
+            Evaluator::Dense(c) => {
+                dispatch_kernel!(self.kernel, dense_eval::<_>(c, coord_scale, points, out))
+            }
+            Evaluator::Compact(c) => {
+                dispatch_kernel!(self.kernel, compact_eval::<_>(c, coord_scale, points, out))
+            }
         }
         Ok(())
     }

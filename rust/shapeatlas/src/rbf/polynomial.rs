@@ -40,7 +40,7 @@ pub struct PolynomialBasis {
 impl PolynomialBasis {
     /// The basis of degree `degree` for points `(n, dim)` given row-major.
     pub fn new(points: &[f64], dim: usize, degree: i32) -> Self {
-        let n = if dim == 0 { 0 } else { points.len() / dim };
+        let n = points.len().checked_div(dim).unwrap_or(0);
         let mut lo = vec![f64::INFINITY; dim];
         let mut hi = vec![f64::NEG_INFINITY; dim];
         for i in 0..n {

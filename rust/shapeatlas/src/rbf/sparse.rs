@@ -68,14 +68,16 @@ pub(crate) fn solve_compact(
     let q = poly.len();
     let scaled: Vec<f64> = src.iter().map(|v| v * coord_scale).collect();
     let k = kernel_matrix_lower(&scaled, dim, smoothing)?;
-    let llt = k.sp_cholesky(Side::Lower).map_err(|e| Error::SingularSystem {
-        rank: 0,
-        expected: n,
-        reason: format!(
-            "the sparse Wendland kernel matrix is not numerically positive definite ({e:?}); \
+    let llt = k
+        .sp_cholesky(Side::Lower)
+        .map_err(|e| Error::SingularSystem {
+            rank: 0,
+            expected: n,
+            reason: format!(
+                "the sparse Wendland kernel matrix is not numerically positive definite ({e:?}); \
              nearly coincident centres?"
-        ),
-    })?;
+            ),
+        })?;
     // Right-hand sides: [y | P]
     let pm = polynomial_matrix(src, dim, poly);
     let mut rhs = Mat::<f64>::zeros(n, out_dim + q);

@@ -23,7 +23,10 @@ fn mat(v: &[f64], n: usize, d: usize) -> MatRef<'_, f64> {
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 fn options(kernel: Kernel, epsilon: Option<f64>) -> RbfOptions {
@@ -44,7 +47,14 @@ fn interpolates_exactly_at_the_centres_for_every_kernel() {
             if k == Kernel::Wendland && dim > 3 {
                 continue;
             }
-            let mut opts = options(k, if k.is_scale_invariant() { None } else { Some(0.5) });
+            let mut opts = options(
+                k,
+                if k.is_scale_invariant() {
+                    None
+                } else {
+                    Some(0.5)
+                },
+            );
             if k == Kernel::Wendland {
                 opts.epsilon = Some(6.0);
             }
@@ -100,11 +110,15 @@ fn sparse_wendland_equals_dense_solve() {
     let eps = 3.0;
     let poly = PolynomialBasis::new(&src, 3, 1);
     let smoothing = vec![0.0; n];
-    let (w_dense, a_dense) = dense::solve_exact::<kernel::Wendland>(
-        &src, &tgt, 3, 3, 1.0 / eps, &smoothing, &poly,
+    let (w_dense, a_dense) =
+        dense::solve_exact::<kernel::Wendland>(&src, &tgt, 3, 3, 1.0 / eps, &smoothing, &poly)
+            .unwrap();
+    let f = Rbf::fit(
+        mat(&src, n, 3),
+        mat(&tgt, n, 3),
+        &options(Kernel::Wendland, Some(eps)),
     )
     .unwrap();
-    let f = Rbf::fit(mat(&src, n, 3), mat(&tgt, n, 3), &options(Kernel::Wendland, Some(eps))).unwrap();
     assert!(max_abs_diff(f.coefficients(), &w_dense) < 1e-8);
     assert!(max_abs_diff(f.polynomial_coefficients(), &a_dense) < 1e-8);
     // compact evaluation equals a brute-force sum
@@ -165,7 +179,19 @@ fn errors_name_the_argument() {
     let mut dup = src.clone();
     dup[9 * 3..].copy_from_slice(&src[2 * 3..3 * 3]);
     let e = Rbf::fit(mat(&dup, 10, 3), mat(&tgt, 10, 3), &RbfOptions::default()).unwrap_err();
-    assert!(matches!(e, Error::DuplicatePoints { first: 2, second: 9, rank: 13, expected: 14, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::DuplicatePoints {
+                first: 2,
+                second: 9,
+                rank: 13,
+                expected: 14,
+                ..
+            }
+        ),
+        "{e}"
+    );
     // ... but fine with smoothing
     let opts = RbfOptions {
         smoothing: vec![0.1],
@@ -175,15 +201,38 @@ fn errors_name_the_argument() {
     // coplanar points, degree 1 in 3D
     let flat: Vec<f64> = src.chunks(3).flat_map(|p| [p[0], p[1], 0.0]).collect();
     let e = Rbf::fit(mat(&flat, 10, 3), mat(&tgt, 10, 3), &RbfOptions::default()).unwrap_err();
-    assert!(matches!(e, Error::SingularSystem { rank: 13, expected: 14, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::SingularSystem {
+                rank: 13,
+                expected: 14,
+                ..
+            }
+        ),
+        "{e}"
+    );
     // epsilon required
-    let e = Rbf::fit(mat(&src, 10, 3), mat(&tgt, 10, 3), &options(Kernel::Gaussian, None)).unwrap_err();
+    let e = Rbf::fit(
+        mat(&src, 10, 3),
+        mat(&tgt, 10, 3),
+        &options(Kernel::Gaussian, None),
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("`epsilon`"));
     // too few points for the polynomial
-    let e = Rbf::fit(mat(&src[..6], 2, 3), mat(&tgt[..6], 2, 3), &RbfOptions::default()).unwrap_err();
+    let e = Rbf::fit(
+        mat(&src[..6], 2, 3),
+        mat(&tgt[..6], 2, 3),
+        &RbfOptions::default(),
+    )
+    .unwrap_err();
     assert!(matches!(e, Error::TooFew { min: 4, got: 2, .. }));
     // wrong evaluation shape
     let f = Rbf::fit(mat(&src, 10, 3), mat(&tgt, 10, 3), &RbfOptions::default()).unwrap();
     let e = f.evaluate(mat(&src[..10], 5, 2)).unwrap_err();
-    assert_eq!(e.to_string(), "Expected `points` to have shape (m, 3), got (5, 2)");
+    assert_eq!(
+        e.to_string(),
+        "Expected `points` to have shape (m, 3), got (5, 2)"
+    );
 }
