@@ -247,7 +247,43 @@ def femur_template(
     g = _geometry(p)
     lo, hi = _bounds(g)
     off = None if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
-    return _marching_cubes(femur_sdf(p), lo, hi, float(resolution), off)
+    f = femur_sdf(p)
+    verts, faces = _marching_cubes(f, lo, hi, float(resolution), off)
+    return _relax(f, verts, faces), faces
+
+
+def _project(f, x: NDArray[np.float64], iterations: int) -> NDArray[np.float64]:
+    """Newton steps onto the zero level set of ``f``."""
+    for _ in range(iterations):
+        val = f(x)
+        grad = _gradient(f, x)
+        x = x - (val / np.maximum(np.einsum("ij,ij->i", grad, grad), 1e-12))[:, None] * grad
+    return x
+
+
+def _relax(f, verts, faces, iterations: int = 12, step: float = 0.5):
+    """Tangential Laplacian smoothing, re-projected onto the surface: evens out the slivers
+    that marching cubes leaves, without moving the surface."""
+    import scipy.sparse as sp
+
+    n = verts.shape[0]
+    i = np.concatenate(
+        [faces[:, 0], faces[:, 1], faces[:, 2], faces[:, 1], faces[:, 2], faces[:, 0]]
+    )
+    j = np.concatenate(
+        [faces[:, 1], faces[:, 2], faces[:, 0], faces[:, 0], faces[:, 1], faces[:, 2]]
+    )
+    adj = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    adj.data[:] = 1.0
+    deg = np.asarray(adj.sum(axis=1)).ravel()
+    x = verts.copy()
+    for _ in range(iterations):
+        g = _gradient(f, x)
+        g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+        lap = adj @ x / deg[:, None] - x
+        lap -= np.einsum("ij,ij->i", lap, g)[:, None] * g
+        x = _project(f, x + step * lap, 3)
+    return _project(f, x, 4)
 
 
 def _rotation_between(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -318,11 +354,7 @@ def femur_mesh(
     maps = np.stack([shaft_map, neck_map, head_map, troch_map], axis=1)
     y = np.einsum("nk,nkd->nd", w, maps)
 
-    f = femur_sdf(p)
-    for _ in range(iterations):
-        val = f(y)
-        grad = _gradient(f, y)
-        y = y - (val / np.maximum(np.einsum("ij,ij->i", grad, grad), 1e-12))[:, None] * grad
+    y = _project(femur_sdf(p), y, iterations)
     return y, np.asarray(tf, dtype=np.int64)
 
 
