@@ -114,17 +114,21 @@ def test_scale_invariant_default_epsilon_is_one(kernel, dim):
     assert rel_err(w(q), ref) < REL_TOL
 
 
-@pytest.mark.parametrize("kernel", ["gaussian", "multiquadric", "inverse_multiquadric",
-                                    "inverse_quadratic", "wendland"])
+@pytest.mark.parametrize(
+    "kernel", ["gaussian", "multiquadric", "inverse_multiquadric", "inverse_quadratic", "wendland"]
+)
 def test_epsilon_required_for_shape_parameter_kernels(kernel):
     x, y, _ = problem(2)
     with pytest.raises(ValueError, match="epsilon"):
         RbfWarp(x, y, kernel=kernel)
 
 
-LOW_DEGREE_CASES = [
-    (k, deg) for k in SCIPY_KERNELS for deg in (0, -1) if deg >= MIN_DEGREE[k]
-] + [("thin_plate_spline", 2), ("gaussian", 2), ("cubic", 3), ("linear", 2)]
+LOW_DEGREE_CASES = [(k, deg) for k in SCIPY_KERNELS for deg in (0, -1) if deg >= MIN_DEGREE[k]] + [
+    ("thin_plate_spline", 2),
+    ("gaussian", 2),
+    ("cubic", 3),
+    ("linear", 2),
+]
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -275,6 +279,7 @@ def test_many_output_columns():
 # ----------------------------------------------------------------------------- Wendland
 def wendland_dense(x, y, q, eps, smoothing):
     """Dense numpy solve of [[Phi + diag(s), P], [P^T, 0]] with P = [1, x]."""
+
     def phi(d):
         r = np.minimum(d / eps, 1.0)
         return (1 - r) ** 4 * (4 * r + 1)
@@ -324,13 +329,13 @@ def subset_lstsq_reference(x, y, q, idx, kernel_fn, smoothing=0.0):
     pc = np.hstack([np.ones((len(c), 1)), c])
     # null space of P_c^T
     u, _, _ = np.linalg.svd(pc, full_matrices=True)
-    nul = u[:, pc.shape[1]:]
+    nul = u[:, pc.shape[1] :]
     design = np.hstack([phi_xc @ nul, px])
     g = design.T @ design
     g[: nul.shape[1], : nul.shape[1]] += smoothing * nul.T @ phi_cc @ nul
     sol = np.linalg.solve(g, design.T @ y)
     wts = nul @ sol[: nul.shape[1]]
-    a = sol[nul.shape[1]:]
+    a = sol[nul.shape[1] :]
     return kernel_fn(cdist(q, c)) @ wts + np.hstack([np.ones((len(q), 1)), q]) @ a
 
 
@@ -421,3 +426,22 @@ def test_centers_validation():
         RbfWarp(x, y, centers=[0, 1, 1, 2, 3])
     with pytest.raises(ValueError):
         RbfWarp(x, y, centers=10, smoothing=np.zeros(N_POINTS))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("kernel", ["quintic", "thin_plate_spline", "gaussian"])
+def test_quadratic_target_reproduced_with_degree_2(kernel, dim):
+    rng = np.random.default_rng(110 + dim)
+    x = jittered_box(rng, N_POINTS, dim)
+    a_mat = rng.standard_normal((dim, dim))
+    b = rng.standard_normal(dim)
+    quad = 0.5 * x[:, :1] ** 2 - 0.3 * x[:, :1] * x[:, 1:2]
+    y = b + x @ a_mat + quad
+    w = RbfWarp(x, y, kernel=kernel, epsilon=epsilon_for(kernel, dim), degree=2)
+    assert np.abs(w.coefficients).max() < 1e-8
+    # `affine` is the constant and linear part of the quadratic polynomial
+    np.testing.assert_allclose(w.affine[0], b, atol=1e-9)
+    np.testing.assert_allclose(w.affine[1:], a_mat, atol=1e-9)
+    q = rng.uniform(-3, 3, (100, dim))
+    expected = b + q @ a_mat + 0.5 * q[:, :1] ** 2 - 0.3 * q[:, :1] * q[:, 1:2]
+    np.testing.assert_allclose(w(q), expected, atol=1e-8)

@@ -117,6 +117,8 @@ def as_vector(x: Any, name: str, *, n: int | None = None) -> NDArray[np.float64]
 def as_index_array(x: Any, name: str, *, upper: int) -> NDArray[np.uint64]:
     """Convert ``x`` to a 1D array of indices in ``[0, upper)``."""
     arr = np.asarray(x)
+    if arr.size == 0:
+        raise ValueError(f"Expected `{name}` to hold at least one index, got none")
     if arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.integer):
         raise TypeError(
             f"Expected `{name}` to be an array of integer indices, got dtype {arr.dtype}"

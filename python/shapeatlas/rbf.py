@@ -1,8 +1,10 @@
 """Radial-basis-function warps: thin-plate splines, scipy's kernels, compact Wendland functions.
 
 ``RbfWarp`` is fitted once and called many times; evaluation runs in parallel in Rust with
-the GIL released. For the same inputs it equals ``scipy.interpolate.RBFInterpolator`` (same
-kernel names and formulas, ``epsilon`` multiplies distances), plus:
+the GIL released. For the same inputs (including ``degree``: shapeatlas defaults to an affine
+part, ``degree=1``, for every kernel, while scipy defaults to the kernel's minimum degree) it
+equals ``scipy.interpolate.RBFInterpolator`` (same kernel names and formulas, ``epsilon``
+multiplies distances), plus:
 
 * ``kernel="wendland"``: Wendland's compactly supported ψ3,1 ``(1 - r)^4 (4 r + 1)`` with
   ``r = distance / epsilon`` (``epsilon`` is the support radius), solved with a sparse

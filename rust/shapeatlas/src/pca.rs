@@ -134,12 +134,22 @@ impl PcaModel {
         // Drop modes with zero variance to working precision.
         let max_modes = (n - 1).min(p);
         let s0 = sigma.first().copied().unwrap_or(0.0);
-        let tol = if use_gram {
+        let rel_tol = if use_gram {
             // eigenvalues of the Gram matrix carry an absolute error ~ eps·n·σ₀²
             s0 * (f64::EPSILON * 64.0 * n as f64).sqrt()
         } else {
             s0 * f64::EPSILON * 8.0 * (n.max(p) as f64)
         };
+        // Centring data far from the origin leaves rounding noise ~ eps·max|x| in every
+        // entry, i.e. singular values up to ~ eps·max|x|·√(n p) that are not shape variation.
+        let mut max_abs = 0.0f64;
+        for j in 0..p {
+            for i in 0..n {
+                max_abs = max_abs.max(data[(i, j)].abs());
+            }
+        }
+        let noise_floor = 16.0 * f64::EPSILON * max_abs * ((n * p) as f64).sqrt();
+        let tol = rel_tol.max(noise_floor);
         let mut k = sigma
             .iter()
             .take(max_modes)

@@ -207,6 +207,17 @@ pub fn fit_similarity(
     }
     let (rotation, trace) = optimal_rotation(&cov, options.reflection)?;
     let scale = if options.scaling { trace / var_x } else { 1.0 };
+    if options.scaling && (scale.is_nan() || scale <= 0.0) {
+        return Err(Error::InvalidArgument {
+            name: "target",
+            expected: "points whose spread correlates with `source` (a positive scale)".into(),
+            got: if cov.iter().all(|c| *c == 0.0) {
+                "points with no spread or no correlation with `source` (best scale 0)".into()
+            } else {
+                format!("a best scale of {scale}")
+            },
+        });
+    }
     let translation = &my - (&rotation * &mx) * scale;
     let t = Similarity {
         rotation,
@@ -401,6 +412,7 @@ pub fn generalized_procrustes(
         work.push(Mat::from_fn(v, d, |k, a| x[(k, a)] * sc));
     }
 
+    let ref_ss: f64 = work.iter().map(|w| w.norm_l2().powi(2)).sum();
     let mut mean = work[0].clone();
     let mut fits: Vec<Similarity> = vec![Similarity::identity(d); n];
     let mut aligned: Vec<Mat<f64>> = work.clone();
@@ -432,7 +444,8 @@ pub fn generalized_procrustes(
             .map(|a| (a - &new_mean).norm_l2().powi(2))
             .sum();
         mean = new_mean;
-        if (last_ss - ss).abs() <= options.tol * ss.max(f64::MIN_POSITIVE) {
+        // relative change, with a floor at rounding level for populations that align exactly
+        if (last_ss - ss).abs() <= options.tol * ss.max(f64::EPSILON * ref_ss) {
             converged = true;
             break;
         }

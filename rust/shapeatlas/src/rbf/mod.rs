@@ -335,7 +335,7 @@ impl Rbf {
             }
         };
         let evaluator = build_evaluator(kernel, &centers, &coefficients, dim, out_dim, coord_scale);
-        Ok(Self {
+        let fitted = Self {
             kernel,
             epsilon,
             dim,
@@ -346,7 +346,46 @@ impl Rbf {
             poly,
             poly_coef,
             evaluator,
-        })
+        };
+        if fitted.center_indices.is_none() {
+            fitted.check_residual(&src, &tgt, sm)?;
+        }
+        Ok(fitted)
+    }
+
+    /// Checks that the exact fit satisfies its equations `f(xᵢ) + sᵢ wᵢ = yᵢ`.
+    fn check_residual(&self, src: &[f64], tgt: &[f64], sm: &[f64]) -> Result<()> {
+        let n = src.len() / self.dim;
+        let k = self.out_dim;
+        let mut f = vec![0.0; n * k];
+        self.evaluate_into(src, &mut f)?;
+        let mut res = 0.0f64;
+        let mut scale = 0.0f64;
+        for i in 0..n {
+            let s = match sm.len() {
+                0 => 0.0,
+                1 => sm[0],
+                _ => sm[i],
+            };
+            for c in 0..k {
+                let y = tgt[i * k + c];
+                res = res.max((f[i * k + c] + s * self.coefficients[i * k + c] - y).abs());
+                scale = scale.max(y.abs());
+            }
+        }
+        if res > 1e-6 * scale.max(f64::MIN_POSITIVE) * (n as f64).sqrt().max(1.0) {
+            return Err(Error::Numerical {
+                what: "RBF fit",
+                detail: format!(
+                    "the solution does not satisfy the interpolation conditions (relative \
+                     residual {:.1e}): the kernel matrix is numerically singular (nearly \
+                     coincident points, or a shape parameter `epsilon` that makes the kernel \
+                     too flat)",
+                    res / scale.max(f64::MIN_POSITIVE)
+                ),
+            });
+        }
+        Ok(())
     }
 
     /// The kernel.
