@@ -26,16 +26,18 @@ def main() -> None:
     src, dst = landmarks(2000, 0)
     x = np.random.default_rng(1).uniform(-55, 55, (200_000, 3))
     ours_fit, warp = best_of(lambda: sa.ThinPlateSpline(src, dst), 3)
-    theirs_fit, interp = best_of(lambda: RBFInterpolator(src, dst, kernel="linear"), 3)
+    theirs_fit, interp = best_of(lambda: RBFInterpolator(src, dst, kernel="linear", degree=1), 3)
     report("TPS fit, 2,000 centres", ours_fit, theirs_fit, "scipy", "no slower")
     ours_eval, y = best_of(lambda: warp(x), 3)
     theirs_eval, y_ref = best_of(lambda: interp(x), 1)
-    report("TPS evaluate, 2,000 centres x 200,000 points", ours_eval, theirs_eval, "scipy", ">= 10x")
+    report(
+        "TPS evaluate, 2,000 centres x 200,000 points", ours_eval, theirs_eval, "scipy", ">= 10x"
+    )
     print(f"  max relative difference {np.abs(y - y_ref).max() / np.abs(y_ref).max():.2e}")
 
     src5, dst5 = landmarks(5000, 2)
     ours5, w5 = best_of(lambda: sa.ThinPlateSpline(src5, dst5), 2)
-    theirs5, i5 = best_of(lambda: RBFInterpolator(src5, dst5, kernel="linear"), 2)
+    theirs5, i5 = best_of(lambda: RBFInterpolator(src5, dst5, kernel="linear", degree=1), 2)
     report("TPS fit, 5,000 centres", ours5, theirs5, "scipy", "no slower")
     xs = x[:5000]
     print(f"  max relative difference {np.abs(w5(xs) - i5(xs)).max() / np.abs(i5(xs)).max():.2e}")

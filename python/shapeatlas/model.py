@@ -27,6 +27,15 @@ def _readonly(a: NDArray[Any]) -> NDArray[Any]:
     return a
 
 
+def _check_faces(faces: Any, n_points: int) -> NDArray[np.int64]:
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+        raise ValueError(f"Expected `faces` to be an (F, 3) integer array, got {f.shape}")
+    if f.size and (f.min() < 0 or f.max() >= n_points):
+        raise ValueError(f"Expected `faces` to index the {n_points} points, got index {f.max()}")
+    return _readonly(f.astype(np.int64))
+
+
 def stack_shapes(
     shapes: Any, name: str = "shapes"
 ) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
@@ -100,6 +109,7 @@ class ShapeModel:
         Standardized coefficients of the training shapes.
     """
 
+    _faces: NDArray[np.int64] | None
     __slots__ = (
         "_mean",
         "_basis",
@@ -136,17 +146,7 @@ class ShapeModel:
         self._mean = _readonly(mean_a)
         self._basis = _readonly(basis_a)
         self._variance = _readonly(var)
-        if faces is not None:
-            f = np.asarray(faces)
-            if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
-                raise ValueError(f"Expected `faces` to be an (F, 3) integer array, got {f.shape}")
-            if f.size and (f.min() < 0 or f.max() >= mean_a.shape[0]):
-                raise ValueError(
-                    f"Expected `faces` to index the {mean_a.shape[0]} points, got index {f.max()}"
-                )
-            self._faces: NDArray[np.int64] | None = _readonly(f.astype(np.int64))
-        else:
-            self._faces = None
+        self._faces = None if faces is None else _check_faces(faces, mean_a.shape[0])
         self._total_variance = float(var.sum() if total_variance is None else total_variance)
         self._noise_variance = float(noise_variance)
         self._scores = None if scores is None else _readonly(as_array(scores, "scores"))
@@ -198,15 +198,15 @@ class ShapeModel:
                 f"Expected `method` to be one of 'auto', 'svd', 'gram', got {method!r}"
             )
         r = _core.pca_fit(data.reshape(n, v * d), n_modes, variance_kept, method)
-        model = cls(
-            r["mean"].reshape(v, d),
-            r["basis"],
-            r["variance"],
-            faces=faces,
-            total_variance=r["total_variance"],
-            noise_variance=r["noise_variance"],
-            scores=r["scores"],
-        )
+        # the core's arrays are valid by construction: no second validation pass
+        model = cls.__new__(cls)
+        model._mean = _readonly(r["mean"].reshape(v, d))
+        model._basis = _readonly(r["basis"])
+        model._variance = _readonly(r["variance"])
+        model._faces = None if faces is None else _check_faces(faces, v)
+        model._total_variance = float(r["total_variance"])
+        model._noise_variance = float(r["noise_variance"])
+        model._scores = _readonly(r["scores"])
         model._method = r["method"]
         return model
 

@@ -67,9 +67,21 @@ pub fn view(s: &[f64], n: usize, d: usize) -> MatRef<'_, f64> {
     MatRef::from_row_major_slice(s, n, d)
 }
 
-/// A faer matrix as a C-contiguous numpy array.
+/// A faer matrix as a numpy array: Fortran-ordered (a plain copy of the columns) when the
+/// matrix is column-major, C-ordered otherwise. Callers that need C order convert with
+/// `np.ascontiguousarray`, whose blocked transpose is faster than a strided copy here.
 pub fn mat_to_py<'py>(py: Python<'py>, m: MatRef<'_, f64>) -> Bound<'py, PyArray2<f64>> {
+    use numpy::ndarray::ShapeBuilder;
     let (r, c) = m.shape();
+    if m.row_stride() == 1 {
+        let mut v = Vec::with_capacity(r * c);
+        for j in 0..c {
+            v.extend((0..r).map(|i| m[(i, j)]));
+        }
+        if let Ok(a) = Array2::from_shape_vec((r, c).f(), v) {
+            return a.into_pyarray(py);
+        }
+    }
     let a = Array2::from_shape_fn((r, c), |(i, j)| m[(i, j)]);
     a.into_pyarray(py)
 }

@@ -1,6 +1,6 @@
 //! Bindings of `shapeatlas::pca`.
 
-use crate::conv::{detached, mat_to_py, slice2, vec1_to_py, view};
+use crate::conv::{detached, mat_to_py, slice2, vec1_to_py, vec2_to_py, view};
 use numpy::PyReadonlyArray2;
 use numpy::PyUntypedArrayMethods;
 use pyo3::exceptions::PyValueError;
@@ -44,13 +44,15 @@ fn pca_fit<'py>(
     };
     let model = detached(py, || PcaModel::fit(view(s, n, p), &opts))?;
     let d = PyDict::new(py);
-    d.set_item("mean", vec1_to_py(py, model.mean().to_vec()))?;
-    d.set_item("basis", mat_to_py(py, model.basis()))?;
-    d.set_item("variance", vec1_to_py(py, model.variance().to_vec()))?;
     d.set_item("scores", mat_to_py(py, model.scores()))?;
     d.set_item("total_variance", model.total_variance())?;
     d.set_item("noise_variance", model.noise_variance())?;
     d.set_item("method", used)?;
+    let k = model.n_modes();
+    let (mean, basis, variance) = model.into_parts();
+    d.set_item("mean", vec1_to_py(py, mean))?;
+    d.set_item("basis", vec2_to_py(py, basis, p, k)?)?;
+    d.set_item("variance", vec1_to_py(py, variance))?;
     Ok(d)
 }
 

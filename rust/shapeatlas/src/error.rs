@@ -99,16 +99,31 @@ pub(crate) fn check_finite_rows(name: &'static str, data: &[f64], cols: usize) -
     Ok(())
 }
 
-/// Checks that every value of a matrix is finite.
+/// Checks that every value of a matrix is finite (reporting the first bad row).
 pub(crate) fn check_finite_mat(name: &'static str, m: faer::MatRef<'_, f64>) -> Result<()> {
-    for j in 0..m.ncols() {
+    // traverse in memory order
+    let row_major = m.col_stride().unsigned_abs() <= m.row_stride().unsigned_abs();
+    let mut bad: Option<usize> = None;
+    if row_major {
         for i in 0..m.nrows() {
-            if !m[(i, j)].is_finite() {
-                return Err(Error::NonFinite { name, row: i });
+            if !(0..m.ncols()).all(|j| m[(i, j)].is_finite()) {
+                bad = Some(i);
+                break;
+            }
+        }
+    } else {
+        for j in 0..m.ncols() {
+            for i in 0..m.nrows() {
+                if !m[(i, j)].is_finite() {
+                    bad = Some(bad.map_or(i, |b: usize| b.min(i)));
+                }
             }
         }
     }
-    Ok(())
+    match bad {
+        Some(row) => Err(Error::NonFinite { name, row }),
+        None => Ok(()),
+    }
 }
 
 /// Formats a shape tuple like numpy does: `(3, 2)`.

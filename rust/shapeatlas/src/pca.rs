@@ -14,7 +14,9 @@
 
 use crate::error::{check_finite_mat, shape_str, Error, Result};
 use crate::random::Rng;
+use faer::reborrow::ReborrowMut;
 use faer::{Accum, Mat, MatRef, Par, Side};
+use rayon::prelude::*;
 
 /// Which decomposition [`PcaModel::fit`] uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -44,7 +46,9 @@ pub struct PcaOptions {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PcaModel {
     mean: Vec<f64>,
-    basis: Mat<f64>,
+    /// `(p, K)` row-major
+    basis: Vec<f64>,
+    n_modes: usize,
     variance: Vec<f64>,
     total_variance: f64,
     noise_variance: f64,
@@ -58,8 +62,8 @@ impl PcaModel {
     /// * `data`: `(N, p)` float64, one shape per row, point-interleaved; `N ≥ 2`.
     ///
     /// Modes are sorted by decreasing variance; modes whose variance is zero to working
-    /// precision are dropped. The sign of each mode is fixed so that its entry of largest
-    /// magnitude is positive.
+    /// precision are dropped. The sign of each mode is fixed so that the training shape with
+    /// the largest-magnitude coefficient on it has a positive one (scikit-learn's convention).
     ///
     /// # Errors
     /// [`Error::TooFew`] for fewer than 2 shapes or `p = 0`, [`Error::NonFinite`],
@@ -101,38 +105,32 @@ impl PcaModel {
         }
         check_finite_mat("shapes", data)?;
 
-        // Mean and centred data, column-major (n, p).
-        let mut mean = vec![0.0; p];
-        let mut x = Mat::<f64>::zeros(n, p);
-        for j in 0..p {
-            let mut s = 0.0;
-            for i in 0..n {
-                s += data[(i, j)];
-            }
-            let m = s / n as f64;
-            mean[j] = m;
-            for i in 0..n {
-                x[(i, j)] = data[(i, j)] - m;
-            }
-        }
-        let total_ss: f64 = x.norm_l2().powi(2);
+        let (mean, max_abs) = column_stats(data);
         let dof = (n - 1) as f64;
-        let total_variance = total_ss / dof;
-
         let use_gram = match options.method {
             PcaMethod::Auto => p >= 4 * n,
             PcaMethod::Gram => true,
             PcaMethod::Svd => false,
         };
-        // sigma (descending), basis columns (p, r), left vectors w (n, r)
-        let (sigma, mut basis, mut w) = if use_gram {
-            gram_decomposition(x.as_ref())?
+        // σ (descending), left vectors W (n, r), total sum of squares, and for the SVD the
+        // right vectors U (p, r); the Gram route computes U later, for the kept modes only.
+        let (sigma, mut w, total_ss, svd_basis) = if use_gram {
+            let (g, ss) = gram_matrix(data, &mean);
+            let (sigma, w) = gram_eigen(g)?;
+            (sigma, w, ss, None)
         } else {
-            svd_decomposition(x.as_ref())?
+            let xt = centred_transposed(data, &mean);
+            let ss: f64 = (0..n)
+                .into_par_iter()
+                .map(|i| xt.col(i).iter().map(|v| v * v).sum::<f64>())
+                .sum();
+            let (sigma, u, w) = svd_decomposition(xt.transpose())?;
+            (sigma, w, ss, Some(u))
         };
+        let total_variance = total_ss / dof;
 
         // Drop modes with zero variance to working precision.
-        let max_modes = (n - 1).min(p);
+        let max_modes = (n - 1).min(p).min(w.ncols());
         let s0 = sigma.first().copied().unwrap_or(0.0);
         let rel_tol = if use_gram {
             // eigenvalues of the Gram matrix carry an absolute error ~ eps·n·σ₀²
@@ -142,12 +140,6 @@ impl PcaModel {
         };
         // Centring data far from the origin leaves rounding noise ~ eps·max|x| in every
         // entry, i.e. singular values up to ~ eps·max|x|·√(n p) that are not shape variation.
-        let mut max_abs = 0.0f64;
-        for j in 0..p {
-            for i in 0..n {
-                max_abs = max_abs.max(data[(i, j)].abs());
-            }
-        }
         let noise_floor = 16.0 * f64::EPSILON * max_abs * ((n * p) as f64).sqrt();
         let tol = rel_tol.max(noise_floor);
         let mut k = sigma
@@ -173,28 +165,34 @@ impl PcaModel {
             k = k.min(m);
         }
 
-        // Deterministic signs.
-        for c in 0..k {
-            let col = basis.col(c);
-            let mut best = 0usize;
-            let mut best_abs = -1.0;
-            for i in 0..p {
-                let a = col[i].abs();
-                if a > best_abs {
-                    best_abs = a;
-                    best = i;
+        // Deterministic signs: the largest-magnitude training score of each mode is positive
+        // (scikit-learn's `svd_flip` convention).
+        let mut flip = vec![false; k];
+        for (c, f) in flip.iter_mut().enumerate() {
+            let col = w.col(c);
+            let mut best = 0.0f64;
+            for i in 0..n {
+                if col[i].abs() > best.abs() {
+                    best = col[i];
                 }
             }
-            if col[best] < 0.0 {
-                for i in 0..p {
-                    basis[(i, c)] = -basis[(i, c)];
-                }
-                for i in 0..n {
-                    w[(i, c)] = -w[(i, c)];
-                }
+            *f = best < 0.0;
+            if *f {
+                w.col_mut(c).iter_mut().for_each(|v| *v = -*v);
             }
         }
-        let basis = basis.subcols(0, k).to_owned();
+        let basis = match svd_basis {
+            Some(u) => {
+                let mut b = vec![0.0; p * k];
+                b.par_chunks_mut(k.max(1)).enumerate().for_each(|(i, row)| {
+                    for c in 0..k {
+                        row[c] = if flip[c] { -u[(i, c)] } else { u[(i, c)] };
+                    }
+                });
+                b
+            }
+            None => gram_basis(data, &mean, w.subcols(0, k), &sigma[..k]),
+        };
         let sqrt_dof = dof.sqrt();
         let scores = Mat::from_fn(n, k, |i, c| w[(i, c)] * sqrt_dof);
         let variance: Vec<f64> = variance_all[..k].to_vec();
@@ -207,6 +205,7 @@ impl PcaModel {
         Ok(Self {
             mean,
             basis,
+            n_modes: k,
             variance,
             total_variance,
             noise_variance,
@@ -227,7 +226,7 @@ impl PcaModel {
     /// on non-positive variances.
     pub fn from_parts(
         mean: Vec<f64>,
-        basis: Mat<f64>,
+        basis: MatRef<'_, f64>,
         variance: Vec<f64>,
         total_variance: f64,
         noise_variance: f64,
@@ -241,7 +240,7 @@ impl PcaModel {
             });
         }
         crate::error::check_finite_rows("mean", &mean, 1)?;
-        check_finite_mat("basis", basis.as_ref())?;
+        check_finite_mat("basis", basis)?;
         if let Some(i) = variance.iter().position(|v| !(*v > 0.0 && v.is_finite())) {
             return Err(Error::InvalidArgument {
                 name: "variance",
@@ -250,9 +249,13 @@ impl PcaModel {
             });
         }
         let k = variance.len();
+        let basis = (0..p)
+            .flat_map(|i| (0..k).map(move |c| basis[(i, c)]))
+            .collect();
         Ok(Self {
             mean,
             basis,
+            n_modes: k,
             variance,
             total_variance,
             noise_variance,
@@ -261,13 +264,19 @@ impl PcaModel {
         })
     }
 
+    /// Takes the model apart without copying: `(mean (p,), basis (p, K) row-major,
+    /// variance (K,))`.
+    pub fn into_parts(self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        (self.mean, self.basis, self.variance)
+    }
+
     /// The mean shape, `(p,)` point-interleaved.
     pub fn mean(&self) -> &[f64] {
         &self.mean
     }
     /// The orthonormal modes, `(p, K)`.
     pub fn basis(&self) -> MatRef<'_, f64> {
-        self.basis.as_ref()
+        MatRef::from_row_major_slice(&self.basis, self.mean.len(), self.n_modes)
     }
     /// The variance of each mode, `(K,)`, decreasing.
     pub fn variance(&self) -> &[f64] {
@@ -327,13 +336,16 @@ impl PcaModel {
         self.check_shape_vec("shape", shape)?;
         let k = self.n_modes();
         let mut beta = vec![0.0; k];
-        for (c, b) in beta.iter_mut().enumerate() {
-            let col = self.basis.col(c);
-            let mut s = 0.0;
-            for i in 0..self.dim() {
-                s += col[i] * (shape[i] - self.mean[i]);
+        if k > 0 {
+            for (i, row) in self.basis.chunks_exact(k).enumerate() {
+                let d = shape[i] - self.mean[i];
+                for (b, u) in beta.iter_mut().zip(row) {
+                    *b += u * d;
+                }
             }
-            *b = s / self.variance[c].sqrt();
+        }
+        for (b, v) in beta.iter_mut().zip(&self.variance) {
+            *b /= v.sqrt();
         }
         Ok(beta)
     }
@@ -352,12 +364,16 @@ impl PcaModel {
             });
         }
         crate::error::check_finite_rows("beta", beta, 1)?;
+        let a: Vec<f64> = beta
+            .iter()
+            .zip(&self.variance)
+            .map(|(b, v)| b * v.sqrt())
+            .collect();
+        let k = self.n_modes();
         let mut x = self.mean.clone();
-        for (c, &b) in beta.iter().enumerate() {
-            let a = b * self.variance[c].sqrt();
-            let col = self.basis.col(c);
-            for (i, xi) in x.iter_mut().enumerate() {
-                *xi += a * col[i];
+        if k > 0 {
+            for (xi, row) in x.iter_mut().zip(self.basis.chunks_exact(k)) {
+                *xi += row.iter().zip(&a).map(|(u, c)| u * c).sum::<f64>();
             }
         }
         Ok(x)
@@ -405,7 +421,12 @@ impl PcaModel {
         };
         Ok(Self {
             mean: self.mean.clone(),
-            basis: self.basis.subcols(0, k).to_owned(),
+            basis: self
+                .basis
+                .chunks_exact(self.n_modes)
+                .flat_map(|row| row[..k].iter().copied())
+                .collect(),
+            n_modes: k,
             variance: self.variance[..k].to_vec(),
             total_variance: self.total_variance,
             noise_variance,
@@ -435,12 +456,173 @@ impl PcaModel {
             out.as_mut(),
             Accum::Add,
             coef.transpose(),
-            self.basis.transpose(),
+            self.basis().transpose(),
             1.0,
             Par::rayon(0),
         );
         out
     }
+}
+
+/// Columns per chunk in the passes over the data.
+const CHUNK: usize = 2048;
+
+/// The rows of `data` as slices when it is row-major.
+fn row_slices<'a>(data: MatRef<'a, f64>) -> Option<Vec<&'a [f64]>> {
+    (0..data.nrows())
+        .map(|i| data.row(i).try_as_row_major().map(|r| r.as_slice()))
+        .collect()
+}
+
+/// The centred columns `lo..hi` of the data as a row-major `(n, hi − lo)` buffer.
+fn centred_block(
+    data: MatRef<'_, f64>,
+    rows: &Option<Vec<&[f64]>>,
+    mean: &[f64],
+    lo: usize,
+    hi: usize,
+    buf: &mut Vec<f64>,
+) {
+    let (n, c) = (data.nrows(), hi - lo);
+    buf.clear();
+    buf.reserve(n * c);
+    for i in 0..n {
+        match rows {
+            Some(r) => buf.extend(r[i][lo..hi].iter().zip(&mean[lo..hi]).map(|(v, m)| v - m)),
+            None => buf.extend((lo..hi).map(|j| data[(i, j)] - mean[j])),
+        }
+    }
+}
+
+/// Column means `(p,)` and the largest magnitude of the data, in one parallel pass.
+fn column_stats(data: MatRef<'_, f64>) -> (Vec<f64>, f64) {
+    let (n, p) = data.shape();
+    let rows = row_slices(data);
+    let parts: Vec<(Vec<f64>, f64)> = (0..p.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(p));
+            let mut m = vec![0.0; hi - lo];
+            let mut mx = 0.0f64;
+            for i in 0..n {
+                for (k, mj) in m.iter_mut().enumerate() {
+                    let v = match &rows {
+                        Some(r) => r[i][lo + k],
+                        None => data[(i, lo + k)],
+                    };
+                    *mj += v;
+                    mx = mx.max(v.abs());
+                }
+            }
+            m.iter_mut().for_each(|v| *v /= n as f64);
+            (m, mx)
+        })
+        .collect();
+    let max_abs = parts.iter().map(|(_, m)| *m).fold(0.0, f64::max);
+    (parts.into_iter().flat_map(|(m, _)| m).collect(), max_abs)
+}
+
+/// The centred data transposed, `(p, n)` column-major (the thin-SVD route).
+fn centred_transposed(data: MatRef<'_, f64>, mean: &[f64]) -> Mat<f64> {
+    let (n, p) = data.shape();
+    let rows = row_slices(data);
+    let mut xt = Mat::<f64>::zeros(p, n);
+    xt.par_col_chunks_mut(1)
+        .enumerate()
+        .for_each(|(i, mut col)| {
+            let mut col = col.rb_mut().col_mut(0);
+            for j in 0..p {
+                let v = match &rows {
+                    Some(r) => r[i][j],
+                    None => data[(i, j)],
+                };
+                col[j] = v - mean[j];
+            }
+        });
+    xt
+}
+
+/// The Gram matrix `x xᵀ (n, n)` of the centred data (lower triangle) and `‖x‖²`, accumulated
+/// over column chunks in parallel without materializing the centred data.
+fn gram_matrix(data: MatRef<'_, f64>, mean: &[f64]) -> (Mat<f64>, f64) {
+    use faer::linalg::matmul::triangular::{matmul, BlockStructure};
+    let (n, p) = data.shape();
+    let rows = row_slices(data);
+    let (g, ss) = (0..p.div_ceil(CHUNK))
+        .into_par_iter()
+        .fold(
+            || (Mat::<f64>::zeros(n, n), 0.0f64, Vec::new()),
+            |(mut g, mut ss, mut buf), c| {
+                let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(p));
+                centred_block(data, &rows, mean, lo, hi, &mut buf);
+                ss += buf.iter().map(|v| v * v).sum::<f64>();
+                let b = MatRef::from_row_major_slice(&buf, n, hi - lo);
+                matmul(
+                    g.as_mut(),
+                    BlockStructure::TriangularLower,
+                    Accum::Add,
+                    b,
+                    BlockStructure::Rectangular,
+                    b.transpose(),
+                    BlockStructure::Rectangular,
+                    1.0,
+                    Par::Seq,
+                );
+                (g, ss, buf)
+            },
+        )
+        .map(|(g, ss, _)| (g, ss))
+        .reduce(
+            || (Mat::<f64>::zeros(n, n), 0.0),
+            |(a, sa), (b, sb)| (a + b, sa + sb),
+        );
+    (g, ss)
+}
+
+/// Eigendecomposition of the Gram matrix (lower triangle): `(σ descending, W (n, n))`.
+fn gram_eigen(g: Mat<f64>) -> Result<(Vec<f64>, Mat<f64>)> {
+    let n = g.nrows();
+    let evd = g
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| Error::Numerical {
+            what: "Gram eigendecomposition",
+            detail: format!("{e:?}"),
+        })?;
+    let vals = evd.S().column_vector();
+    let vecs = evd.U();
+    // ascending → descending
+    let sigma: Vec<f64> = (0..n).rev().map(|i| vals[i].max(0.0).sqrt()).collect();
+    let w = Mat::from_fn(n, n, |i, c| vecs[(i, n - 1 - c)]);
+    Ok((sigma, w))
+}
+
+/// The modes `U = xᵀ W Σ⁻¹`, `(p, k)` row-major, chunk by chunk of the centred data.
+fn gram_basis(data: MatRef<'_, f64>, mean: &[f64], w: MatRef<'_, f64>, sigma: &[f64]) -> Vec<f64> {
+    let (n, p) = data.shape();
+    let k = sigma.len();
+    let mut out = vec![0.0; p * k];
+    if k == 0 {
+        return out;
+    }
+    let ws = Mat::from_fn(n, k, |i, c| w[(i, c)] / sigma[c]);
+    let rows = row_slices(data);
+    out.par_chunks_mut(CHUNK * k)
+        .enumerate()
+        .for_each_init(Vec::new, |buf, (c, dst)| {
+            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(p));
+            centred_block(data, &rows, mean, lo, hi, buf);
+            let b = MatRef::from_row_major_slice(buf, n, hi - lo);
+            let dst = faer::MatMut::from_row_major_slice_mut(dst, hi - lo, k);
+            faer::linalg::matmul::matmul(
+                dst,
+                Accum::Replace,
+                b.transpose(),
+                ws.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+        });
+    out
 }
 
 /// Thin SVD of the centred data `x (n, p)`: returns `(σ descending, U (p, r), W (n, r))` with
@@ -455,53 +637,6 @@ fn svd_decomposition(x: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>, Mat<f64>
     let sigma: Vec<f64> = (0..r).map(|i| s[i]).collect();
     // faer returns singular values in nonincreasing order
     Ok((sigma, svd.U().to_owned(), svd.V().to_owned()))
-}
-
-/// Gram route: `x xᵀ = W Σ² Wᵀ`, `U = xᵀ W Σ⁻¹`.
-fn gram_decomposition(x: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>, Mat<f64>)> {
-    let n = x.nrows();
-    let mut g = Mat::<f64>::zeros(n, n);
-    faer::linalg::matmul::matmul(
-        g.as_mut(),
-        Accum::Replace,
-        x,
-        x.transpose(),
-        1.0,
-        Par::rayon(0),
-    );
-    let evd = g
-        .self_adjoint_eigen(Side::Lower)
-        .map_err(|e| Error::Numerical {
-            what: "Gram eigendecomposition",
-            detail: format!("{e:?}"),
-        })?;
-    let vals = evd.S().column_vector();
-    let vecs = evd.U();
-    // ascending → descending
-    let order: Vec<usize> = (0..n).rev().collect();
-    let sigma: Vec<f64> = order.iter().map(|&i| vals[i].max(0.0).sqrt()).collect();
-    let w = Mat::from_fn(n, n, |i, c| vecs[(i, order[c])]);
-    // keep the columns with positive sigma for the basis; the rest are zero
-    let r = sigma.iter().take_while(|&&s| s > 0.0).count();
-    let mut basis = Mat::<f64>::zeros(x.ncols(), r);
-    faer::linalg::matmul::matmul(
-        basis.as_mut(),
-        Accum::Replace,
-        x.transpose(),
-        w.subcols(0, r),
-        1.0,
-        Par::rayon(0),
-    );
-    for c in 0..r {
-        let inv = 1.0 / sigma[c];
-        for i in 0..basis.nrows() {
-            basis[(i, c)] *= inv;
-        }
-    }
-    // pad to the length of sigma with zero columns so the caller can index uniformly
-    let mut full = Mat::<f64>::zeros(x.ncols(), n);
-    full.subcols_mut(0, r).copy_from(&basis);
-    Ok((sigma, full, w))
 }
 
 #[cfg(test)]

@@ -1,8 +1,10 @@
 //! Evaluation of `Σ_j φ(‖x − c_j‖) w_j` at many points: parallel over points (rayon), centres
 //! stored in blocks of `L` lanes (structure of arrays) so that the loop over centres
-//! vectorizes; an AVX2+FMA instantiation is selected at run time where the CPU has it.
+//! vectorizes. At run time the fastest instantiation the CPU supports is chosen: AVX-512 for
+//! the square-root kernels (see [`super::evaluate_avx512`]), AVX2+FMA, or portable code.
+//! `SHAPEATLAS_NO_AVX512=1` in the environment disables the AVX-512 path.
 
-use super::kernel::RadialFn;
+use super::kernel::{RadialFn, SqrtFamily};
 use crate::spatial::UniformGrid;
 use rayon::prelude::*;
 
@@ -44,8 +46,18 @@ impl BlockedCentres {
     }
 }
 
+/// `a·b + c`, fused where the instantiation is compiled with FMA.
 #[inline(always)]
-fn chunk_fixed<K: RadialFn, const DI: usize, const DO: usize>(
+fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+#[inline(always)]
+pub(crate) fn chunk_fixed<K: RadialFn, const DI: usize, const DO: usize, const FMA: bool>(
     blocks: &[[f64; L]],
     scale: f64,
     xs: &[f64],
@@ -63,7 +75,7 @@ fn chunk_fixed<K: RadialFn, const DI: usize, const DO: usize>(
                 let c = &b[d];
                 for l in 0..L {
                     let t = p[d] - c[l];
-                    r2[l] += t * t;
+                    r2[l] = madd::<FMA>(t, t, r2[l]);
                 }
             }
             let mut phi = [0.0f64; L];
@@ -73,7 +85,7 @@ fn chunk_fixed<K: RadialFn, const DI: usize, const DO: usize>(
             for q in 0..DO {
                 let w = &b[DI + q];
                 for l in 0..L {
-                    acc[q][l] += phi[l] * w[l];
+                    acc[q][l] = madd::<FMA>(phi[l], w[l], acc[q][l]);
                 }
             }
         }
@@ -91,7 +103,7 @@ fn chunk_fixed_avx2<K: RadialFn, const DI: usize, const DO: usize>(
     xs: &[f64],
     out: &mut [f64],
 ) {
-    chunk_fixed::<K, DI, DO>(blocks, scale, xs, out)
+    chunk_fixed::<K, DI, DO, true>(blocks, scale, xs, out)
 }
 
 fn has_avx2() -> bool {
@@ -112,11 +124,18 @@ fn run_fixed<K: RadialFn, const DI: usize, const DO: usize>(
     out: &mut [f64],
 ) {
     let avx = has_avx2();
+    #[cfg(target_arch = "x86_64")]
+    let avx512 = K::FAMILY != SqrtFamily::None && super::evaluate_avx512::available();
     out.par_chunks_mut(POINTS_PER_TASK * DO)
         .zip(points.par_chunks(POINTS_PER_TASK * DI))
         .for_each(|(o, x)| {
             #[cfg(target_arch = "x86_64")]
             {
+                if avx512 {
+                    // SAFETY: the CPU supports AVX-512F and FMA (checked by `available`).
+                    unsafe { super::evaluate_avx512::chunk::<K, DI, DO>(&c.data, scale, x, o) };
+                    return;
+                }
                 if avx {
                     // SAFETY: the CPU supports AVX2 and FMA (checked above).
                     unsafe { chunk_fixed_avx2::<K, DI, DO>(&c.data, scale, x, o) };
@@ -124,7 +143,7 @@ fn run_fixed<K: RadialFn, const DI: usize, const DO: usize>(
                 }
             }
             let _ = avx;
-            chunk_fixed::<K, DI, DO>(&c.data, scale, x, o)
+            chunk_fixed::<K, DI, DO, false>(&c.data, scale, x, o)
         });
 }
 

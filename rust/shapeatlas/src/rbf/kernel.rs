@@ -131,17 +131,37 @@ impl FromStr for Kernel {
     }
 }
 
+/// How a kernel is built from a square root, for the vectorized evaluation paths.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(crate) enum SqrtFamily {
+    /// Not a simple function of `√r²` (evaluated lane by lane).
+    None,
+    /// `−r`.
+    Linear,
+    /// `r³`.
+    Cubic,
+    /// `−r⁵`.
+    Quintic,
+    /// `−√(1 + r²)`.
+    Multiquadric,
+    /// `1/√(1 + r²)`.
+    InverseMultiquadric,
+}
+
 /// A radial function of the squared scaled distance.
 pub(crate) trait RadialFn: Copy + Send + Sync + 'static {
+    /// The square-root family of the kernel.
+    const FAMILY: SqrtFamily;
     /// `φ(√r2)`.
     fn phi(r2: f64) -> f64;
 }
 
 macro_rules! radial {
-    ($name:ident, $r2:ident => $body:expr) => {
+    ($name:ident, $family:ident, $r2:ident => $body:expr) => {
         #[derive(Clone, Copy)]
         pub(crate) struct $name;
         impl RadialFn for $name {
+            const FAMILY: SqrtFamily = SqrtFamily::$family;
             #[inline(always)]
             fn phi($r2: f64) -> f64 {
                 $body
@@ -150,15 +170,15 @@ macro_rules! radial {
     };
 }
 
-radial!(Tps, r2 => if r2 > 0.0 { 0.5 * r2 * r2.ln() } else { 0.0 });
-radial!(Linear, r2 => -r2.sqrt());
-radial!(Cubic, r2 => r2 * r2.sqrt());
-radial!(Quintic, r2 => -(r2 * r2 * r2.sqrt()));
-radial!(Gaussian, r2 => (-r2).exp());
-radial!(Multiquadric, r2 => -(1.0 + r2).sqrt());
-radial!(InverseMultiquadric, r2 => 1.0 / (1.0 + r2).sqrt());
-radial!(InverseQuadratic, r2 => 1.0 / (1.0 + r2));
-radial!(Wendland, r2 => {
+radial!(Tps, None, r2 => if r2 > 0.0 { 0.5 * r2 * r2.ln() } else { 0.0 });
+radial!(Linear, Linear, r2 => -r2.sqrt());
+radial!(Cubic, Cubic, r2 => r2 * r2.sqrt());
+radial!(Quintic, Quintic, r2 => -(r2 * r2 * r2.sqrt()));
+radial!(Gaussian, None, r2 => (-r2).exp());
+radial!(Multiquadric, Multiquadric, r2 => -(1.0 + r2).sqrt());
+radial!(InverseMultiquadric, InverseMultiquadric, r2 => 1.0 / (1.0 + r2).sqrt());
+radial!(InverseQuadratic, None, r2 => 1.0 / (1.0 + r2));
+radial!(Wendland, None, r2 => {
     let r = r2.sqrt();
     let t = (1.0 - r).max(0.0);
     let t2 = t * t;

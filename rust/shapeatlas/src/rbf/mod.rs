@@ -22,6 +22,8 @@
 
 pub(crate) mod dense;
 pub(crate) mod evaluate;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod evaluate_avx512;
 pub mod kernel;
 pub(crate) mod lstsq;
 pub mod polynomial;
@@ -456,7 +458,7 @@ impl Rbf {
     /// # Errors
     /// [`Error::Shape`] on inconsistent lengths, [`Error::NonFinite`].
     pub fn evaluate_into(&self, points: &[f64], out: &mut [f64]) -> Result<()> {
-        if points.len() % self.dim != 0 {
+        if !points.len().is_multiple_of(self.dim) {
             return Err(Error::Shape {
                 name: "points",
                 expected: format!("(m, {})", self.dim),
