@@ -12,13 +12,29 @@ RbfWarp, ThinPlateSpline
     Radial-basis-function warps (scipy's kernels, Wendland with a sparse solver).
 synth
     Reproducible synthetic populations (a parametric proximal femur).
+Mesh, Volume
+    Triangle meshes with a BVH; image volumes in world space.
+voxelize, signed_distance_volume, sample_inside, sample_profiles, mesh_from_volume
+    Mesh ↔ volume.
+icp, nonrigid_icp
+    Rigid/similarity ICP and non-rigid template fitting.
 """
 
 from . import synth
 from ._core import __version__
+from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
 from .rbf import KERNELS, RbfWarp, ThinPlateSpline, farthest_point_sampling
+from .registration import icp, nonrigid_icp
+from .volume import (
+    Volume,
+    mesh_from_volume,
+    sample_inside,
+    sample_profiles,
+    signed_distance_volume,
+    voxelize,
+)
 
 __all__ = [
     "__version__",
@@ -32,4 +48,14 @@ __all__ = [
     "KERNELS",
     "farthest_point_sampling",
     "synth",
+    "Mesh",
+    "as_mesh",
+    "Volume",
+    "voxelize",
+    "signed_distance_volume",
+    "sample_inside",
+    "sample_profiles",
+    "mesh_from_volume",
+    "icp",
+    "nonrigid_icp",
 ]

@@ -5,12 +5,18 @@
 //! Python package (one place, at the boundary); the core re-checks everything and its errors
 //! arrive as `ValueError`s naming the argument.
 
+// Binding signatures return tuples of numpy arrays; naming each tuple type adds nothing.
+#![allow(clippy::type_complexity)]
+
 use pyo3::prelude::*;
 
 mod conv;
+mod mesh;
 mod pca;
 mod procrustes;
 mod rbf;
+mod registration;
+mod volume;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -18,5 +24,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     pca::register(m)?;
     procrustes::register(m)?;
     rbf::register(m)?;
+    mesh::register(m)?;
+    volume::register(m)?;
+    registration::register(m)?;
     Ok(())
 }

@@ -32,18 +32,25 @@
 #![warn(missing_docs)]
 // Numeric kernels index several arrays in lockstep; explicit index loops read best there.
 #![allow(clippy::needless_range_loop)]
+// `!(x > 0.0)` is the NaN-safe way to reject a value; keep it.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod error;
+pub mod mesh;
 pub mod pca;
 pub mod procrustes;
 pub mod random;
 pub mod rbf;
+pub mod registration;
 pub mod spatial;
+pub mod volume;
 
 pub use error::{Error, Result};
+pub use mesh::TriMesh;
 pub use pca::{PcaMethod, PcaModel, PcaOptions};
 pub use procrustes::{fit_similarity, generalized_procrustes, GpaOptions, GpaResult, Similarity};
 pub use rbf::{Centers, Kernel, Rbf, RbfOptions};
+pub use volume::Grid;
 
 /// Re-export of the linear algebra crate used in the public API.
 pub use faer;

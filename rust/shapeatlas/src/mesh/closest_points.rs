@@ -1,0 +1,119 @@
+//! Closest points on the surface: point, distance, face and barycentric coordinates.
+
+use super::{query_points, TriMesh, P3};
+use crate::error::Result;
+use faer::MatRef;
+use parry3d_f64::math::Point;
+use parry3d_f64::query::PointQueryWithLocation;
+use rayon::prelude::*;
+
+/// Result of [`TriMesh::closest_points`], one entry per query point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosestPoints {
+    /// Closest surface points, `(M, 3)`.
+    pub points: Vec<P3>,
+    /// Euclidean distances, `(M,)`.
+    pub distances: Vec<f64>,
+    /// Index of the face the closest point lies on, `(M,)`.
+    pub faces: Vec<u32>,
+    /// Barycentric coordinates of the closest point in that face (sum 1), `(M, 3)`.
+    pub barycentric: Vec<P3>,
+}
+
+impl TriMesh {
+    /// The closest point on the surface to each of `points (M, 3)`.
+    ///
+    /// # Errors
+    /// [`crate::Error::Shape`] if `points` is not `(M, 3)`, [`crate::Error::NonFinite`].
+    pub fn closest_points(&self, points: MatRef<'_, f64>) -> Result<ClosestPoints> {
+        let q = query_points("points", points)?;
+        Ok(self.closest_points_of(&q))
+    }
+
+    /// As [`closest_points`](Self::closest_points), for points already validated.
+    pub(crate) fn closest_points_of(&self, q: &[P3]) -> ClosestPoints {
+        let res: Vec<(P3, f64, u32, P3)> = q
+            .par_iter()
+            .with_min_len(64)
+            .map(|p| self.closest_point(*p))
+            .collect();
+        let mut out = ClosestPoints {
+            points: Vec::with_capacity(q.len()),
+            distances: Vec::with_capacity(q.len()),
+            faces: Vec::with_capacity(q.len()),
+            barycentric: Vec::with_capacity(q.len()),
+        };
+        for (c, d, f, b) in res {
+            out.points.push(c);
+            out.distances.push(d);
+            out.faces.push(f);
+            out.barycentric.push(b);
+        }
+        out
+    }
+
+    /// Closest point, distance, face, barycentric coordinates of one point.
+    #[inline]
+    pub(crate) fn closest_point(&self, p: P3) -> (P3, f64, u32, P3) {
+        let pt = Point::new(p[0], p[1], p[2]);
+        let (proj, (face, loc)) = self.bvh.project_local_point_and_get_location(&pt, false);
+        let c = [proj.point.x, proj.point.y, proj.point.z];
+        let bary = loc.barycentric_coordinates().unwrap_or_else(|| {
+            // interior of a solid: not used with solid = false; fall back to the projection
+            barycentric_of(self, face, c)
+        });
+        let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+        (c, d, face, bary)
+    }
+}
+
+/// Barycentric coordinates of a point `c` of face `f` (least squares in the face plane).
+pub(crate) fn barycentric_of(mesh: &TriMesh, f: u32, c: P3) -> P3 {
+    use super::{dot, sub};
+    let [a, b, cc] = mesh.faces[f as usize].map(|i| mesh.vertices[i as usize]);
+    let (v0, v1, v2) = (sub(b, a), sub(cc, a), sub(c, a));
+    let (d00, d01, d11) = (dot(v0, v0), dot(v0, v1), dot(v1, v1));
+    let (d20, d21) = (dot(v2, v0), dot(v2, v1));
+    let den = d00 * d11 - d01 * d01;
+    let v = (d11 * d20 - d01 * d21) / den;
+    let w = (d00 * d21 - d01 * d20) / den;
+    [1.0 - v - w, v, w]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_meshes::{cube, sphere};
+    use super::*;
+
+    #[test]
+    fn closest_points_on_a_sphere_and_a_cube() {
+        let s = sphere(2.0, 4);
+        let q = [[3.0, 0.1, -0.2], [0.1, 0.2, 0.3], [-5.0, 4.0, 1.0]];
+        let flat: Vec<f64> = q.iter().flatten().copied().collect();
+        let r = s
+            .closest_points(MatRef::from_row_major_slice(&flat, 3, 3))
+            .unwrap();
+        for (i, p) in q.iter().enumerate() {
+            let n = super::super::norm(*p);
+            // the polyhedral sphere is within 1% of the true one
+            assert!((r.distances[i] - (n - 2.0).abs()).abs() < 0.02 * 2.0);
+            // the point is the barycentric combination of its face
+            let f = s.faces()[r.faces[i] as usize];
+            let b = r.barycentric[i];
+            assert!((b.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            for d in 0..3 {
+                let x: f64 = (0..3).map(|k| b[k] * s.vertices()[f[k] as usize][d]).sum();
+                assert!((x - r.points[i][d]).abs() < 1e-9);
+            }
+        }
+        let c = cube([0.0; 3], [1.0; 3]);
+        let flat = [0.5, 0.5, 3.0, 0.2, 0.9, 0.5, 2.0, 2.0, 2.0];
+        let r = c
+            .closest_points(MatRef::from_row_major_slice(&flat, 3, 3))
+            .unwrap();
+        assert!((r.distances[0] - 2.0).abs() < 1e-12);
+        assert!((r.distances[1] - 0.1).abs() < 1e-12);
+        assert!((r.distances[2] - 3f64.sqrt()).abs() < 1e-12);
+        assert_eq!(r.points[2], [1.0, 1.0, 1.0]);
+    }
+}

@@ -1,0 +1,385 @@
+//! Triangle meshes with a bounding-volume hierarchy (parry3d-f64), built once and queried many
+//! times: closest points, ray casts, inside tests, signed distances, normals, topology and
+//! subdivision. Float64 throughout.
+//!
+//! One operation per file: [`closest_points`](TriMesh::closest_points) in `closest_points.rs`,
+//! ray casts in `ray_cast.rs`, inside tests (exact parity, generalized winding number) in
+//! `contains.rs`, normals in `normals.rs`, edges / adjacency / boundary loops in `topology.rs`,
+//! Loop subdivision in `subdivide.rs`.
+
+mod closest_points;
+mod contains;
+mod normals;
+pub(crate) mod parity;
+mod ray_cast;
+mod subdivide;
+mod topology;
+
+pub use closest_points::ClosestPoints;
+pub use contains::WINDING_THRESHOLD;
+pub use normals::vertex_normals_of;
+pub use ray_cast::RayHits;
+pub use topology::Topology;
+
+use crate::error::{shape_str, Error, Result};
+use faer::MatRef;
+use parry3d_f64::math::Point;
+use parry3d_f64::shape::TriMesh as ParryTriMesh;
+
+/// A 3D point.
+pub type P3 = [f64; 3];
+
+#[inline]
+pub(crate) fn sub(a: P3, b: P3) -> P3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+#[inline]
+pub(crate) fn cross(a: P3, b: P3) -> P3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+#[inline]
+pub(crate) fn dot(a: P3, b: P3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline]
+pub(crate) fn norm(a: P3) -> f64 {
+    dot(a, a).sqrt()
+}
+
+/// An immutable triangle mesh with its BVH and topology.
+#[derive(Clone)]
+pub struct TriMesh {
+    vertices: Vec<P3>,
+    faces: Vec<[u32; 3]>,
+    bvh: ParryTriMesh,
+    topology: Topology,
+    face_normals: Vec<P3>,
+    /// built on first use by the inside tests
+    columns: std::sync::OnceLock<contains::ColumnIndex>,
+}
+
+impl std::fmt::Debug for TriMesh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "TriMesh({} vertices, {} faces)",
+            self.vertices.len(),
+            self.faces.len()
+        )
+    }
+}
+
+impl TriMesh {
+    /// Builds a mesh (and its BVH) from `vertices (V, 3)` and `faces (F, 3)` vertex indices.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if `vertices` does not have 3 columns, [`Error::TooFew`] for an empty
+    /// mesh, [`Error::NonFinite`] for NaN or infinite vertices, [`Error::InvalidArgument`] for
+    /// face indices out of range, faces that repeat a vertex, or faces of zero area.
+    pub fn new(vertices: MatRef<'_, f64>, faces: &[[u32; 3]]) -> Result<Self> {
+        if vertices.ncols() != 3 {
+            return Err(Error::Shape {
+                name: "vertices",
+                expected: "(V, 3)".into(),
+                got: shape_str(&[vertices.nrows(), vertices.ncols()]),
+            });
+        }
+        let nv = vertices.nrows();
+        let verts: Vec<P3> = (0..nv)
+            .map(|i| [vertices[(i, 0)], vertices[(i, 1)], vertices[(i, 2)]])
+            .collect();
+        Self::from_vec(verts, faces.to_vec())
+    }
+
+    /// As [`new`](Self::new), taking ownership of the buffers.
+    ///
+    /// # Errors
+    /// As [`new`](Self::new).
+    pub fn from_vec(vertices: Vec<P3>, faces: Vec<[u32; 3]>) -> Result<Self> {
+        let nv = vertices.len();
+        if nv < 3 {
+            return Err(Error::TooFew {
+                name: "vertices",
+                min: 3,
+                what: "vertices",
+                got: nv,
+            });
+        }
+        if faces.is_empty() {
+            return Err(Error::TooFew {
+                name: "faces",
+                min: 1,
+                what: "faces",
+                got: 0,
+            });
+        }
+        if let Some(i) = vertices
+            .iter()
+            .position(|v| !v.iter().all(|c| c.is_finite()))
+        {
+            return Err(Error::NonFinite {
+                name: "vertices",
+                row: i,
+            });
+        }
+        for (fi, f) in faces.iter().enumerate() {
+            if let Some(&bad) = f.iter().find(|&&v| v as usize >= nv) {
+                return Err(Error::InvalidArgument {
+                    name: "faces",
+                    expected: format!("vertex indices in [0, {nv})"),
+                    got: format!("index {bad} in face {fi}"),
+                });
+            }
+            if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
+                return Err(Error::InvalidArgument {
+                    name: "faces",
+                    expected: "faces with three distinct vertices".into(),
+                    got: format!("face {fi} = {f:?}"),
+                });
+            }
+        }
+        let mut face_normals = Vec::with_capacity(faces.len());
+        for (fi, f) in faces.iter().enumerate() {
+            let [a, b, c] = f.map(|i| vertices[i as usize]);
+            let n = cross(sub(b, a), sub(c, a));
+            let len = norm(n);
+            let scale = norm(sub(b, a)).max(norm(sub(c, a))).max(f64::MIN_POSITIVE);
+            if !(len > 1e-14 * scale * scale) {
+                return Err(Error::InvalidArgument {
+                    name: "faces",
+                    expected: "faces of non-zero area (remove degenerate faces first, e.g. \
+                               trimesh's `update_faces(mesh.nondegenerate_faces())`)"
+                        .into(),
+                    got: format!("face {fi} = {f:?} with zero area"),
+                });
+            }
+            face_normals.push([n[0] / len, n[1] / len, n[2] / len]);
+        }
+        let pts: Vec<Point<f64>> = vertices
+            .iter()
+            .map(|v| Point::new(v[0], v[1], v[2]))
+            .collect();
+        let bvh = ParryTriMesh::new(pts, faces.clone()).map_err(|e| Error::InvalidArgument {
+            name: "faces",
+            expected: "a valid triangle mesh".into(),
+            got: format!("{e:?}"),
+        })?;
+        let topology = Topology::new(nv, &faces);
+        Ok(Self {
+            vertices,
+            faces,
+            bvh,
+            topology,
+            face_normals,
+            columns: std::sync::OnceLock::new(),
+        })
+    }
+
+    /// The vertices, `(V, 3)`.
+    pub fn vertices(&self) -> &[P3] {
+        &self.vertices
+    }
+    /// The faces, `(F, 3)`.
+    pub fn faces(&self) -> &[[u32; 3]] {
+        &self.faces
+    }
+    /// Unit face normals (right-hand rule on the vertex order), `(F, 3)`.
+    pub fn face_normals(&self) -> &[P3] {
+        &self.face_normals
+    }
+    /// Edges, adjacency and boundary of the mesh.
+    pub fn topology(&self) -> &Topology {
+        &self.topology
+    }
+    /// Whether every edge has exactly two faces that traverse it in opposite directions
+    /// (a closed, consistently oriented surface).
+    pub fn is_watertight(&self) -> bool {
+        self.topology.is_closed() && self.topology.is_consistently_oriented()
+    }
+    /// The parry mesh (with its BVH).
+    pub fn parry(&self) -> &ParryTriMesh {
+        &self.bvh
+    }
+    /// Axis-aligned bounds `(min, max)`.
+    pub fn bounds(&self) -> (P3, P3) {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for v in &self.vertices {
+            for d in 0..3 {
+                lo[d] = lo[d].min(v[d]);
+                hi[d] = hi[d].max(v[d]);
+            }
+        }
+        (lo, hi)
+    }
+    /// Total surface area.
+    pub fn area(&self) -> f64 {
+        self.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| self.vertices[i as usize]);
+                0.5 * norm(cross(sub(b, a), sub(c, a)))
+            })
+            .sum()
+    }
+    /// Signed volume enclosed (positive for outward-oriented closed meshes).
+    pub fn volume(&self) -> f64 {
+        self.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| self.vertices[i as usize]);
+                dot(a, cross(b, c)) / 6.0
+            })
+            .sum()
+    }
+}
+
+/// Checks a `(n, 3)` query matrix and returns its rows.
+pub(crate) fn query_points(name: &'static str, points: MatRef<'_, f64>) -> Result<Vec<P3>> {
+    if points.ncols() != 3 {
+        return Err(Error::Shape {
+            name,
+            expected: "(n, 3)".into(),
+            got: shape_str(&[points.nrows(), points.ncols()]),
+        });
+    }
+    let out: Vec<P3> = (0..points.nrows())
+        .map(|i| [points[(i, 0)], points[(i, 1)], points[(i, 2)]])
+        .collect();
+    if let Some(i) = out.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(Error::NonFinite { name, row: i });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+pub(crate) mod test_meshes {
+    use super::*;
+
+    /// An axis-aligned box `[lo, hi]`, outward oriented, 12 triangles.
+    pub fn cube(lo: P3, hi: P3) -> TriMesh {
+        let v: Vec<P3> = (0..8)
+            .map(|i| {
+                [
+                    if i & 1 == 0 { lo[0] } else { hi[0] },
+                    if i & 2 == 0 { lo[1] } else { hi[1] },
+                    if i & 4 == 0 { lo[2] } else { hi[2] },
+                ]
+            })
+            .collect();
+        let f = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        TriMesh::from_vec(v, f).unwrap()
+    }
+
+    /// An icosphere of radius `r` (subdivided `level` times, projected on the sphere).
+    pub fn sphere(r: f64, level: usize) -> TriMesh {
+        let t = (1.0 + 5f64.sqrt()) / 2.0;
+        let mut v: Vec<P3> = vec![
+            [-1.0, t, 0.0],
+            [1.0, t, 0.0],
+            [-1.0, -t, 0.0],
+            [1.0, -t, 0.0],
+            [0.0, -1.0, t],
+            [0.0, 1.0, t],
+            [0.0, -1.0, -t],
+            [0.0, 1.0, -t],
+            [t, 0.0, -1.0],
+            [t, 0.0, 1.0],
+            [-t, 0.0, -1.0],
+            [-t, 0.0, 1.0],
+        ];
+        let mut f: Vec<[u32; 3]> = vec![
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ];
+        for _ in 0..level {
+            let mut mid = std::collections::HashMap::new();
+            let mut nf = Vec::new();
+            let mut midpoint = |a: u32, b: u32, v: &mut Vec<P3>| -> u32 {
+                let key = (a.min(b), a.max(b));
+                *mid.entry(key).or_insert_with(|| {
+                    let (p, q) = (v[a as usize], v[b as usize]);
+                    v.push([
+                        (p[0] + q[0]) / 2.0,
+                        (p[1] + q[1]) / 2.0,
+                        (p[2] + q[2]) / 2.0,
+                    ]);
+                    (v.len() - 1) as u32
+                })
+            };
+            for &[a, b, c] in &f {
+                let ab = midpoint(a, b, &mut v);
+                let bc = midpoint(b, c, &mut v);
+                let ca = midpoint(c, a, &mut v);
+                nf.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+            }
+            f = nf;
+        }
+        for p in v.iter_mut() {
+            let n = norm(*p);
+            *p = [p[0] * r / n, p[1] * r / n, p[2] * r / n];
+        }
+        TriMesh::from_vec(v, f).unwrap()
+    }
+
+    #[test]
+    fn constructors_validate() {
+        let c = cube([0.0; 3], [1.0; 3]);
+        assert!(c.is_watertight());
+        assert!((c.volume() - 1.0).abs() < 1e-12);
+        assert!((c.area() - 6.0).abs() < 1e-12);
+        let s = sphere(2.0, 3);
+        assert!(s.is_watertight());
+        assert!((s.volume() - 4.0 / 3.0 * std::f64::consts::PI * 8.0).abs() < 0.5);
+        let v = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        assert!(matches!(
+            TriMesh::from_vec(v.clone(), vec![[0, 1, 3]]),
+            Err(Error::InvalidArgument { name: "faces", .. })
+        ));
+        assert!(TriMesh::from_vec(v.clone(), vec![[0, 1, 1]]).is_err());
+        assert!(TriMesh::from_vec(v.clone(), vec![]).is_err());
+        let flat = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]];
+        let e = TriMesh::from_vec(flat, vec![[0, 1, 2]]).unwrap_err();
+        assert!(e.to_string().contains("zero area"), "{e}");
+        let nan = vec![[0.0, 0.0, 0.0], [f64::NAN, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        assert!(matches!(
+            TriMesh::from_vec(nan, vec![[0, 1, 2]]),
+            Err(Error::NonFinite { row: 1, .. })
+        ));
+    }
+}

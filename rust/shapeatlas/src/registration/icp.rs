@@ -1,0 +1,380 @@
+//! Iterative closest point: point-to-point (Besl & McKay 1992, with Umeyama's closed form so
+//! a scale can be fitted too) and point-to-plane (Chen & Medioni 1992, linearized), with
+//! trimming of the worst matches.
+
+use crate::error::{Error, Result};
+use crate::mesh::{cross, dot, norm, TriMesh, P3};
+use crate::procrustes::{fit_similarity, ProcrustesOptions, Similarity};
+use crate::spatial::KdTree;
+use faer::MatRef;
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+/// What the source points are registered to.
+#[derive(Clone, Copy)]
+pub enum IcpTarget<'a> {
+    /// Closest points on a surface (face normals for point-to-plane).
+    Mesh(&'a TriMesh),
+    /// Nearest points of a cloud, with optional unit normals `(n, 3)` for point-to-plane
+    /// (estimated from 10 neighbours when absent).
+    Points(&'a KdTree, Option<&'a [P3]>),
+}
+
+/// Options of [`icp`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct IcpOptions {
+    /// Fit an isotropic scale as well.
+    pub scaling: bool,
+    /// Minimize distances along the target normals instead of point distances.
+    pub point_to_plane: bool,
+    /// Maximum number of iterations.
+    pub max_iterations: usize,
+    /// Keep only this fraction of the matches, the closest ones, in `(0, 1]` (`None`: all).
+    pub trim: Option<f64>,
+    /// Ignore matches farther than this (before trimming).
+    pub max_distance: f64,
+    /// Stop when the RMS changes by less than this fraction.
+    pub tolerance: f64,
+}
+
+impl Default for IcpOptions {
+    fn default() -> Self {
+        Self {
+            scaling: false,
+            point_to_plane: false,
+            max_iterations: 50,
+            trim: None,
+            max_distance: f64::INFINITY,
+            tolerance: 1e-10,
+        }
+    }
+}
+
+/// Result of [`icp`].
+#[derive(Debug, Clone)]
+pub struct IcpResult {
+    /// The transform from the source onto the target.
+    pub transform: Similarity,
+    /// RMS distance of the kept matches after the last iteration.
+    pub rms: f64,
+    /// Iterations performed.
+    pub iterations: usize,
+    /// Whether the tolerance was met.
+    pub converged: bool,
+    /// Fraction of the source points matched in the last iteration.
+    pub fitness: f64,
+}
+
+fn apply(t: &Similarity, p: P3) -> P3 {
+    let r = &t.rotation;
+    let mut out = [0.0; 3];
+    for a in 0..3 {
+        out[a] =
+            t.translation[a] + t.scale * (r[(a, 0)] * p[0] + r[(a, 1)] * p[1] + r[(a, 2)] * p[2]);
+    }
+    out
+}
+
+/// Estimated unit normals of a point cloud (smallest principal direction of 10 neighbours).
+fn estimate_normals(tree: &KdTree) -> Vec<P3> {
+    tree.points()
+        .par_iter()
+        .map(|p| {
+            let nb = tree.k_nearest(*p, 10);
+            let mut c = [0.0; 3];
+            for (i, _) in &nb {
+                for d in 0..3 {
+                    c[d] += tree.points()[*i][d] / nb.len() as f64;
+                }
+            }
+            let mut cov = nalgebra::Matrix3::<f64>::zeros();
+            for (i, _) in &nb {
+                let q = tree.points()[*i];
+                let v = nalgebra::Vector3::new(q[0] - c[0], q[1] - c[1], q[2] - c[2]);
+                cov += v * v.transpose();
+            }
+            let e = cov.symmetric_eigen();
+            let k = e.eigenvalues.imin();
+            let n = e.eigenvectors.column(k);
+            [n[0], n[1], n[2]]
+        })
+        .collect()
+}
+
+/// Registers `source (n, 3)` to `target`, starting from `init` (identity if `None`).
+///
+/// # Errors
+/// [`Error::Shape`], [`Error::NonFinite`], [`Error::TooFew`] (fewer than 3 points, or fewer
+/// than 3 matches left after `max_distance` / trimming), [`Error::InvalidArgument`] for `trim`
+/// outside `(0, 1]` or an empty target.
+pub fn icp(
+    source: MatRef<'_, f64>,
+    target: IcpTarget<'_>,
+    init: Option<&Similarity>,
+    options: &IcpOptions,
+) -> Result<IcpResult> {
+    let src = crate::mesh::query_points("source_points", source)?;
+    if src.len() < 3 {
+        return Err(Error::TooFew {
+            name: "source_points",
+            min: 3,
+            what: "points",
+            got: src.len(),
+        });
+    }
+    if let Some(t) = options.trim {
+        if !(t > 0.0 && t <= 1.0) {
+            return Err(Error::InvalidArgument {
+                name: "trim",
+                expected: "a fraction in (0, 1]".into(),
+                got: format!("{t}"),
+            });
+        }
+    }
+    let estimated;
+    let target = match target {
+        IcpTarget::Points(tree, None) if options.point_to_plane => {
+            if tree.points().len() < 3 {
+                return Err(Error::TooFew {
+                    name: "target",
+                    min: 3,
+                    what: "points",
+                    got: tree.points().len(),
+                });
+            }
+            estimated = estimate_normals(tree);
+            IcpTarget::Points(tree, Some(&estimated))
+        }
+        IcpTarget::Points(tree, _) if tree.points().is_empty() => {
+            return Err(Error::TooFew {
+                name: "target",
+                min: 1,
+                what: "points",
+                got: 0,
+            })
+        }
+        t => t,
+    };
+    let mut t = init.cloned().unwrap_or_else(|| Similarity::identity(3));
+    let mut last_rms = f64::INFINITY;
+    let mut rms = f64::INFINITY;
+    let mut converged = false;
+    let mut iterations = 0;
+    let mut fitness = 0.0;
+    while iterations < options.max_iterations {
+        iterations += 1;
+        let moved: Vec<P3> = src.iter().map(|p| apply(&t, *p)).collect();
+        // correspondences: (source index, target point, target normal, distance²)
+        let mut pairs: Vec<(usize, P3, P3, f64)> = moved
+            .par_iter()
+            .enumerate()
+            .with_min_len(256)
+            .filter_map(|(i, p)| {
+                let (q, n, d2) = match target {
+                    IcpTarget::Mesh(m) => {
+                        let (q, d, f, _) = m.closest_point(*p);
+                        (q, m.face_normals()[f as usize], d * d)
+                    }
+                    IcpTarget::Points(tree, normals) => {
+                        let (j, d2) = tree.nearest(*p)?;
+                        (tree.points()[j], normals.map_or([0.0; 3], |n| n[j]), d2)
+                    }
+                };
+                (d2 <= options.max_distance * options.max_distance).then_some((i, q, n, d2))
+            })
+            .collect();
+        if let Some(frac) = options.trim {
+            let keep = ((pairs.len() as f64 * frac).ceil() as usize)
+                .max(3)
+                .min(pairs.len());
+            if keep < pairs.len() {
+                pairs.select_nth_unstable_by(keep - 1, |a, b| a.3.total_cmp(&b.3));
+                pairs.truncate(keep);
+            }
+        }
+        if pairs.len() < 3 {
+            return Err(Error::TooFew {
+                name: "source_points",
+                min: 3,
+                what: "matches within `max_distance`",
+                got: pairs.len(),
+            });
+        }
+        fitness = pairs.len() as f64 / src.len() as f64;
+        rms = (pairs.iter().map(|p| p.3).sum::<f64>() / pairs.len() as f64).sqrt();
+        if (last_rms - rms).abs() <= options.tolerance * rms.max(f64::MIN_POSITIVE) || rms == 0.0 {
+            converged = true;
+            break;
+        }
+        last_rms = rms;
+        t = if options.point_to_plane {
+            let delta = point_to_plane_step(&moved, &pairs, options.scaling)?;
+            delta.compose(&t)
+        } else {
+            let s: Vec<f64> = pairs.iter().flat_map(|p| src[p.0]).collect();
+            let q: Vec<f64> = pairs.iter().flat_map(|p| p.1).collect();
+            let n = pairs.len();
+            fit_similarity(
+                MatRef::from_row_major_slice(&s, n, 3),
+                MatRef::from_row_major_slice(&q, n, 3),
+                None,
+                &ProcrustesOptions {
+                    scaling: options.scaling,
+                    reflection: false,
+                },
+            )?
+            .0
+        };
+    }
+    Ok(IcpResult {
+        transform: t,
+        rms,
+        iterations,
+        converged,
+        fitness,
+    })
+}
+
+/// One linearized point-to-plane step from the moved points: the small similarity
+/// `(ω, t, s)` minimizing `Σ ((1 + s) p + ω × p + t − q) · n)²`.
+fn point_to_plane_step(
+    moved: &[P3],
+    pairs: &[(usize, P3, P3, f64)],
+    scaling: bool,
+) -> Result<Similarity> {
+    let k = if scaling { 7 } else { 6 };
+    // centre for conditioning
+    let mut c = [0.0; 3];
+    for p in pairs {
+        for d in 0..3 {
+            c[d] += moved[p.0][d] / pairs.len() as f64;
+        }
+    }
+    let mut ata = DMatrix::<f64>::zeros(k, k);
+    let mut atb = DVector::<f64>::zeros(k);
+    for (i, q, n, _) in pairs {
+        let p = crate::mesh::sub(moved[*i], c);
+        let qc = crate::mesh::sub(*q, c);
+        let pxn = cross(p, *n);
+        let mut row = vec![pxn[0], pxn[1], pxn[2], n[0], n[1], n[2]];
+        if scaling {
+            row.push(dot(p, *n));
+        }
+        let b = dot(crate::mesh::sub(qc, p), *n);
+        for a in 0..k {
+            atb[a] += row[a] * b;
+            for bb in 0..k {
+                ata[(a, bb)] += row[a] * row[bb];
+            }
+        }
+    }
+    let x = ata
+        .clone()
+        .cholesky()
+        .map(|ch| ch.solve(&atb))
+        .or_else(|| ata.lu().solve(&atb))
+        .ok_or(Error::Numerical {
+            what: "point-to-plane ICP",
+            detail: "the linearized system is singular (a planar target seen from one side?)"
+                .into(),
+        })?;
+    let w = [x[0], x[1], x[2]];
+    let theta = norm(w);
+    let rot = if theta > 0.0 {
+        let axis = nalgebra::Unit::new_normalize(nalgebra::Vector3::new(w[0], w[1], w[2]));
+        nalgebra::Rotation3::from_axis_angle(&axis, theta).into_inner()
+    } else {
+        nalgebra::Matrix3::identity()
+    };
+    let s = if scaling { 1.0 + x[6] } else { 1.0 };
+    let rotation = DMatrix::from_column_slice(3, 3, rot.as_slice());
+    // y = s R (x − c) + c + t
+    let cv = DVector::from_vec(c.to_vec());
+    let t = DVector::from_vec(vec![x[3], x[4], x[5]]) + &cv - (&rotation * &cv) * s;
+    Ok(Similarity {
+        rotation,
+        scale: s,
+        translation: t,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_meshes::sphere;
+    use crate::random::Rng;
+
+    fn rot(ax: f64, ay: f64, az: f64) -> DMatrix<f64> {
+        let r = nalgebra::Rotation3::from_euler_angles(ax, ay, az);
+        DMatrix::from_column_slice(3, 3, r.matrix().as_slice())
+    }
+
+    #[test]
+    fn recovers_a_rigid_transform_of_a_cloud() {
+        let mut rng = Rng::new(4);
+        // an anisotropic blob
+        let pts: Vec<P3> = (0..3000)
+            .map(|_| [rng.normal() * 30.0, rng.normal() * 15.0, rng.normal() * 6.0])
+            .collect();
+        let truth = Similarity {
+            rotation: rot(0.1, -0.15, 0.2),
+            scale: 1.0,
+            translation: DVector::from_vec(vec![2.0, -1.0, 3.0]),
+        };
+        let moved: Vec<P3> = pts.iter().map(|p| apply(&truth, *p)).collect();
+        let tree = KdTree::new(moved);
+        let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+        for p2p in [false, true] {
+            let r = icp(
+                MatRef::from_row_major_slice(&flat, 3000, 3),
+                IcpTarget::Points(&tree, None),
+                None,
+                &IcpOptions {
+                    point_to_plane: p2p,
+                    max_iterations: 200,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            assert!(
+                (&r.transform.rotation - &truth.rotation).norm() < 1e-6,
+                "p2plane={p2p}"
+            );
+            assert!((&r.transform.translation - &truth.translation).norm() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn registers_points_to_a_mesh_with_scale() {
+        let s = sphere(10.0, 4);
+        let mut rng = Rng::new(8);
+        // points on a scaled, shifted copy of the sphere
+        let pts: Vec<f64> = (0..500)
+            .flat_map(|_| {
+                let v = [rng.normal(), rng.normal(), rng.normal()];
+                let n = norm(v);
+                [
+                    v[0] / n * 5.0 + 1.0,
+                    v[1] / n * 5.0 - 2.0,
+                    v[2] / n * 5.0 + 0.5,
+                ]
+            })
+            .collect();
+        let r = icp(
+            MatRef::from_row_major_slice(&pts, 500, 3),
+            IcpTarget::Mesh(&s),
+            None,
+            &IcpOptions {
+                scaling: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            (r.transform.scale - 2.0).abs() < 0.02,
+            "{}",
+            r.transform.scale
+        );
+        assert!(r.rms < 0.1);
+    }
+}

@@ -1,0 +1,442 @@
+//! Non-rigid ICP with per-vertex affine transforms: the energy of Allen, Curless & Popović
+//! (2003) — data, stiffness and landmark (marker) terms, zero weight for unreliable matches —
+//! minimized the optimal-step way of Amberg, Romdhani & Vetter (2007): for a decreasing
+//! sequence of stiffness weights, alternate closest-point correspondences with the exact
+//! minimizer of the (quadratic) energy, a sparse linear least-squares problem.
+//!
+//! Unknowns: a `4 × 3` affine matrix `Xᵢ` per template vertex, `vᵢ' = [vᵢ 1] Xᵢ`. Energy
+//!
+//! ```text
+//! E(X) = α² Σ_{(i,j) ∈ edges} ‖(Xᵢ − Xⱼ) G‖² + Σᵢ wᵢ ‖[vᵢ 1] Xᵢ − uᵢ‖² + β² Σ_l ‖[v_l 1] X_l − u_l‖²
+//! ```
+//!
+//! with `G = diag(1, 1, 1, γ)`, `uᵢ` the closest target point and `wᵢ ∈ {0, 1}`. Its normal
+//! equations are a sparse symmetric positive definite `4V × 4V` system with one `4 × 4` block per
+//! vertex and a diagonal block per edge: the sparsity pattern never changes, so the symbolic
+//! Cholesky factorization (faer) is computed once and refactored numerically each iteration.
+//! Coordinates are normalized by the template's mean edge length, so the stiffness weights mean
+//! the same for meshes in millimetres or metres.
+
+use crate::error::{Error, Result};
+use crate::mesh::{vertex_normals_of, TriMesh, P3};
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use faer::{Mat, Side};
+use rayon::prelude::*;
+
+/// One level of the stiffness schedule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StiffnessStep {
+    /// Stiffness weight `α` (larger: closer to one global affine map).
+    pub stiffness: f64,
+    /// Landmark weight `β`.
+    pub landmark_weight: f64,
+    /// Iterations at most at this level.
+    pub max_iterations: usize,
+}
+
+/// Options of [`nonrigid_icp`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct NonrigidOptions {
+    /// Stiffness schedule, typically decreasing.
+    pub steps: Vec<StiffnessStep>,
+    /// Weight `γ` of the translation part in the stiffness term.
+    pub gamma: f64,
+    /// Matches farther than this (world units) get weight 0.
+    pub distance_threshold: f64,
+    /// Matches whose normals differ by more than this angle (degrees) get weight 0
+    /// (`≥ 180`: no normal test).
+    pub normal_threshold: f64,
+    /// Matches on the target's boundary get weight 0.
+    pub exclude_boundary: bool,
+    /// An iteration whose largest vertex displacement is below this fraction of the mean
+    /// template edge length ends its level.
+    pub tolerance: f64,
+}
+
+impl NonrigidOptions {
+    /// The default schedule: stiffness 50, 20, 10, 5, 2, 1, 0.5, 0.2 with landmark weights
+    /// falling from 5 to 0, at most 10 iterations each.
+    pub fn default_steps() -> Vec<StiffnessStep> {
+        let a = [50.0, 20.0, 10.0, 5.0, 2.0, 1.0, 0.5, 0.2];
+        let b = [5.0, 3.0, 2.0, 1.0, 0.5, 0.2, 0.0, 0.0];
+        a.iter()
+            .zip(b)
+            .map(|(&stiffness, landmark_weight)| StiffnessStep {
+                stiffness,
+                landmark_weight,
+                max_iterations: 10,
+            })
+            .collect()
+    }
+}
+
+impl Default for NonrigidOptions {
+    fn default() -> Self {
+        Self {
+            steps: Self::default_steps(),
+            gamma: 1.0,
+            distance_threshold: f64::INFINITY,
+            normal_threshold: 60.0,
+            exclude_boundary: true,
+            tolerance: 1e-3,
+        }
+    }
+}
+
+/// Progress of [`nonrigid_icp`], reported after every iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NonrigidProgress {
+    /// Index of the stiffness level.
+    pub step: usize,
+    /// Iteration within the level.
+    pub iteration: usize,
+    /// Stiffness of the level.
+    pub stiffness: f64,
+    /// Mean distance of the matched template vertices to the target (world units).
+    pub mean_distance: f64,
+    /// Fraction of template vertices with a reliable match.
+    pub matched: f64,
+}
+
+/// Result of [`nonrigid_icp`].
+#[derive(Debug, Clone)]
+pub struct NonrigidResult {
+    /// The deformed template vertices (world units), `(V, 3)`.
+    pub vertices: Vec<P3>,
+    /// Iterations performed in total.
+    pub iterations: usize,
+    /// Whether the callback stopped the fit early.
+    pub stopped: bool,
+}
+
+/// Per target face: which of its three edges `(k, k+1)` lie on the boundary.
+fn boundary_faces(target: &TriMesh) -> Vec<u8> {
+    let mut mask = vec![0u8; target.faces().len()];
+    let t = target.topology();
+    for (e, faces) in t.edges().iter().zip(t.edge_faces()) {
+        if faces.len() != 1 {
+            continue;
+        }
+        let f = faces[0] as usize;
+        let face = target.faces()[f];
+        for k in 0..3 {
+            let (a, b) = (face[k], face[(k + 1) % 3]);
+            if (a.min(b), a.max(b)) == (e[0], e[1]) {
+                mask[f] |= 1 << k;
+            }
+        }
+    }
+    mask
+}
+
+/// Fits `template` to `target`.
+///
+/// * `landmarks`: pairs `(template vertex, target point)`.
+/// * `callback`: called after each iteration; returning `false` stops the fit.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for an empty schedule, landmark vertices out of range or
+/// non-finite landmark points; [`Error::Numerical`] if the system is singular (no reliable
+/// match on a part of the template).
+pub fn nonrigid_icp(
+    template: &TriMesh,
+    target: &TriMesh,
+    landmarks: &[(u32, P3)],
+    options: &NonrigidOptions,
+    callback: &mut dyn FnMut(&NonrigidProgress) -> bool,
+) -> Result<NonrigidResult> {
+    let n = template.vertices().len();
+    if options.steps.is_empty() {
+        return Err(Error::InvalidArgument {
+            name: "stiffness",
+            expected: "at least one stiffness level".into(),
+            got: "an empty schedule".into(),
+        });
+    }
+    if let Some((v, _)) = landmarks.iter().find(|(v, _)| *v as usize >= n) {
+        return Err(Error::InvalidArgument {
+            name: "template_landmarks",
+            expected: format!("template vertex indices in [0, {n})"),
+            got: v.to_string(),
+        });
+    }
+    if landmarks
+        .iter()
+        .any(|(_, p)| !p.iter().all(|c| c.is_finite()))
+    {
+        return Err(Error::InvalidArgument {
+            name: "target_landmarks",
+            expected: "finite points".into(),
+            got: "a non-finite coordinate".into(),
+        });
+    }
+    // normalization
+    let edges = template.topology().edges();
+    let h = edges
+        .iter()
+        .map(|e| {
+            crate::mesh::norm(crate::mesh::sub(
+                template.vertices()[e[0] as usize],
+                template.vertices()[e[1] as usize],
+            ))
+        })
+        .sum::<f64>()
+        / edges.len().max(1) as f64;
+    let h = if h > 0.0 { h } else { 1.0 };
+    let mut c = [0.0; 3];
+    for v in template.vertices() {
+        for d in 0..3 {
+            c[d] += v[d] / n as f64;
+        }
+    }
+    let norm_p = |p: P3| [(p[0] - c[0]) / h, (p[1] - c[1]) / h, (p[2] - c[2]) / h];
+    let world = |p: P3| [p[0] * h + c[0], p[1] * h + c[1], p[2] * h + c[2]];
+    let d: Vec<[f64; 4]> = template
+        .vertices()
+        .iter()
+        .map(|v| {
+            let q = norm_p(*v);
+            [q[0], q[1], q[2], 1.0]
+        })
+        .collect();
+    let lm: Vec<(usize, P3)> = landmarks
+        .iter()
+        .map(|(v, p)| (*v as usize, norm_p(*p)))
+        .collect();
+    let bmask = if options.exclude_boundary {
+        boundary_faces(target)
+    } else {
+        vec![0u8; target.faces().len()]
+    };
+    let cos_thr = if options.normal_threshold >= 180.0 {
+        -2.0
+    } else {
+        options.normal_threshold.to_radians().cos()
+    };
+
+    // sparsity pattern of the lower triangle: column 4j + a holds the diagonal block rows
+    // 4j + a ..= 4j + 3, then 4i + a for the neighbours i > j
+    let topo = template.topology();
+    let mut col_ptr = Vec::with_capacity(4 * n + 1);
+    let mut row_idx: Vec<usize> = Vec::new();
+    col_ptr.push(0usize);
+    for j in 0..n {
+        let mut nb: Vec<usize> = topo
+            .neighbours(j)
+            .iter()
+            .map(|&i| i as usize)
+            .filter(|&i| i > j)
+            .collect();
+        nb.sort_unstable();
+        for a in 0..4 {
+            for r in a..4 {
+                row_idx.push(4 * j + r);
+            }
+            for &i in &nb {
+                row_idx.push(4 * i + a);
+            }
+            col_ptr.push(row_idx.len());
+        }
+    }
+    let symbolic = SymbolicSparseColMat::<usize>::new_checked(
+        4 * n,
+        4 * n,
+        col_ptr.clone(),
+        None,
+        row_idx.clone(),
+    );
+    let symbolic_llt =
+        SymbolicLlt::try_new(symbolic.as_ref(), Side::Lower).map_err(|e| Error::Numerical {
+            what: "non-rigid ICP symbolic factorization",
+            detail: format!("{e:?}"),
+        })?;
+    let degree: Vec<f64> = (0..n).map(|j| topo.neighbours(j).len() as f64).collect();
+
+    // X, (4n, 3): identity affine per vertex
+    let mut x = Mat::<f64>::zeros(4 * n, 3);
+    for i in 0..n {
+        for a in 0..3 {
+            x[(4 * i + a, a)] = 1.0;
+        }
+    }
+    let deform = |x: &Mat<f64>| -> Vec<P3> {
+        (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut p = [0.0; 3];
+                for col in 0..3 {
+                    for r in 0..4 {
+                        p[col] += d[i][r] * x[(4 * i + r, col)];
+                    }
+                }
+                p
+            })
+            .collect()
+    };
+    let g2 = [1.0, 1.0, 1.0, options.gamma * options.gamma];
+    let mut iterations = 0;
+    let mut stopped = false;
+    'levels: for (si, step) in options.steps.iter().enumerate() {
+        let alpha2 = step.stiffness * step.stiffness;
+        let beta2 = step.landmark_weight * step.landmark_weight;
+        for it in 0..step.max_iterations {
+            iterations += 1;
+            let cur = deform(&x);
+            let cur_world: Vec<P3> = cur.iter().map(|p| world(*p)).collect();
+            let normals = vertex_normals_of(&cur_world, template.faces());
+            let matches = target.closest_points_of(&cur_world);
+            let weights: Vec<f64> = (0..n)
+                .map(|i| {
+                    if !(matches.distances[i] <= options.distance_threshold) {
+                        return 0.0;
+                    }
+                    let f = matches.faces[i] as usize;
+                    let nt = target.face_normals()[f];
+                    if crate::mesh::dot(nt, normals[i]) < cos_thr {
+                        return 0.0;
+                    }
+                    let m = bmask[f];
+                    if m != 0 {
+                        let b = matches.barycentric[i];
+                        // edge k = (k, k+1) is opposite vertex k + 2
+                        for k in 0..3 {
+                            if m & (1 << k) != 0 && b[(k + 2) % 3] < 1e-6 {
+                                return 0.0;
+                            }
+                        }
+                    }
+                    1.0
+                })
+                .collect();
+            let n_w = weights.iter().filter(|&&w| w > 0.0).count();
+            let mean_distance = if n_w > 0 {
+                (0..n)
+                    .filter(|&i| weights[i] > 0.0)
+                    .map(|i| matches.distances[i])
+                    .sum::<f64>()
+                    / n_w as f64
+            } else {
+                f64::NAN
+            };
+            // numeric values, in pattern order
+            let mut values = Vec::with_capacity(row_idx.len());
+            let mut lm_at: Vec<Option<P3>> = vec![None; n];
+            for (v, p) in &lm {
+                lm_at[*v] = Some(*p);
+            }
+            for j in 0..n {
+                let wj = weights[j] + if lm_at[j].is_some() { beta2 } else { 0.0 };
+                let nb_count = topo
+                    .neighbours(j)
+                    .iter()
+                    .filter(|&&i| i as usize > j)
+                    .count();
+                for a in 0..4 {
+                    for r in a..4 {
+                        let mut v = wj * d[j][r] * d[j][a];
+                        if r == a {
+                            v += alpha2 * degree[j] * g2[a];
+                        }
+                        values.push(v);
+                    }
+                    for _ in 0..nb_count {
+                        values.push(-alpha2 * g2[a]);
+                    }
+                }
+            }
+            let h_mat = SparseColMat::<usize, f64>::new(symbolic.clone(), values);
+            let llt = Llt::try_new_with_symbolic(symbolic_llt.clone(), h_mat.as_ref(), Side::Lower).map_err(|e| {
+                Error::Numerical {
+                    what: "non-rigid ICP",
+                    detail: format!(
+                        "the system is singular ({e:?}): too few reliable matches ({n_w} of {n} vertices); \
+                         align the template first, or relax `distance_threshold` / `normal_threshold`"
+                    ),
+                }
+            })?;
+            let mut rhs = Mat::<f64>::zeros(4 * n, 3);
+            for i in 0..n {
+                let u = norm_p(matches.points[i]);
+                for r in 0..4 {
+                    for col in 0..3 {
+                        let mut v = weights[i] * d[i][r] * u[col];
+                        if let Some(l) = lm_at[i] {
+                            v += beta2 * d[i][r] * l[col];
+                        }
+                        rhs[(4 * i + r, col)] = v;
+                    }
+                }
+            }
+            llt.solve_in_place(rhs.as_mut());
+            if !rhs.col_iter().all(|c| c.iter().all(|v| v.is_finite())) {
+                return Err(Error::Numerical {
+                    what: "non-rigid ICP",
+                    detail: "non-finite solution".into(),
+                });
+            }
+            let new = deform(&rhs);
+            let shift = new
+                .iter()
+                .zip(&cur)
+                .map(|(a, b)| crate::mesh::norm(crate::mesh::sub(*a, *b)))
+                .fold(0.0, f64::max);
+            x = rhs;
+            let progress = NonrigidProgress {
+                step: si,
+                iteration: it,
+                stiffness: step.stiffness,
+                mean_distance,
+                matched: n_w as f64 / n as f64,
+            };
+            if !callback(&progress) {
+                stopped = true;
+                break 'levels;
+            }
+            if shift < options.tolerance {
+                break;
+            }
+        }
+    }
+    let vertices = deform(&x).into_iter().map(world).collect();
+    Ok(NonrigidResult {
+        vertices,
+        iterations,
+        stopped,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_meshes::sphere;
+
+    #[test]
+    fn fits_a_sphere_to_an_ellipsoid() {
+        let s = sphere(10.0, 3);
+        let e_verts: Vec<P3> = sphere(10.0, 4)
+            .vertices()
+            .iter()
+            .map(|v| [v[0] * 1.3 + 1.0, v[1] * 0.8, v[2] * 1.1 - 0.5])
+            .collect();
+        let e = TriMesh::from_vec(e_verts, sphere(10.0, 4).faces().to_vec()).unwrap();
+        let mut calls = 0;
+        let r = nonrigid_icp(&s, &e, &[], &NonrigidOptions::default(), &mut |_| {
+            calls += 1;
+            true
+        })
+        .unwrap();
+        assert!(calls > 3);
+        let flat: Vec<f64> = r.vertices.iter().flatten().copied().collect();
+        let cp = e
+            .closest_points(faer::MatRef::from_row_major_slice(
+                &flat,
+                r.vertices.len(),
+                3,
+            ))
+            .unwrap();
+        let mean = cp.distances.iter().sum::<f64>() / cp.distances.len() as f64;
+        assert!(mean < 0.05, "mean distance {mean}");
+    }
+}
