@@ -18,14 +18,11 @@ __all__ = ["icp", "nonrigid_icp", "DEFAULT_STIFFNESS"]
 #: Default schedule of :func:`nonrigid_icp`: ``(stiffness, landmark weight, max iterations)``
 #: per level. Stiffness is relative to the template's mean edge length (scale-free).
 DEFAULT_STIFFNESS: tuple[tuple[float, float, int], ...] = (
-    (50.0, 5.0, 10),
-    (20.0, 3.0, 10),
-    (10.0, 2.0, 10),
-    (5.0, 1.0, 10),
-    (2.0, 0.5, 10),
-    (1.0, 0.2, 10),
-    (0.5, 0.0, 10),
-    (0.2, 0.0, 10),
+    (50.0, 5.0, 6),
+    (20.0, 3.0, 6),
+    (5.0, 1.0, 6),
+    (2.0, 0.5, 6),
+    (0.5, 0.0, 6),
 )
 
 
@@ -136,8 +133,9 @@ def nonrigid_icp(
     callback: Callable[[dict[str, Any]], Any] | None = None,
     *,
     align: bool = True,
+    symmetric: bool = True,
     gamma: float = 1.0,
-    tolerance: float = 1e-3,
+    tolerance: float = 1e-2,
 ) -> NDArray[np.float64]:
     """Fit a template mesh to a target surface with per-vertex affine transforms.
 
@@ -170,10 +168,15 @@ def nonrigid_icp(
     align : bool
         With landmarks, first move the template by the similarity that best maps its
         landmarks onto the target's.
+    symmetric : bool
+        Also pull each target vertex's closest template vertex towards it (weighted so both
+        directions count equally), so that parts of the target far from every template vertex
+        get covered.
     gamma : float
         Weight of the translation part in the stiffness term.
     tolerance : float
-        A level ends when no vertex moves more than this fraction of the mean edge length.
+        A level ends when the RMS vertex displacement of an iteration is below this fraction
+        of the mean edge length.
 
     Returns
     -------
@@ -223,6 +226,7 @@ def nonrigid_icp(
         dist,
         float(normal_threshold),
         bool(exclude_boundary),
+        bool(symmetric),
         float(tolerance),
         callback,
     )

@@ -122,7 +122,7 @@ fn icp<'py>(
 
 /// Non-rigid ICP; returns `(vertices (V, 3), iterations, stopped)`.
 #[pyfunction]
-#[pyo3(signature = (template, target, landmark_vertices, landmark_points, steps, gamma, distance_threshold, normal_threshold, exclude_boundary, tolerance, callback=None))]
+#[pyo3(signature = (template, target, landmark_vertices, landmark_points, steps, gamma, distance_threshold, normal_threshold, exclude_boundary, symmetric, tolerance, callback=None))]
 #[allow(clippy::too_many_arguments)]
 fn nonrigid_icp<'py>(
     py: Python<'py>,
@@ -135,6 +135,7 @@ fn nonrigid_icp<'py>(
     distance_threshold: f64,
     normal_threshold: f64,
     exclude_boundary: bool,
+    symmetric: bool,
     tolerance: f64,
     callback: Option<Py<PyAny>>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, usize, bool)> {
@@ -171,6 +172,7 @@ fn nonrigid_icp<'py>(
         distance_threshold,
         normal_threshold,
         exclude_boundary,
+        symmetric,
         tolerance,
     };
     let (tm, tg) = (&template.inner, &target.inner);
@@ -188,6 +190,7 @@ fn nonrigid_icp<'py>(
                         d.set_item("stiffness", p.stiffness)?;
                         d.set_item("mean_distance", p.mean_distance)?;
                         d.set_item("matched", p.matched)?;
+                        d.set_item("shift", p.shift)?;
                         let r = cb.call1(py, (d,))?;
                         // `False` stops the fit; anything else (None) goes on
                         Ok(r.bind(py).extract::<bool>().unwrap_or(true))

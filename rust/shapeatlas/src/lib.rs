@@ -42,6 +42,7 @@ pub mod procrustes;
 pub mod random;
 pub mod rbf;
 pub mod registration;
+pub(crate) mod sparse_llt;
 pub mod spatial;
 pub mod volume;
 

@@ -32,11 +32,17 @@ impl TriMesh {
 
     /// As [`closest_points`](Self::closest_points), for points already validated.
     pub(crate) fn closest_points_of(&self, q: &[P3]) -> ClosestPoints {
-        let res: Vec<(P3, f64, u32, P3)> = q
+        // queries in Morton order: neighbouring queries walk the same BVH nodes
+        let order = morton_order(q);
+        let sorted: Vec<(P3, f64, u32, P3)> = order
             .par_iter()
             .with_min_len(64)
-            .map(|p| self.closest_point(*p))
+            .map(|&i| self.closest_point(q[i as usize]))
             .collect();
+        let mut res = vec![([0.0; 3], 0.0, 0u32, [0.0; 3]); q.len()];
+        for (k, &i) in order.iter().enumerate() {
+            res[i as usize] = sorted[k];
+        }
         let mut out = ClosestPoints {
             points: Vec::with_capacity(q.len()),
             distances: Vec::with_capacity(q.len()),
@@ -65,6 +71,41 @@ impl TriMesh {
         let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
         (c, d, face, bary)
     }
+}
+
+/// Indices of `q` sorted along a Morton (Z-order) curve of their bounding box.
+pub(crate) fn morton_order(q: &[P3]) -> Vec<u32> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in q {
+        for d in 0..3 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    let spread = |v: u64| -> u64 {
+        let mut x = v & 0x1f_ffff;
+        x = (x | (x << 32)) & 0x1f00000000ffff;
+        x = (x | (x << 16)) & 0x1f0000ff0000ff;
+        x = (x | (x << 8)) & 0x100f00f00f00f00f;
+        x = (x | (x << 4)) & 0x10c30c30c30c30c3;
+        (x | (x << 2)) & 0x1249249249249249
+    };
+    let mut keyed: Vec<(u64, u32)> = q
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let mut code = 0u64;
+            for d in 0..3 {
+                let ext = hi[d] - lo[d];
+                let t = if ext > 0.0 { (p[d] - lo[d]) / ext } else { 0.0 };
+                code |= spread((t * 2_097_151.0) as u64) << d;
+            }
+            (code, i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
 }
 
 /// Barycentric coordinates of a point `c` of face `f` (least squares in the face plane).

@@ -19,10 +19,9 @@
 
 use crate::error::{Error, Result};
 use crate::mesh::{vertex_normals_of, TriMesh, P3};
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use crate::sparse_llt::SparseLlt;
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
-use faer::{Mat, Side};
+use faer::{Mat, Par};
 use rayon::prelude::*;
 
 /// One level of the stiffness schedule.
@@ -50,23 +49,25 @@ pub struct NonrigidOptions {
     pub normal_threshold: f64,
     /// Matches on the target's boundary get weight 0.
     pub exclude_boundary: bool,
-    /// An iteration whose largest vertex displacement is below this fraction of the mean
+    /// Also pull the template towards every target vertex (the nearest template vertex is
+    /// pulled; weights scaled so both directions count equally), so that parts of the target
+    /// no template vertex is close to get covered.
+    pub symmetric: bool,
+    /// An iteration whose RMS vertex displacement is below this fraction of the mean
     /// template edge length ends its level.
     pub tolerance: f64,
 }
 
 impl NonrigidOptions {
-    /// The default schedule: stiffness 50, 20, 10, 5, 2, 1, 0.5, 0.2 with landmark weights
-    /// falling from 5 to 0, at most 10 iterations each.
+    /// The default schedule: stiffness 50, 20, 5, 2, 0.5 with landmark weights 5, 3, 1,
+    /// 0.5, 0, at most 6 iterations each.
     pub fn default_steps() -> Vec<StiffnessStep> {
-        let a = [50.0, 20.0, 10.0, 5.0, 2.0, 1.0, 0.5, 0.2];
-        let b = [5.0, 3.0, 2.0, 1.0, 0.5, 0.2, 0.0, 0.0];
-        a.iter()
-            .zip(b)
-            .map(|(&stiffness, landmark_weight)| StiffnessStep {
+        [(50.0, 5.0), (20.0, 3.0), (5.0, 1.0), (2.0, 0.5), (0.5, 0.0)]
+            .iter()
+            .map(|&(stiffness, landmark_weight)| StiffnessStep {
                 stiffness,
                 landmark_weight,
-                max_iterations: 10,
+                max_iterations: 6,
             })
             .collect()
     }
@@ -80,7 +81,8 @@ impl Default for NonrigidOptions {
             distance_threshold: f64::INFINITY,
             normal_threshold: 60.0,
             exclude_boundary: true,
-            tolerance: 1e-3,
+            symmetric: true,
+            tolerance: 1e-2,
         }
     }
 }
@@ -98,6 +100,8 @@ pub struct NonrigidProgress {
     pub mean_distance: f64,
     /// Fraction of template vertices with a reliable match.
     pub matched: f64,
+    /// RMS vertex displacement of the iteration, in mean template edge lengths.
+    pub shift: f64,
 }
 
 /// Result of [`nonrigid_icp`].
@@ -210,6 +214,12 @@ pub fn nonrigid_icp(
     } else {
         vec![0u8; target.faces().len()]
     };
+    let template_boundary = template.topology().boundary_vertices();
+    let target_normals = if options.symmetric {
+        target.vertex_normals()
+    } else {
+        Vec::new()
+    };
     let cos_thr = if options.normal_threshold >= 180.0 {
         -2.0
     } else {
@@ -247,11 +257,7 @@ pub fn nonrigid_icp(
         None,
         row_idx.clone(),
     );
-    let symbolic_llt =
-        SymbolicLlt::try_new(symbolic.as_ref(), Side::Lower).map_err(|e| Error::Numerical {
-            what: "non-rigid ICP symbolic factorization",
-            detail: format!("{e:?}"),
-        })?;
+    let mut llt = SparseLlt::new(symbolic.as_ref(), 3, Par::Seq)?;
     let degree: Vec<f64> = (0..n).map(|j| topo.neighbours(j).len() as f64).collect();
 
     // X, (4n, 3): identity affine per vertex
@@ -281,6 +287,7 @@ pub fn nonrigid_icp(
     'levels: for (si, step) in options.steps.iter().enumerate() {
         let alpha2 = step.stiffness * step.stiffness;
         let beta2 = step.landmark_weight * step.landmark_weight;
+        let mut last_mean = f64::INFINITY;
         for it in 0..step.max_iterations {
             iterations += 1;
             let cur = deform(&x);
@@ -320,6 +327,33 @@ pub fn nonrigid_icp(
             } else {
                 f64::NAN
             };
+            // backward matches: each target vertex pulls its closest template vertex
+            let mut back_w = vec![0.0f64; n];
+            let mut back_sum = vec![[0.0f64; 3]; n];
+            if options.symmetric {
+                let tree = crate::spatial::KdTree::new(cur_world.clone());
+                let tv = target.vertices();
+                let scale = n as f64 / tv.len() as f64;
+                let nearest: Vec<Option<(usize, f64)>> = tv
+                    .par_iter()
+                    .with_min_len(256)
+                    .map(|t| tree.nearest(*t))
+                    .collect();
+                for (j, t) in tv.iter().enumerate() {
+                    let Some((v, d2)) = nearest[j] else { continue };
+                    if !(d2.sqrt() <= options.distance_threshold)
+                        || crate::mesh::dot(normals[v], target_normals[j]) < cos_thr
+                        || (options.exclude_boundary && template_boundary[v])
+                    {
+                        continue;
+                    }
+                    let u = norm_p(*t);
+                    back_w[v] += scale;
+                    for c in 0..3 {
+                        back_sum[v][c] += scale * u[c];
+                    }
+                }
+            }
             // numeric values, in pattern order
             let mut values = Vec::with_capacity(row_idx.len());
             let mut lm_at: Vec<Option<P3>> = vec![None; n];
@@ -327,7 +361,7 @@ pub fn nonrigid_icp(
                 lm_at[*v] = Some(*p);
             }
             for j in 0..n {
-                let wj = weights[j] + if lm_at[j].is_some() { beta2 } else { 0.0 };
+                let wj = weights[j] + back_w[j] + if lm_at[j].is_some() { beta2 } else { 0.0 };
                 let nb_count = topo
                     .neighbours(j)
                     .iter()
@@ -347,21 +381,21 @@ pub fn nonrigid_icp(
                 }
             }
             let h_mat = SparseColMat::<usize, f64>::new(symbolic.clone(), values);
-            let llt = Llt::try_new_with_symbolic(symbolic_llt.clone(), h_mat.as_ref(), Side::Lower).map_err(|e| {
-                Error::Numerical {
+            llt.factor(h_mat.as_ref(), "non-rigid ICP")
+                .map_err(|e| Error::Numerical {
                     what: "non-rigid ICP",
                     detail: format!(
-                        "the system is singular ({e:?}): too few reliable matches ({n_w} of {n} vertices); \
-                         align the template first, or relax `distance_threshold` / `normal_threshold`"
+                        "the system is singular ({e}): too few reliable matches ({n_w} of {n} \
+                     vertices); align the template first, or relax `distance_threshold` / \
+                     `normal_threshold`"
                     ),
-                }
-            })?;
+                })?;
             let mut rhs = Mat::<f64>::zeros(4 * n, 3);
             for i in 0..n {
                 let u = norm_p(matches.points[i]);
                 for r in 0..4 {
                     for col in 0..3 {
-                        let mut v = weights[i] * d[i][r] * u[col];
+                        let mut v = weights[i] * d[i][r] * u[col] + d[i][r] * back_sum[i][col];
                         if let Some(l) = lm_at[i] {
                             v += beta2 * d[i][r] * l[col];
                         }
@@ -377,11 +411,15 @@ pub fn nonrigid_icp(
                 });
             }
             let new = deform(&rhs);
-            let shift = new
+            // RMS displacement (a few vertices whose matches switch on and off move every
+            // iteration; the bulk of the template settles)
+            let shift = (new
                 .iter()
                 .zip(&cur)
-                .map(|(a, b)| crate::mesh::norm(crate::mesh::sub(*a, *b)))
-                .fold(0.0, f64::max);
+                .map(|(a, b)| crate::mesh::dot(crate::mesh::sub(*a, *b), crate::mesh::sub(*a, *b)))
+                .sum::<f64>()
+                / n as f64)
+                .sqrt();
             x = rhs;
             let progress = NonrigidProgress {
                 step: si,
@@ -389,12 +427,16 @@ pub fn nonrigid_icp(
                 stiffness: step.stiffness,
                 mean_distance,
                 matched: n_w as f64 / n as f64,
+                shift,
             };
             if !callback(&progress) {
                 stopped = true;
                 break 'levels;
             }
-            if shift < options.tolerance {
+            // the level has converged when the template stops moving or the fit stops improving
+            let settled = (last_mean - mean_distance).abs() <= 0.01 * mean_distance.abs();
+            last_mean = mean_distance;
+            if shift < options.tolerance || (it > 0 && settled) {
                 break;
             }
         }
