@@ -172,7 +172,9 @@ class Mesh:
         offsets, dist, faces = self._core.ray_cast_all(o, d, float(max_distance))
         return [(dist[a:b], faces[a:b]) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
 
-    def _rays(self, origins: Any, directions: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _rays(
+        self, origins: Any, directions: Any
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         o = as_points(origins, "origins", dim=3, min_points=0)
         d = as_points(directions, "directions", dim=3, n=o.shape[0], min_points=0)
         return o, d

@@ -82,7 +82,9 @@ class Volume:
         if d.shape != (3, 3):
             raise ValueError(f"Expected `direction` to have shape (3, 3), got {d.shape}")
         if abs(np.linalg.det(d)) < 1e-12:
-            raise ValueError("Expected `direction` to be an invertible 3×3 matrix, got a singular one")
+            raise ValueError(
+                "Expected `direction` to be an invertible 3×3 matrix, got a singular one"
+            )
         self._direction = d
         for a in (self._spacing, self._origin, self._direction):
             a.setflags(write=False)
@@ -104,7 +106,7 @@ class Volume:
         """Read a NIfTI file (``.nii``/``.nii.gz``) with nibabel; world = RAS+ mm."""
         import nibabel as nib
 
-        img = nib.load(str(path))
+        img: Any = nib.load(str(path))
         data = np.asarray(img.dataobj)
         if dtype is not None:
             data = data.astype(dtype)
@@ -184,7 +186,13 @@ class Volume:
             raise ValueError(f"Expected `order` to be 0 (nearest) or 1 (trilinear), got {order}")
         data = np.ascontiguousarray(self._data, dtype=np.float64)
         return _core.grid_sample(
-            data, self._spacing, self._origin, np.ascontiguousarray(self._direction), p, int(order), float(fill)
+            data,
+            self._spacing,
+            self._origin,
+            np.ascontiguousarray(self._direction),
+            p,
+            int(order),
+            float(fill),
         )
 
     def __repr__(self) -> str:
@@ -286,7 +294,9 @@ def sample_inside(volume: Volume, mesh: Any, bins: Any = 64) -> InsideSample:
     idx = np.argwhere(occ)
     vals = volume.data[occ]
     if vals.size == 0:
-        return InsideSample(vals, idx, float("nan"), float("nan"), np.histogram(np.zeros(0), bins=bins))
+        return InsideSample(
+            vals, idx, float("nan"), float("nan"), np.histogram(np.zeros(0), bins=bins)
+        )
     v = vals.astype(np.float64)
     return InsideSample(vals, idx, float(v.mean()), float(v.std()), np.histogram(v, bins=bins))
 
@@ -345,16 +355,26 @@ def mesh_from_volume(volume: Volume, level: float = 0.5, step_size: int = 1) -> 
             f"Expected `level` strictly between the volume's minimum and maximum "
             f"({data.min()}, {data.max()}), got {level}"
         )
-    padded = np.pad(data, 1, mode="constant", constant_values=min(data.min(), level - 1.0))
+    # crop to the voxels above the level (plus a margin), then pad so the surface closes
+    above = np.argwhere(data > level)
+    lo = np.maximum(above.min(axis=0) - 1, 0)
+    hi = np.minimum(above.max(axis=0) + 2, data.shape)
+    crop = data[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+    padded = np.pad(crop, 1, mode="constant", constant_values=min(data.min(), level - 1.0))
     verts, faces, _, _ = marching_cubes(padded, level=level, step_size=step_size)
-    verts = verts - 1.0  # undo the padding
+    verts = verts - 1.0 + lo  # undo the padding and the crop
     world = volume.index_to_world(verts)
     faces = faces.astype(np.int64)
     # drop zero-area faces (marching cubes makes some) and unused vertices
     tri = world[faces]
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     scale = np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1) ** 2 + 1e-300
-    faces = faces[(area2 > 1e-12 * scale) & (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
+    faces = faces[
+        (area2 > 1e-12 * scale)
+        & (faces[:, 0] != faces[:, 1])
+        & (faces[:, 1] != faces[:, 2])
+        & (faces[:, 0] != faces[:, 2])
+    ]
     used, inverse = np.unique(faces, return_inverse=True)
     faces = inverse.reshape(-1, 3)
     world = world[used]

@@ -16,6 +16,7 @@ mod subdivide;
 mod topology;
 
 pub use closest_points::ClosestPoints;
+pub(crate) use closest_points::morton_order;
 pub use contains::WINDING_THRESHOLD;
 pub use normals::vertex_normals_of;
 pub use ray_cast::RayHits;

@@ -114,6 +114,12 @@ pub fn icp(
     options: &IcpOptions,
 ) -> Result<IcpResult> {
     let src = crate::mesh::query_points("source_points", source)?;
+    // Morton order: neighbouring queries walk the same tree nodes (the fit does not depend on
+    // the order of the points)
+    let src: Vec<P3> = crate::mesh::morton_order(&src)
+        .into_iter()
+        .map(|i| src[i as usize])
+        .collect();
     if src.len() < 3 {
         return Err(Error::TooFew {
             name: "source_points",
