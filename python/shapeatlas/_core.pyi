@@ -141,6 +141,7 @@ def nonrigid_icp(
     normal_threshold: float,
     exclude_boundary: bool,
     symmetric: bool,
+    affine_iterations: int,
     tolerance: float,
     callback: Any = None,
 ) -> tuple[F64, int, bool]: ...

@@ -233,8 +233,11 @@ class Mesh:
         """Loop subdivision, ``iterations`` times (each: 4× the faces). The old vertices keep
         their indices (moved by the Loop rule); one new vertex per edge follows, in the order
         of :attr:`edges`. Boundaries are kept as B-spline curves."""
+        from ._validation import check_positive_int
+
+        iterations = check_positive_int(iterations, "iterations", minimum=0)
         m = self
-        for _ in range(int(iterations)):
+        for _ in range(iterations):
             v, f = m._core.loop_subdivide()
             m = Mesh(v, f)
         return m

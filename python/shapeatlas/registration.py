@@ -52,7 +52,10 @@ def icp(
         Also fit an isotropic scale.
     point_to_plane : bool
         Minimize distances along the target normals (face normals of a mesh; for a cloud,
-        ``target_normals`` or normals estimated from 10 neighbours).
+        ``target_normals`` or normals estimated from 10 neighbours). Converges in far fewer
+        iterations than point-to-point from a close start; with ``scaling`` it needs a close
+        start (far away it can shrink the source), so point-to-point is the safer choice
+        there.
     max_iterations : int
     trim : float in (0, 1], optional
         Keep only this fraction of the matches (the closest) in each iteration.
@@ -134,6 +137,7 @@ def nonrigid_icp(
     *,
     align: bool = True,
     symmetric: bool = True,
+    affine_iterations: int = 30,
     gamma: float = 1.0,
     tolerance: float = 1e-2,
 ) -> NDArray[np.float64]:
@@ -172,6 +176,9 @@ def nonrigid_icp(
         Also pull each target vertex's closest template vertex towards it (weighted so both
         directions count equally), so that parts of the target far from every template vertex
         get covered.
+    affine_iterations : int
+        Iterations of a global affine ICP (the limit of infinite stiffness) run before the
+        first level, until it converges (0: none).
     gamma : float
         Weight of the translation part in the stiffness term.
     tolerance : float
@@ -227,6 +234,7 @@ def nonrigid_icp(
         float(normal_threshold),
         bool(exclude_boundary),
         bool(symmetric),
+        int(affine_iterations),
         float(tolerance),
         callback,
     )

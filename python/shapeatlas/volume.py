@@ -180,7 +180,8 @@ class Volume:
 
     def sample(self, points: Any, order: int = 1, fill: float = np.nan) -> NDArray[np.float64]:
         """Values at world ``points (M, 3)``: trilinear (``order=1``) or nearest (``order=0``);
-        ``fill`` outside the grid (beyond the outer voxel centres)."""
+        ``fill`` outside the grid, i.e. beyond the outermost voxel centres (as scipy's
+        ``map_coordinates(mode="constant")``), for both orders."""
         p = as_points(points, "points", dim=3, min_points=0)
         if order not in (0, 1):
             raise ValueError(f"Expected `order` to be 0 (nearest) or 1 (trilinear), got {order}")
@@ -339,17 +340,41 @@ def sample_profiles(
     return prof.reshape(len(m.vertices), n), offsets
 
 
-def mesh_from_volume(volume: Volume, level: float = 0.5, step_size: int = 1) -> Mesh:
+def mesh_from_volume(
+    volume: Volume, level: float = 0.5, step_size: int = 1, inside: str = "auto"
+) -> Mesh:
     """The ``level`` isosurface of a volume (marching cubes, scikit-image) as a world-space
-    :class:`Mesh`, outward-oriented, degenerate faces removed.
+    :class:`Mesh`, closed, outward-oriented, degenerate faces removed.
 
-    For a label mask, pass ``volume.with_data(mask == label)`` and ``level=0.5``.
+    Parameters
+    ----------
+    volume : Volume
+    level : float
+        Iso-value. For a label mask, pass ``volume.with_data(mask == label)`` and 0.5.
+    step_size : int
+        Marching-cubes step (larger: coarser and faster).
+    inside : {"auto", "above", "below"}
+        Which side of ``level`` is the object: "above" for masks and intensities, "below" for
+        signed distances (negative inside, as :func:`signed_distance_volume` gives); "auto"
+        takes the side the grid's border voxels are not on.
     """
     from skimage.measure import marching_cubes
 
     if not isinstance(volume, Volume):
         raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")
+    if inside not in ("auto", "above", "below"):
+        raise ValueError(f"Expected `inside` to be 'auto', 'above' or 'below', got {inside!r}")
     data = np.asarray(volume.data, dtype=np.float64)
+    if inside == "auto":
+        border = np.concatenate(
+            [
+                a.ravel()
+                for a in (data[0], data[-1], data[:, 0], data[:, -1], data[:, :, 0], data[:, :, -1])
+            ]
+        )
+        inside = "below" if np.mean(border > level) > 0.5 else "above"
+    if inside == "below":
+        data = 2.0 * level - data  # mirror about the level: the object is above it
     if not (data.min() < level < data.max()):
         raise ValueError(
             f"Expected `level` strictly between the volume's minimum and maximum "

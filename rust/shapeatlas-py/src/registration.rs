@@ -122,7 +122,7 @@ fn icp<'py>(
 
 /// Non-rigid ICP; returns `(vertices (V, 3), iterations, stopped)`.
 #[pyfunction]
-#[pyo3(signature = (template, target, landmark_vertices, landmark_points, steps, gamma, distance_threshold, normal_threshold, exclude_boundary, symmetric, tolerance, callback=None))]
+#[pyo3(signature = (template, target, landmark_vertices, landmark_points, steps, gamma, distance_threshold, normal_threshold, exclude_boundary, symmetric, affine_iterations, tolerance, callback=None))]
 #[allow(clippy::too_many_arguments)]
 fn nonrigid_icp<'py>(
     py: Python<'py>,
@@ -136,6 +136,7 @@ fn nonrigid_icp<'py>(
     normal_threshold: f64,
     exclude_boundary: bool,
     symmetric: bool,
+    affine_iterations: usize,
     tolerance: f64,
     callback: Option<Py<PyAny>>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, usize, bool)> {
@@ -173,6 +174,7 @@ fn nonrigid_icp<'py>(
         normal_threshold,
         exclude_boundary,
         symmetric,
+        affine_iterations,
         tolerance,
     };
     let (tm, tg) = (&template.inner, &target.inner);

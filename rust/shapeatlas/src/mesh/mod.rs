@@ -15,8 +15,8 @@ mod ray_cast;
 mod subdivide;
 mod topology;
 
-pub use closest_points::ClosestPoints;
 pub(crate) use closest_points::morton_order;
+pub use closest_points::ClosestPoints;
 pub use contains::WINDING_THRESHOLD;
 pub use normals::vertex_normals_of;
 pub use ray_cast::RayHits;

@@ -20,7 +20,18 @@ pub struct RayHits {
     pub faces: Vec<u32>,
 }
 
-fn rays(origins: MatRef<'_, f64>, directions: MatRef<'_, f64>) -> Result<Vec<(P3, P3)>> {
+fn rays(
+    origins: MatRef<'_, f64>,
+    directions: MatRef<'_, f64>,
+    max_distance: f64,
+) -> Result<Vec<(P3, P3)>> {
+    if !(max_distance >= 0.0) {
+        return Err(Error::InvalidArgument {
+            name: "max_distance",
+            expected: "a non-negative distance (or infinity)".into(),
+            got: format!("{max_distance}"),
+        });
+    }
     let o = query_points("origins", origins)?;
     let d = query_points("directions", directions)?;
     if d.len() != o.len() {
@@ -88,7 +99,7 @@ impl TriMesh {
         directions: MatRef<'_, f64>,
         max_distance: f64,
     ) -> Result<(Vec<f64>, Vec<u32>)> {
-        let r = rays(origins, directions)?;
+        let r = rays(origins, directions, max_distance)?;
         let shape = CompositeShapeRef(&self.bvh);
         let hits: Vec<(f64, u32)> = r
             .par_iter()
@@ -115,7 +126,7 @@ impl TriMesh {
         directions: MatRef<'_, f64>,
         max_distance: f64,
     ) -> Result<RayHits> {
-        let r = rays(origins, directions)?;
+        let r = rays(origins, directions, max_distance)?;
         let per_ray: Vec<Vec<(f64, u32)>> = r
             .par_iter()
             .with_min_len(16)

@@ -161,6 +161,30 @@ pub fn icp(
         }
         t => t,
     };
+    if !(options.max_distance > 0.0) {
+        return Err(Error::InvalidArgument {
+            name: "max_distance",
+            expected: "a positive distance (or infinity)".into(),
+            got: format!("{}", options.max_distance),
+        });
+    }
+    // the source's RMS radius: the scale of "exact" for the convergence test
+    let mut centre = [0.0; 3];
+    for p in &src {
+        for d in 0..3 {
+            centre[d] += p[d] / src.len() as f64;
+        }
+    }
+    let size = (src
+        .iter()
+        .map(|p| {
+            let r = crate::mesh::sub(*p, centre);
+            dot(r, r)
+        })
+        .sum::<f64>()
+        / src.len() as f64)
+        .sqrt()
+        .max(f64::MIN_POSITIVE);
     let mut t = init.cloned().unwrap_or_else(|| Similarity::identity(3));
     let mut last_rms = f64::INFINITY;
     let mut rms = f64::INFINITY;
@@ -208,7 +232,10 @@ pub fn icp(
         }
         fitness = pairs.len() as f64 / src.len() as f64;
         rms = (pairs.iter().map(|p| p.3).sum::<f64>() / pairs.len() as f64).sqrt();
-        if (last_rms - rms).abs() <= options.tolerance * rms.max(f64::MIN_POSITIVE) || rms == 0.0 {
+        // relative change of the RMS, with a floor at rounding level for exact fits
+        if (last_rms - rms).abs() <= options.tolerance * rms.max(1e-12 * size)
+            || rms <= 1e-14 * size
+        {
             converged = true;
             break;
         }

@@ -49,6 +49,8 @@ pub struct NonrigidOptions {
     pub normal_threshold: f64,
     /// Matches on the target's boundary get weight 0.
     pub exclude_boundary: bool,
+    /// Iterations of a global affine ICP before the first level (0: none).
+    pub affine_iterations: usize,
     /// Also pull the template towards every target vertex (the nearest template vertex is
     /// pulled; weights scaled so both directions count equally), so that parts of the target
     /// no template vertex is close to get covered.
@@ -82,6 +84,7 @@ impl Default for NonrigidOptions {
             normal_threshold: 60.0,
             exclude_boundary: true,
             symmetric: true,
+            affine_iterations: 30,
             tolerance: 1e-2,
         }
     }
@@ -284,6 +287,51 @@ pub fn nonrigid_icp(
     let g2 = [1.0, 1.0, 1.0, options.gamma * options.gamma];
     let mut iterations = 0;
     let mut stopped = false;
+    // Affine initialization: the limit of infinite stiffness, one 4 × 4 system per
+    // iteration, run to convergence before the first level (cheap, and the first levels then
+    // start from the right pose and size).
+    let mut last_affine = f64::INFINITY;
+    for _ in 0..options.affine_iterations {
+        let cur = deform(&x);
+        let cur_world: Vec<P3> = cur.iter().map(|p| world(*p)).collect();
+        let matches = target.closest_points_of(&cur_world);
+        let mut ata = nalgebra::Matrix4::<f64>::zeros();
+        let mut atb = nalgebra::Matrix4x3::<f64>::zeros();
+        let mut sum_d = 0.0;
+        let mut count = 0usize;
+        for i in 0..n {
+            if !(matches.distances[i] <= options.distance_threshold) {
+                continue;
+            }
+            let di = nalgebra::Vector4::from(d[i]);
+            let u = norm_p(matches.points[i]);
+            ata += di * di.transpose();
+            atb += di * nalgebra::RowVector3::new(u[0], u[1], u[2]);
+            sum_d += matches.distances[i];
+            count += 1;
+        }
+        for (v, p) in &lm {
+            let dv = nalgebra::Vector4::from(d[*v]);
+            let w = options.steps[0].landmark_weight.powi(2);
+            ata += dv * dv.transpose() * w;
+            atb += dv * nalgebra::RowVector3::new(p[0], p[1], p[2]) * w;
+        }
+        let Some(a) = ata.cholesky().map(|c| c.solve(&atb)) else {
+            break;
+        };
+        for i in 0..n {
+            for r in 0..4 {
+                for col in 0..3 {
+                    x[(4 * i + r, col)] = a[(r, col)];
+                }
+            }
+        }
+        let mean = sum_d / count.max(1) as f64;
+        if (last_affine - mean).abs() <= 1e-3 * mean {
+            break;
+        }
+        last_affine = mean;
+    }
     'levels: for (si, step) in options.steps.iter().enumerate() {
         let alpha2 = step.stiffness * step.stiffness;
         let beta2 = step.landmark_weight * step.landmark_weight;

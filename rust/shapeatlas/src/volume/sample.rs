@@ -16,8 +16,8 @@ pub enum Interpolation {
 
 impl Grid {
     /// Values of `data` (C-order, this grid's shape) at world `points`; `fill` outside the
-    /// grid (beyond the outermost voxel centres, `[0, n − 1]` in index space; half a voxel more
-    /// for nearest-neighbour sampling).
+    /// grid, i.e. beyond the outermost voxel centres (`[0, n − 1]` in index space, as scipy's
+    /// `map_coordinates(mode="constant")`), for both interpolation orders.
     ///
     /// # Errors
     /// [`Error::Shape`] if `data` does not have one value per voxel.
@@ -43,25 +43,30 @@ impl Grid {
             .map(|p| {
                 let u = self.world_to_index(*p);
                 let n = [nx, ny, nz];
+                // inside the outermost voxel centres, with a tolerance for the rounding of the
+                // world → index map (rotated grids put their own border a hair outside)
+                let mut u = u;
+                for d in 0..3 {
+                    let hi = (n[d] - 1) as f64;
+                    let tol = 1e-9 * (1.0 + hi);
+                    if !(u[d] >= -tol && u[d] <= hi + tol) {
+                        return fill;
+                    }
+                    u[d] = u[d].clamp(0.0, hi);
+                }
                 match order {
                     Interpolation::Nearest => {
-                        let mut idx = [0usize; 3];
-                        for d in 0..3 {
-                            let r = u[d].round();
-                            if !(r >= 0.0 && r <= (n[d] - 1) as f64) {
-                                return fill;
-                            }
-                            idx[d] = r as usize;
-                        }
+                        let idx = [
+                            u[0].round() as usize,
+                            u[1].round() as usize,
+                            u[2].round() as usize,
+                        ];
                         at(idx[0], idx[1], idx[2])
                     }
                     Interpolation::Linear => {
                         let mut i0 = [0usize; 3];
                         let mut t = [0.0f64; 3];
                         for d in 0..3 {
-                            if !(u[d] >= 0.0 && u[d] <= (n[d] - 1) as f64) {
-                                return fill;
-                            }
                             let f = u[d].floor();
                             let base = (f as usize).min(n[d].saturating_sub(2));
                             i0[d] = base;

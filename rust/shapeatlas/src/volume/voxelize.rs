@@ -18,12 +18,18 @@ impl Grid {
     /// [`Error::InvalidArgument`] naming `mesh` if it is not closed and consistently oriented.
     pub fn voxelize(&self, mesh: &TriMesh) -> Result<Vec<bool>> {
         if !mesh.is_watertight() {
+            let t = mesh.topology();
             return Err(Error::InvalidArgument {
                 name: "mesh",
                 expected: "a closed, consistently oriented mesh to voxelize".into(),
                 got: format!(
-                    "a mesh with {} boundary edges",
-                    mesh.topology().boundary_edges().len()
+                    "a mesh with {} boundary edges{}",
+                    t.boundary_edges().len(),
+                    if t.is_consistently_oriented() {
+                        ""
+                    } else {
+                        " and inconsistently oriented faces"
+                    }
                 ),
             });
         }
@@ -74,9 +80,11 @@ impl Grid {
             if zs.is_empty() {
                 return;
             }
-            let mut m = 0usize; // crossings below k
+            // inside iff the crossings at or below k are odd in number: for a closed surface
+            // that is the parity of the crossings strictly above k, as `contains` counts them
+            let mut m = 0usize;
             for (k, v) in col.iter_mut().enumerate() {
-                while m < zs.len() && zs[m].1 < k as f64 {
+                while m < zs.len() && zs[m].1 <= k as f64 {
                     m += 1;
                 }
                 *v = m % 2 == 1;
