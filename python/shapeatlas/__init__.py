@@ -18,6 +18,8 @@ voxelize, signed_distance_volume, sample_inside, sample_profiles, mesh_from_volu
     Mesh ↔ volume.
 icp, nonrigid_icp
     Rigid/similarity ICP and non-rigid template fitting.
+View, silhouette, project_mask, drr
+    Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
 """
 
 from . import synth
@@ -34,6 +36,16 @@ from .volume import (
     sample_profiles,
     signed_distance_volume,
     voxelize,
+)
+from .xray import (
+    Contour,
+    View,
+    drr,
+    gradient_correlation,
+    mutual_information,
+    ncc,
+    project_mask,
+    silhouette,
 )
 
 __all__ = [
@@ -58,4 +70,12 @@ __all__ = [
     "mesh_from_volume",
     "icp",
     "nonrigid_icp",
+    "View",
+    "Contour",
+    "silhouette",
+    "project_mask",
+    "drr",
+    "ncc",
+    "gradient_correlation",
+    "mutual_information",
 ]

@@ -17,6 +17,7 @@ mod procrustes;
 mod rbf;
 mod registration;
 mod volume;
+mod xray;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -27,5 +28,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     mesh::register(m)?;
     volume::register(m)?;
     registration::register(m)?;
+    xray::register(m)?;
     Ok(())
 }

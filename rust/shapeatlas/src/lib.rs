@@ -45,6 +45,7 @@ pub mod registration;
 pub(crate) mod sparse_llt;
 pub mod spatial;
 pub mod volume;
+pub mod xray;
 
 pub use error::{Error, Result};
 pub use mesh::TriMesh;

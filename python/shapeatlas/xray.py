@@ -1,0 +1,402 @@
+"""Calibrated X-ray views, projected silhouettes with 2D–3D correspondence, DRRs and image
+similarity — the engines of 2D/3D reconstruction from X-rays (seed 002, seed 000).
+
+A view is a ``3 × 4`` projection matrix ``P = K [R | t]`` mapping homogeneous world points to
+homogeneous pixels, with the image size. Pixels: ``u`` is the column, ``v`` the row, and pixel
+``(0, 0)`` is the centre of the top-left pixel (so pixel ``(i, j)`` of an image array is at
+``u = j, v = i``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from ._validation import as_array, as_points, check_positive_int, check_real
+from .mesh import as_mesh
+from .volume import Volume
+
+__all__ = [
+    "View",
+    "Contour",
+    "silhouette",
+    "project_mask",
+    "drr",
+    "MU_WATER",
+    "ncc",
+    "gradient_correlation",
+    "mutual_information",
+]
+
+#: Linear attenuation of water (per mm) used to turn Hounsfield units into attenuation.
+MU_WATER = 0.02
+
+
+def _rot_x(a: float) -> NDArray[np.float64]:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rot_z(a: float) -> NDArray[np.float64]:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+class View:
+    """A calibrated view: projection matrix and image size. Immutable.
+
+    Parameters
+    ----------
+    matrix : (3, 4) float64
+        Maps homogeneous world points to homogeneous pixels; its sign is normalized so that
+        points in front of the source have positive depth.
+    width, height : int
+        Image size in pixels.
+    pixel_spacing : (2,) float, optional
+        Detector pixel size (mm), kept for the record (``to_json``).
+    """
+
+    __slots__ = ("_matrix", "_width", "_height", "_source", "_k", "_r", "_t", "_pixel_spacing")
+    _pixel_spacing: tuple[float, ...] | None
+
+    def __init__(self, matrix: Any, width: int, height: int, pixel_spacing: Any = None) -> None:
+        m = as_array(matrix, "matrix")
+        if m.shape != (3, 4):
+            raise ValueError(f"Expected `matrix` to have shape (3, 4), got {m.shape}")
+        self._width = check_positive_int(width, "width")
+        self._height = check_positive_int(height, "height")
+        mat, src, k, r, t = _core.view_info(m, self._width, self._height)
+        for a in (mat, src, k, r, t):
+            a.setflags(write=False)
+        self._matrix, self._source, self._k, self._r, self._t = mat, src, k, r, t
+        self._pixel_spacing = (
+            None if pixel_spacing is None else tuple(float(x) for x in pixel_spacing)
+        )
+
+    @classmethod
+    def from_intrinsics(cls, K: Any, R: Any, t: Any, width: int, height: int) -> View:  # noqa: N803
+        """``P = K [R | t]`` from intrinsics ``K (3, 3)``, rotation ``R (3, 3)`` and ``t (3,)``."""
+        k = as_array(K, "K")
+        r = as_array(R, "R")
+        tt = as_array(t, "t").reshape(-1)
+        if k.shape != (3, 3) or r.shape != (3, 3) or tt.shape != (3,):
+            raise ValueError(
+                f"Expected `K` (3, 3), `R` (3, 3) and `t` (3,), got {k.shape}, {r.shape}, "
+                f"{tt.shape}"
+            )
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-8) or np.linalg.det(r) < 0:
+            raise ValueError("Expected `R` to be a rotation matrix (orthonormal, determinant +1)")
+        return cls(k @ np.hstack([r, tt[:, None]]), width, height)
+
+    @classmethod
+    def from_c_arm(
+        cls,
+        source_to_detector: float,
+        source_to_isocenter: float,
+        pixel_spacing: Any,
+        detector_size: Any,
+        primary_angle: float = 0.0,
+        secondary_angle: float = 0.0,
+        isocenter: Any = (0.0, 0.0, 0.0),
+    ) -> View:
+        """A C-arm view.
+
+        At zero angles the beam runs along world ``+y`` (anterior → posterior in LPS patient
+        coordinates): the source sits ``source_to_isocenter`` mm before the isocentre, image
+        columns run along world ``+x`` and rows along world ``−z`` (head up). The primary angle
+        (degrees, LAO/RAO) rotates the C-arm about the patient's long axis ``z``, then the
+        secondary angle (cranial/caudal) about ``x``. The principal point is the detector
+        centre.
+
+        Parameters
+        ----------
+        source_to_detector, source_to_isocenter : float
+            Distances in mm (``source_to_detector > source_to_isocenter > 0``).
+        pixel_spacing : float or (2,) float
+            Detector pixel size (columns, rows) in mm.
+        detector_size : (2,) int
+            Detector size (width, height) in pixels.
+        """
+        sdd = check_real(source_to_detector, "source_to_detector")
+        sid = check_real(source_to_isocenter, "source_to_isocenter")
+        if not (sdd > 0 and sid > 0):
+            raise ValueError(
+                f"Expected positive `source_to_detector` and `source_to_isocenter`, got "
+                f"{sdd}, {sid}"
+            )
+        ps = np.broadcast_to(as_array(pixel_spacing, "pixel_spacing"), (2,)).astype(float)
+        if not (ps > 0).all():
+            raise ValueError(f"Expected `pixel_spacing` to be positive, got {ps.tolist()}")
+        size = [
+            check_positive_int(int(s) if float(s).is_integer() else s, "detector_size")
+            for s in detector_size
+        ]
+        if len(size) != 2:
+            raise ValueError(f"Expected `detector_size` to be (width, height), got {detector_size}")
+        w, h = size
+        iso = as_array(isocenter, "isocenter").reshape(3)
+        q = _rot_z(np.deg2rad(check_real(primary_angle, "primary_angle"))) @ _rot_x(
+            np.deg2rad(check_real(secondary_angle, "secondary_angle"))
+        )
+        r0 = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+        r = r0 @ q.T
+        c = iso + q @ np.array([0.0, -sid, 0.0])
+        t = -r @ c
+        k = np.array([[sdd / ps[0], 0, (w - 1) / 2], [0, sdd / ps[1], (h - 1) / 2], [0, 0, 1.0]])
+        view = cls.from_intrinsics(k, r, t, w, h)
+        view._pixel_spacing = (float(ps[0]), float(ps[1]))
+        return view
+
+    @property
+    def matrix(self) -> NDArray[np.float64]:
+        """(3, 4) projection matrix (sign normalized: positive depth in front)."""
+        return self._matrix
+
+    @property
+    def width(self) -> int:
+        """Image width (columns)."""
+        return self._width
+
+    @property
+    def height(self) -> int:
+        """Image height (rows)."""
+        return self._height
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(height, width)``, the shape of this view's images."""
+        return (self._height, self._width)
+
+    @property
+    def source(self) -> NDArray[np.float64]:
+        """(3,) X-ray source (camera centre) in world coordinates."""
+        return self._source
+
+    @property
+    def pixel_spacing(self) -> tuple[float, ...] | None:
+        """Detector pixel size (mm), if known."""
+        return self._pixel_spacing
+
+    def decompose(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(K, R, t)`` with ``P ∝ K [R | t]``: ``K`` upper triangular, positive diagonal,
+        ``K[2, 2] = 1``; ``R`` a rotation."""
+        return self._k.copy(), self._r.copy(), self._t.copy()
+
+    def project(self, points: Any) -> NDArray[np.float64]:
+        """Pixels ``(M, 2)`` (u = column, v = row) of world ``points (M, 3)``; rows of NaN for
+        points at or behind the source (see :meth:`depth`)."""
+        p = as_points(points, "points", dim=3, min_points=0)
+        uv, w = _core.project(self._matrix, self._width, self._height, p)
+        uv[w <= 0] = np.nan
+        return uv
+
+    def depth(self, points: Any) -> NDArray[np.float64]:
+        """Depth ``(M,)`` of world points along the viewing direction (≤ 0 behind the source)."""
+        p = as_points(points, "points", dim=3, min_points=0)
+        return _core.project(self._matrix, self._width, self._height, p)[1]
+
+    def rays(self, pixels: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Back-projection rays through ``pixels (M, 2)``: ``(origins (M, 3), unit directions
+        (M, 3))``, all origins at the source."""
+        px = as_points(pixels, "pixels", dim=2, min_points=0)
+        d = _core.ray_directions(self._matrix, self._width, self._height, px)
+        return np.tile(self._source, (len(px), 1)), d
+
+    def to_json(self, path: Any = None) -> str:
+        """The view as JSON (``matrix``, ``width``, ``height``, ``pixel_spacing``); written
+        atomically to ``path`` if given."""
+        text = json.dumps(
+            {
+                "matrix": self._matrix.tolist(),
+                "width": self._width,
+                "height": self._height,
+                "pixel_spacing": None if self._pixel_spacing is None else list(self._pixel_spacing),
+            },
+            indent=2,
+        )
+        if path is not None:
+            tmp = f"{path}.tmp-{os.getpid()}"
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(text + "\n")
+            os.replace(tmp, path)
+        return text
+
+    @classmethod
+    def from_json(cls, source: Any) -> View:
+        """A view from a JSON string or file path written by :meth:`to_json`."""
+        text = str(source)
+        if not text.lstrip().startswith("{"):
+            with open(text, encoding="utf-8") as f:
+                text = f.read()
+        try:
+            d = json.loads(text)
+            return cls(d["matrix"], d["width"], d["height"], d.get("pixel_spacing"))
+        except (KeyError, json.JSONDecodeError) as exc:
+            raise ValueError(f"Expected a view JSON with matrix, width and height: {exc}") from None
+
+    def __repr__(self) -> str:
+        return f"View({self._width}×{self._height}, source={np.round(self._source, 2).tolist()})"
+
+
+@dataclass(frozen=True)
+class Contour:
+    """A projected silhouette contour, each point tied to its mesh vertex.
+
+    Attributes
+    ----------
+    points : (M, 2) float64
+        Pixels (u, v).
+    points3d : (M, 3) float64
+        World positions (the mesh vertices).
+    vertices : (M,) int64
+        Mesh vertex of each point.
+    mesh_edges : (M, 2) int64
+        For each point, the mesh edge to the next point.
+    closed : bool
+        Whether the last point connects to the first.
+    on_boundary : (S,) bool
+        Per segment: a mesh boundary edge (an open end) rather than a front/back fold.
+    """
+
+    points: NDArray[np.float64]
+    points3d: NDArray[np.float64]
+    vertices: NDArray[np.int64]
+    mesh_edges: NDArray[np.int64]
+    closed: bool
+    on_boundary: NDArray[np.bool_]
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+
+def silhouette(mesh: Any, view: View, outer_only: bool = False) -> list[Contour]:
+    """The projected silhouette of ``mesh`` in ``view``.
+
+    Contour edges are the mesh edges between a face that faces the source and one that faces
+    away, plus the mesh's boundary edges (an open femoral shaft); they are chained into
+    polylines (closed where the contour generator closes). ``outer_only=True`` keeps the
+    outer boundary of the projected shape — the edges beside which a ray from the source
+    misses the mesh — chained into closed loops (seed 002's templates). A view that does not
+    see the mesh gives an empty list.
+    """
+    if not isinstance(view, View):
+        raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
+    m = as_mesh(mesh)
+    out = _core.silhouette(m._core, view.matrix, view.width, view.height, bool(outer_only))
+    return [Contour(**c) for c in out]
+
+
+def project_mask(mesh: Any, view: View) -> NDArray[np.bool_]:
+    """``(height, width)`` mask of the pixels whose centres fall inside a projected triangle."""
+    if not isinstance(view, View):
+        raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
+    m = as_mesh(mesh)
+    return _core.project_mask(m._core, view.matrix, view.width, view.height)
+
+
+def drr(
+    volume: Volume,
+    view: View,
+    *,
+    method: str = "siddon",
+    attenuation: str | None = "hu",
+    labels: Volume | None = None,
+    label_ids: Any = None,
+    step: float | None = None,
+    mu_water: float = MU_WATER,
+) -> NDArray[np.float32]:
+    """A digitally reconstructed radiograph: the line integral of attenuation along the ray
+    of every pixel, in attenuation × mm.
+
+    Parameters
+    ----------
+    volume : Volume
+        The CT (its origin, spacing and direction — any, flips included — are respected).
+    view : View
+    method : {"siddon", "trilinear"}
+        Exact path lengths through constant voxels (Siddon), or trilinear samples every
+        ``step`` mm (default: half the smallest spacing).
+    attenuation : {"hu", None}
+        ``"hu"``: values are Hounsfield units, ``μ = mu_water · max(0, 1 + HU/1000)``;
+        ``None``: integrate the values as they are.
+    labels : Volume, optional
+        A label map on the same grid: only voxels whose label is in ``label_ids`` (default:
+        any non-zero label) are rendered (e.g. one bone).
+    """
+    if not isinstance(volume, Volume):
+        raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")
+    if not isinstance(view, View):
+        raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
+    if method not in ("siddon", "trilinear"):
+        raise ValueError(f"Expected `method` to be 'siddon' or 'trilinear', got {method!r}")
+    if attenuation not in ("hu", None):
+        raise ValueError(f"Expected `attenuation` to be 'hu' or None, got {attenuation!r}")
+    include = None
+    if labels is not None:
+        if not isinstance(labels, Volume):
+            raise TypeError(
+                f"Expected `labels` to be a shapeatlas.Volume, got {type(labels).__name__}"
+            )
+        if labels.shape != volume.shape:
+            raise ValueError(f"Expected `labels` to have shape {volume.shape}, got {labels.shape}")
+        lab = np.asarray(labels.data)
+        include = np.ascontiguousarray(
+            lab != 0 if label_ids is None else np.isin(lab, np.asarray(label_ids))
+        )
+    elif label_ids is not None:
+        raise ValueError("Expected `labels` (a label Volume) together with `label_ids`")
+    st = float(np.min(volume.spacing)) / 2 if step is None else check_real(step, "step")
+    if not st > 0:
+        raise ValueError(f"Expected `step` to be positive, got {st}")
+    data = np.ascontiguousarray(volume.data, dtype=np.float64)
+    return _core.drr(
+        data,
+        volume.spacing,
+        volume.origin,
+        np.ascontiguousarray(volume.direction),
+        include,
+        view.matrix,
+        view.width,
+        view.height,
+        method,
+        st,
+        None if attenuation is None else check_real(mu_water, "mu_water"),
+    )
+
+
+def _pair(a: Any, b: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    x = as_array(a, "a", finite=False)
+    y = as_array(b, "b", finite=False)
+    if x.shape != y.shape:
+        raise ValueError(f"Expected `b` to have shape {x.shape} (as `a`), got {y.shape}")
+    return x, y
+
+
+def ncc(a: Any, b: Any, mask: Any = None) -> float:
+    """Normalized cross-correlation of two images (same shape), over ``mask`` if given."""
+    x, y = _pair(a, b)
+    m = None if mask is None else np.ascontiguousarray(np.asarray(mask, dtype=bool).reshape(-1))
+    return float(_core.ncc(x.reshape(-1), y.reshape(-1), m))
+
+
+def gradient_correlation(a: Any, b: Any) -> float:
+    """Gradient correlation (Penney et al. 1998) of two 2D images: the mean NCC of their
+    horizontal and vertical gradients."""
+    x, y = _pair(a, b)
+    if x.ndim != 2:
+        raise ValueError(f"Expected `a` to be a 2D image, got shape {x.shape}")
+    return float(_core.gradient_correlation(x, y))
+
+
+def mutual_information(a: Any, b: Any, bins: int = 32, mask: Any = None) -> float:
+    """Mutual information (nats) of two images from a ``bins × bins`` joint histogram."""
+    x, y = _pair(a, b)
+    bins = check_positive_int(bins, "bins", minimum=2)
+    m = None if mask is None else np.ascontiguousarray(np.asarray(mask, dtype=bool).reshape(-1))
+    return float(_core.mutual_information(x.reshape(-1), y.reshape(-1), bins, m))

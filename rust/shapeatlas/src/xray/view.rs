@@ -1,0 +1,281 @@
+//! Calibrated views: a `3 × 4` projection matrix `P = K [R | t]` mapping homogeneous world
+//! points to homogeneous pixels, with the image size. Pixels: `u` is the column, `v` the row,
+//! and pixel `(0, 0)` is the centre of the top-left pixel.
+
+use crate::error::{Error, Result};
+use crate::mesh::P3;
+
+/// A calibrated view (an X-ray shot or a camera).
+#[derive(Debug, Clone, PartialEq)]
+pub struct View {
+    p: [[f64; 4]; 3],
+    width: usize,
+    height: usize,
+    /// `P[:, :3]⁻¹`
+    m_inv: [[f64; 3]; 3],
+    source: P3,
+}
+
+fn det3(m: &[[f64; 3]; 3]) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
+fn inv3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
+    let d = det3(m);
+    if d == 0.0 || !d.is_finite() {
+        return None;
+    }
+    let c =
+        |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
+    Some([
+        [c(1, 1, 2, 2) / d, -c(0, 1, 2, 2) / d, c(0, 1, 1, 2) / d],
+        [-c(1, 0, 2, 2) / d, c(0, 0, 2, 2) / d, -c(0, 0, 1, 2) / d],
+        [c(1, 0, 2, 1) / d, -c(0, 0, 2, 1) / d, c(0, 0, 1, 1) / d],
+    ])
+}
+
+fn mat_vec(m: &[[f64; 3]; 3], v: P3) -> P3 {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+    ]
+}
+
+impl View {
+    /// A view from its projection matrix (row-major) and image size.
+    ///
+    /// The matrix is normalized so that points in front of the source have a positive
+    /// homogeneous coordinate `w` (the sign of `P` is otherwise arbitrary).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for non-finite entries, a rank-deficient `P[:, :3]` (no
+    /// finite source), or a zero image size.
+    pub fn new(p: [[f64; 4]; 3], width: usize, height: usize) -> Result<Self> {
+        if !p.iter().flatten().all(|v| v.is_finite()) {
+            return Err(Error::InvalidArgument {
+                name: "matrix",
+                expected: "a finite 3 × 4 projection matrix".into(),
+                got: "non-finite entries".into(),
+            });
+        }
+        if width == 0 || height == 0 {
+            return Err(Error::InvalidArgument {
+                name: "width",
+                expected: "a positive image width and height".into(),
+                got: format!("{width} × {height}"),
+            });
+        }
+        let mut p = p;
+        let m = [
+            [p[0][0], p[0][1], p[0][2]],
+            [p[1][0], p[1][1], p[1][2]],
+            [p[2][0], p[2][1], p[2][2]],
+        ];
+        let scale = m.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max);
+        let d = det3(&m);
+        if !(d.abs() > 1e-12 * scale.powi(3)) {
+            return Err(Error::InvalidArgument {
+                name: "matrix",
+                expected: "a projection matrix whose left 3 × 3 block is invertible (rank 3)"
+                    .into(),
+                got: format!("determinant {d:e}"),
+            });
+        }
+        // positive depth in front: det(M) > 0 makes w = depth along the viewing direction
+        if d < 0.0 {
+            for row in p.iter_mut() {
+                for v in row.iter_mut() {
+                    *v = -*v;
+                }
+            }
+        }
+        let m = [
+            [p[0][0], p[0][1], p[0][2]],
+            [p[1][0], p[1][1], p[1][2]],
+            [p[2][0], p[2][1], p[2][2]],
+        ];
+        let m_inv = inv3(&m).expect("checked invertible");
+        let s = mat_vec(&m_inv, [p[0][3], p[1][3], p[2][3]]);
+        Ok(Self {
+            p,
+            width,
+            height,
+            m_inv,
+            source: [-s[0], -s[1], -s[2]],
+        })
+    }
+
+    /// `P = K [R | t]` from intrinsics `K` (upper triangular), rotation `R` and translation `t`.
+    ///
+    /// # Errors
+    /// As [`new`](Self::new).
+    pub fn from_intrinsics(
+        k: [[f64; 3]; 3],
+        r: [[f64; 3]; 3],
+        t: P3,
+        width: usize,
+        height: usize,
+    ) -> Result<Self> {
+        let mut p = [[0.0; 4]; 3];
+        for i in 0..3 {
+            for j in 0..4 {
+                let mut s = 0.0;
+                for l in 0..3 {
+                    let rt = if j < 3 { r[l][j] } else { t[l] };
+                    s += k[i][l] * rt;
+                }
+                p[i][j] = s;
+            }
+        }
+        Self::new(p, width, height)
+    }
+
+    /// The projection matrix (normalized sign), row-major.
+    pub fn matrix(&self) -> [[f64; 4]; 3] {
+        self.p
+    }
+    /// Image width (columns).
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Image height (rows).
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// The X-ray source (camera centre) in world coordinates.
+    pub fn source(&self) -> P3 {
+        self.source
+    }
+
+    /// Pixel `(u, v)` and depth `w` of a world point; `w ≤ 0` behind the source.
+    #[inline]
+    pub fn project_point(&self, x: P3) -> ([f64; 2], f64) {
+        let p = &self.p;
+        let h = |r: usize| p[r][0] * x[0] + p[r][1] * x[1] + p[r][2] * x[2] + p[r][3];
+        let w = h(2);
+        ([h(0) / w, h(1) / w], w)
+    }
+
+    /// The unit direction from the source through pixel `(u, v)`.
+    #[inline]
+    pub fn ray_direction(&self, uv: [f64; 2]) -> P3 {
+        let d = mat_vec(&self.m_inv, [uv[0], uv[1], 1.0]);
+        let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        [d[0] / n, d[1] / n, d[2] / n]
+    }
+
+    /// `(K, R, t)` with `P ∝ K [R | t]`, `K` upper triangular with positive diagonal and
+    /// `K[2][2] = 1`, `R` a rotation (RQ decomposition of `P[:, :3]`).
+    pub fn decompose(&self) -> ([[f64; 3]; 3], [[f64; 3]; 3], P3) {
+        use nalgebra::Matrix3;
+        let p = &self.p;
+        let m = Matrix3::new(
+            p[0][0], p[0][1], p[0][2], p[1][0], p[1][1], p[1][2], p[2][0], p[2][1], p[2][2],
+        );
+        // RQ via QR of the row-reversed transpose
+        let flip = Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0);
+        let qr = (flip * m).transpose().qr();
+        let (q, r) = (qr.q(), qr.r());
+        let mut k = flip * r.transpose() * flip;
+        let mut rot = flip * q.transpose();
+        // positive diagonal of K
+        for i in 0..3 {
+            if k[(i, i)] < 0.0 {
+                for row in 0..3 {
+                    k[(row, i)] = -k[(row, i)];
+                }
+                for col in 0..3 {
+                    rot[(i, col)] = -rot[(i, col)];
+                }
+            }
+        }
+        let s = k[(2, 2)];
+        let k = k / s;
+        // t = K⁻¹ P[:, 3] / s
+        let kinv = k.try_inverse().unwrap_or_else(Matrix3::identity);
+        let t = kinv * nalgebra::Vector3::new(p[0][3], p[1][3], p[2][3]) / s;
+        let to = |m: Matrix3<f64>| {
+            [
+                [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+                [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+                [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+            ]
+        };
+        (to(k), to(rot), [t[0], t[1], t[2]])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rot(a: f64, b: f64, c: f64) -> [[f64; 3]; 3] {
+        let r = nalgebra::Rotation3::from_euler_angles(a, b, c);
+        let m = r.matrix();
+        [
+            [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+            [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+            [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+        ]
+    }
+
+    #[test]
+    fn projection_rays_and_decomposition() {
+        let k = [[1200.0, 0.5, 255.5], [0.0, 1180.0, 250.0], [0.0, 0.0, 1.0]];
+        let r = rot(0.2, -0.3, 0.9);
+        let t = [10.0, -20.0, 1000.0];
+        let v = View::from_intrinsics(k, r, t, 512, 500).unwrap();
+        // the source is -Rᵀ t
+        let c: Vec<f64> = (0..3)
+            .map(|i| -(0..3).map(|j| r[j][i] * t[j]).sum::<f64>())
+            .collect();
+        for i in 0..3 {
+            assert!((v.source()[i] - c[i]).abs() < 1e-9);
+        }
+        // a point on the ray through a pixel projects back to that pixel
+        let uv = [100.25, 300.75];
+        let d = v.ray_direction(uv);
+        let s = v.source();
+        let x = [
+            s[0] + 800.0 * d[0],
+            s[1] + 800.0 * d[1],
+            s[2] + 800.0 * d[2],
+        ];
+        let (back, w) = v.project_point(x);
+        assert!(w > 0.0);
+        assert!((back[0] - uv[0]).abs() < 1e-9 && (back[1] - uv[1]).abs() < 1e-9);
+        // behind the source
+        let xb = [s[0] - 10.0 * d[0], s[1] - 10.0 * d[1], s[2] - 10.0 * d[2]];
+        assert!(v.project_point(xb).1 < 0.0);
+        let (k2, r2, t2) = v.decompose();
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((k2[i][j] - k[i][j]).abs() < 1e-6, "K {i}{j}");
+                assert!((r2[i][j] - r[i][j]).abs() < 1e-9, "R {i}{j}");
+            }
+            assert!((t2[i] - t[i]).abs() < 1e-6);
+        }
+        // a negated matrix is the same view
+        let mut pn = v.matrix();
+        for row in pn.iter_mut() {
+            for x in row.iter_mut() {
+                *x = -*x;
+            }
+        }
+        let vn = View::new(pn, 512, 500).unwrap();
+        assert_eq!(vn.matrix(), v.matrix());
+        assert!(View::new(
+            [
+                [1.0, 0.0, 0.0, 0.0],
+                [2.0, 0.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 1.0]
+            ],
+            10,
+            10
+        )
+        .is_err());
+    }
+}
