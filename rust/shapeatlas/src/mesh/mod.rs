@@ -20,7 +20,7 @@ pub use closest_points::ClosestPoints;
 pub use contains::WINDING_THRESHOLD;
 pub use normals::vertex_normals_of;
 pub use ray_cast::RayHits;
-pub use topology::Topology;
+pub use topology::{Topology, NO_FACE};
 
 use crate::error::{shape_str, Error, Result};
 use faer::MatRef;
@@ -59,6 +59,8 @@ pub struct TriMesh {
     bvh: ParryTriMesh,
     topology: Topology,
     face_normals: Vec<P3>,
+    /// `[n, n · v₀]` per face: the plane of each face
+    face_planes: Vec<[f64; 4]>,
     /// built on first use by the inside tests
     columns: std::sync::OnceLock<contains::ColumnIndex>,
 }
@@ -170,12 +172,18 @@ impl TriMesh {
             got: format!("{e:?}"),
         })?;
         let topology = Topology::new(nv, &faces);
+        let face_planes = faces
+            .iter()
+            .zip(&face_normals)
+            .map(|(f, n)| [n[0], n[1], n[2], dot(*n, vertices[f[0] as usize])])
+            .collect();
         Ok(Self {
             vertices,
             faces,
             bvh,
             topology,
             face_normals,
+            face_planes,
             columns: std::sync::OnceLock::new(),
         })
     }
@@ -191,6 +199,11 @@ impl TriMesh {
     /// Unit face normals (right-hand rule on the vertex order), `(F, 3)`.
     pub fn face_normals(&self) -> &[P3] {
         &self.face_normals
+    }
+    /// The plane `[n, n · v₀]` of each face (unit normal `n`): a point `p` is in front of face
+    /// `f` iff `n · p > n · v₀`.
+    pub fn face_planes(&self) -> &[[f64; 4]] {
+        &self.face_planes
     }
     /// Edges, adjacency and boundary of the mesh.
     pub fn topology(&self) -> &Topology {

@@ -2,6 +2,9 @@
 
 use std::collections::HashMap;
 
+/// Marks a missing face in [`Topology::edge_face_pairs`].
+pub const NO_FACE: u32 = u32::MAX;
+
 /// The combinatorial structure of a mesh, computed once.
 #[derive(Debug, Clone)]
 pub struct Topology {
@@ -12,6 +15,8 @@ pub struct Topology {
     edge_faces: Vec<Vec<u32>>,
     /// for each edge, how many faces traverse it `a → b` and `b → a`
     edge_dirs: Vec<[u32; 2]>,
+    /// for each edge, its two faces (`NO_FACE` where missing; both for non-manifold edges)
+    face_pairs: Vec<[u32; 2]>,
     /// vertex adjacency (CSR): neighbours of `v` are `adj[adj_ptr[v]..adj_ptr[v + 1]]`
     adj_ptr: Vec<usize>,
     adj: Vec<u32>,
@@ -77,11 +82,20 @@ impl Topology {
                 fill[v as usize] += 1;
             }
         }
+        let face_pairs = edge_faces
+            .iter()
+            .map(|f| match f.len() {
+                1 => [f[0], NO_FACE],
+                2 => [f[0], f[1]],
+                _ => [NO_FACE, NO_FACE],
+            })
+            .collect();
         Self {
             n_vertices,
             edges,
             edge_faces,
             edge_dirs,
+            face_pairs,
             adj_ptr,
             adj,
             vf_ptr,
@@ -96,6 +110,11 @@ impl Topology {
     /// The faces on each edge (same order as [`edges`](Self::edges)).
     pub fn edge_faces(&self) -> &[Vec<u32>] {
         &self.edge_faces
+    }
+    /// The faces of each edge as a flat pair: `[f, NO_FACE]` on the boundary, `[NO_FACE,
+    /// NO_FACE]` for a non-manifold edge (more than two faces).
+    pub fn edge_face_pairs(&self) -> &[[u32; 2]] {
+        &self.face_pairs
     }
     /// The neighbours of vertex `v`.
     pub fn neighbours(&self, v: usize) -> &[u32] {

@@ -4,7 +4,7 @@
 //! templates with 2D–3D correspondence).
 
 use super::View;
-use crate::mesh::{dot, sub, TriMesh, P3};
+use crate::mesh::{TriMesh, NO_FACE, P3};
 use faer::MatRef;
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -39,44 +39,37 @@ pub struct Contour {
 pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour> {
     let s = view.source();
     let verts = mesh.vertices();
-    let faces = mesh.faces();
-    let proj: Vec<([f64; 2], f64)> = verts.par_iter().map(|v| view.project_point(*v)).collect();
-    let facing: Vec<bool> = faces
+    // a face faces the source when the source is in front of its plane
+    let facing: Vec<bool> = mesh
+        .face_planes()
         .par_iter()
-        .zip(mesh.face_normals())
-        .map(|(f, n)| dot(*n, sub(verts[f[0] as usize], s)) < 0.0)
+        .with_min_len(16384)
+        .map(|p| p[0] * s[0] + p[1] * s[1] + p[2] * s[2] > p[3])
         .collect();
     let topo = mesh.topology();
+    let in_front = |v: u32| view.project_point(verts[v as usize]).1 > 0.0;
     let mut edges: Vec<([u32; 2], bool)> = topo
         .edges()
-        .iter()
-        .zip(topo.edge_faces())
-        .filter_map(|(e, fs)| {
-            if proj[e[0] as usize].1 <= 0.0 || proj[e[1] as usize].1 <= 0.0 {
-                return None;
-            }
-            match fs.len() {
-                1 => Some((*e, true)),
-                2 if facing[fs[0] as usize] != facing[fs[1] as usize] => Some((*e, false)),
-                _ => None,
-            }
+        .par_iter()
+        .with_min_len(16384)
+        .zip(topo.edge_face_pairs())
+        .filter_map(|(e, fp)| {
+            let boundary = match *fp {
+                [f, NO_FACE] if f != NO_FACE => true,
+                [a, b] if a != NO_FACE && facing[a as usize] != facing[b as usize] => false,
+                _ => return None,
+            };
+            (in_front(e[0]) && in_front(e[1])).then_some((*e, boundary))
         })
         .collect();
     if outer_only && !edges.is_empty() {
-        let keep: Vec<bool> = edges
-            .par_iter()
-            .map(|(e, _)| on_outer_boundary(mesh, view, &proj, *e))
-            .collect();
-        edges = edges
-            .into_iter()
-            .zip(keep)
-            .filter(|(_, k)| *k)
-            .map(|(e, _)| e)
-            .collect();
+        let keep: Vec<bool> = edges.par_iter().map(|(e, _)| on_outer_boundary(mesh, view, *e)).collect();
+        edges = edges.into_iter().zip(keep).filter(|(_, k)| *k).map(|(e, _)| e).collect();
     }
     let mut chains = chain(&edges);
+    let px = |v: u32| view.project_point(verts[v as usize]).0;
     if outer_only {
-        chains = close_gaps(chains, &proj);
+        chains = close_gaps(chains, &px);
     }
     chains
         .into_iter()
@@ -96,7 +89,7 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
                 })
                 .collect();
             Contour {
-                points: vs.iter().map(|&v| proj[v as usize].0).collect(),
+                points: vs.iter().map(|&v| px(v)).collect(),
                 points3d: vs.iter().map(|&v| verts[v as usize]).collect(),
                 vertices: vs,
                 mesh_edges,
@@ -108,8 +101,9 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
 }
 
 /// Whether a ray from the source just beside the projected edge misses the mesh on one side.
-fn on_outer_boundary(mesh: &TriMesh, view: &View, proj: &[([f64; 2], f64)], e: [u32; 2]) -> bool {
-    let (a, b) = (proj[e[0] as usize].0, proj[e[1] as usize].0);
+fn on_outer_boundary(mesh: &TriMesh, view: &View, e: [u32; 2]) -> bool {
+    let verts = mesh.vertices();
+    let (a, b) = (view.project_point(verts[e[0] as usize]).0, view.project_point(verts[e[1] as usize]).0);
     let d = [b[0] - a[0], b[1] - a[1]];
     let len = (d[0] * d[0] + d[1] * d[1]).sqrt();
     let mid = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
@@ -192,9 +186,8 @@ fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
 }
 
 /// Joins open chains end to end (nearest ends in the image first) into closed loops.
-fn close_gaps(chains: Vec<Chain>, proj: &[([f64; 2], f64)]) -> Vec<Chain> {
+fn close_gaps(chains: Vec<Chain>, px: &dyn Fn(u32) -> [f64; 2]) -> Vec<Chain> {
     let (mut closed, mut open): (Vec<Chain>, Vec<Chain>) = chains.into_iter().partition(|c| c.1);
-    let px = |v: u32| proj[v as usize].0;
     let dist = |a: u32, b: u32| {
         let (p, q) = (px(a), px(b));
         ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
