@@ -64,8 +64,12 @@ def rss_mib() -> float:
 def report(name: str, ours: float, anchor: float, anchor_name: str, target: str) -> str:
     """A line with both timings and the ratio."""
     ratio = anchor / ours
+
+    def fmt(t: float) -> str:
+        return f"{t * 1e3:.3f} ms" if t < 0.1 else f"{t:.3f} s"
+
     line = (
-        f"{name}: shapeatlas {ours:.3f} s | {anchor_name} {anchor:.3f} s | "
+        f"{name}: shapeatlas {fmt(ours)} | {anchor_name} {fmt(anchor)} | "
         f"ratio {ratio:.1f}x (target {target})"
     )
     print(line, flush=True)

@@ -125,12 +125,23 @@ class View:
         """
         sdd = check_real(source_to_detector, "source_to_detector")
         sid = check_real(source_to_isocenter, "source_to_isocenter")
+        if sdd > 0 and sid > 0 and not sdd > sid:
+            raise ValueError(
+                f"Expected `source_to_detector` ({sdd}) to exceed `source_to_isocenter` ({sid}): "
+                "the detector lies beyond the isocentre"
+            )
         if not (sdd > 0 and sid > 0):
             raise ValueError(
                 f"Expected positive `source_to_detector` and `source_to_isocenter`, got "
                 f"{sdd}, {sid}"
             )
-        ps = np.broadcast_to(as_array(pixel_spacing, "pixel_spacing"), (2,)).astype(float)
+        ps_in = as_array(pixel_spacing, "pixel_spacing")
+        if ps_in.size not in (1, 2):
+            raise ValueError(
+                f"Expected `pixel_spacing` to be a scalar or (2,) (columns, rows), got shape "
+                f"{ps_in.shape}"
+            )
+        ps = np.broadcast_to(ps_in.reshape(-1), (2,)).astype(float)
         if not (ps > 0).all():
             raise ValueError(f"Expected `pixel_spacing` to be positive, got {ps.tolist()}")
         size = [
@@ -140,7 +151,9 @@ class View:
         if len(size) != 2:
             raise ValueError(f"Expected `detector_size` to be (width, height), got {detector_size}")
         w, h = size
-        iso = as_array(isocenter, "isocenter").reshape(3)
+        iso = as_array(isocenter, "isocenter")
+        if iso.shape != (3,):
+            raise ValueError(f"Expected `isocenter` to have shape (3,), got {iso.shape}")
         q = _rot_z(np.deg2rad(check_real(primary_angle, "primary_angle"))) @ _rot_x(
             np.deg2rad(check_real(secondary_angle, "secondary_angle"))
         )
@@ -257,11 +270,15 @@ class Contour:
     vertices : (M,) int64
         Mesh vertex of each point.
     mesh_edges : (M, 2) int64
-        For each point, the mesh edge to the next point.
+        For each point, the mesh edge to the next point (where ``gap`` is set: the two
+        vertices the outer contour jumps between).
     closed : bool
         Whether the last point connects to the first.
     on_boundary : (S,) bool
         Per segment: a mesh boundary edge (an open end) rather than a front/back fold.
+    gap : (S,) bool
+        Per segment: a bridge between two pieces of an outer contour (``outer_only=True``),
+        where the projected contour curves cross — not a mesh edge.
     """
 
     points: NDArray[np.float64]
@@ -270,6 +287,7 @@ class Contour:
     mesh_edges: NDArray[np.int64]
     closed: bool
     on_boundary: NDArray[np.bool_]
+    gap: NDArray[np.bool_]
 
     def __len__(self) -> int:
         return int(self.points.shape[0])

@@ -138,6 +138,7 @@ fn silhouette<'py>(
             d.set_item("mesh_edges", numpy::IntoPyArray::into_pyarray(ea, py))?;
             d.set_item("closed", c.closed)?;
             d.set_item("on_boundary", vec1_to_py(py, c.on_boundary))?;
+            d.set_item("gap", vec1_to_py(py, c.gap))?;
             Ok(d)
         })
         .collect()

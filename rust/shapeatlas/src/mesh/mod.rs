@@ -11,6 +11,7 @@ mod closest_points;
 mod contains;
 mod normals;
 pub(crate) mod parity;
+pub(crate) mod patches;
 mod ray_cast;
 mod subdivide;
 mod topology;
@@ -63,6 +64,8 @@ pub struct TriMesh {
     face_planes: Vec<[f64; 4]>,
     /// built on first use by the inside tests
     columns: std::sync::OnceLock<contains::ColumnIndex>,
+    /// built on first use by the silhouettes
+    patches: std::sync::OnceLock<patches::FacePatches>,
 }
 
 impl std::fmt::Debug for TriMesh {
@@ -185,6 +188,7 @@ impl TriMesh {
             face_normals,
             face_planes,
             columns: std::sync::OnceLock::new(),
+            patches: std::sync::OnceLock::new(),
         })
     }
 
@@ -213,6 +217,10 @@ impl TriMesh {
     /// (a closed, consistently oriented surface).
     pub fn is_watertight(&self) -> bool {
         self.topology.is_closed() && self.topology.is_consistently_oriented()
+    }
+    /// Face patches with normal cones (built on first use).
+    pub(crate) fn face_patches(&self) -> &patches::FacePatches {
+        self.patches.get_or_init(|| patches::FacePatches::new(self))
     }
     /// The parry mesh (with its BVH).
     pub fn parry(&self) -> &ParryTriMesh {

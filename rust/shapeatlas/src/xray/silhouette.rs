@@ -4,6 +4,7 @@
 //! templates with 2D–3D correspondence).
 
 use super::View;
+use crate::mesh::patches::PatchFacing;
 use crate::mesh::{TriMesh, NO_FACE, P3};
 use faer::MatRef;
 use rayon::prelude::*;
@@ -19,13 +20,17 @@ pub struct Contour {
     /// World position of each point, `(M, 3)`.
     pub points3d: Vec<P3>,
     /// For each point, the mesh edge to the next point (`(M, 2)` vertex pairs; for an open
-    /// contour the last entry repeats the last segment).
+    /// contour the last entry repeats the last segment; where [`gap`](Self::gap) is set, the
+    /// two vertices the outer contour jumps between).
     pub mesh_edges: Vec<[u32; 2]>,
     /// Whether the polyline is closed (the last point connects to the first).
     pub closed: bool,
     /// Per segment: whether it is a boundary edge of the mesh (an open end such as a cut
     /// femoral shaft), not a front/back-facing fold.
     pub on_boundary: Vec<bool>,
+    /// Per segment: whether it bridges two pieces of the outer contour (`outer_only`) where
+    /// the projected contour curves cross — not a mesh edge.
+    pub gap: Vec<bool>,
 }
 
 /// The silhouette of `mesh` seen in `view`.
@@ -39,32 +44,67 @@ pub struct Contour {
 pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour> {
     let s = view.source();
     let verts = mesh.vertices();
-    // a face faces the source when the source is in front of its plane
-    let facing: Vec<bool> = mesh
-        .face_planes()
-        .par_iter()
-        .with_min_len(16384)
-        .map(|p| p[0] * s[0] + p[1] * s[1] + p[2] * s[2] > p[3])
-        .collect();
+    // Faces patches with normal cones: a patch that wholly faces the source (or wholly faces
+    // away) has no contour edge inside; only the edges of mixed patches and the edges between
+    // patches of different facing are tested face by face.
+    let patches = mesh.face_patches();
+    let planes = mesh.face_planes();
+    let status: Vec<PatchFacing> = (0..patches.len()).map(|p| patches.classify(p, s)).collect();
+    let facing = |f: u32| -> bool {
+        match status[patches.face_patch[f as usize] as usize] {
+            PatchFacing::Front => true,
+            PatchFacing::Back => false,
+            PatchFacing::Mixed => {
+                let p = planes[f as usize];
+                p[0] * s[0] + p[1] * s[1] + p[2] * s[2] > p[3]
+            }
+        }
+    };
     let topo = mesh.topology();
+    let pairs = topo.edge_face_pairs();
+    let all_edges = topo.edges();
     let in_front = |v: u32| view.project_point(verts[v as usize]).1 > 0.0;
-    let mut edges: Vec<([u32; 2], bool)> = topo
-        .edges()
-        .par_iter()
-        .with_min_len(16384)
-        .zip(topo.edge_face_pairs())
-        .filter_map(|(e, fp)| {
-            let boundary = match *fp {
-                [f, NO_FACE] if f != NO_FACE => true,
-                [a, b] if a != NO_FACE && facing[a as usize] != facing[b as usize] => false,
-                _ => return None,
-            };
-            (in_front(e[0]) && in_front(e[1])).then_some((*e, boundary))
+    let test = |e: u32| -> Option<([u32; 2], bool)> {
+        let fp = pairs[e as usize];
+        let edge = all_edges[e as usize];
+        let boundary = match fp {
+            [f, NO_FACE] if f != NO_FACE => true,
+            [a, b] if a != NO_FACE && facing(a) != facing(b) => false,
+            _ => return None,
+        };
+        (in_front(edge[0]) && in_front(edge[1])).then_some((edge, boundary))
+    };
+    let mut edges: Vec<([u32; 2], bool)> = (0..patches.len())
+        .into_par_iter()
+        .with_min_len(64)
+        .flat_map_iter(|p| {
+            let (internal, groups) = patches.patch_edges(p);
+            let mixed = status[p] == PatchFacing::Mixed;
+            let mut out = Vec::new();
+            if mixed {
+                out.extend(internal.iter().filter_map(|&e| test(e)));
+            }
+            for (q, es) in groups {
+                // between two patches facing the same uniform way there is no contour edge
+                let same = !mixed && q != u32::MAX && status[q as usize] == status[p];
+                if !same {
+                    out.extend(es.iter().filter_map(|&e| test(e)));
+                }
+            }
+            out
         })
         .collect();
     if outer_only && !edges.is_empty() {
-        let keep: Vec<bool> = edges.par_iter().map(|(e, _)| on_outer_boundary(mesh, view, *e)).collect();
-        edges = edges.into_iter().zip(keep).filter(|(_, k)| *k).map(|(e, _)| e).collect();
+        let keep: Vec<bool> = edges
+            .par_iter()
+            .map(|(e, _)| on_outer_boundary(mesh, view, *e))
+            .collect();
+        edges = edges
+            .into_iter()
+            .zip(keep)
+            .filter(|(_, k)| *k)
+            .map(|(e, _)| e)
+            .collect();
     }
     let mut chains = chain(&edges);
     let px = |v: u32| view.project_point(verts[v as usize]).0;
@@ -73,7 +113,7 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
     }
     chains
         .into_iter()
-        .map(|(vs, closed, bnd)| {
+        .map(|(vs, closed, kinds)| {
             let m = vs.len();
             let mesh_edges = (0..m)
                 .map(|i| {
@@ -94,7 +134,8 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
                 vertices: vs,
                 mesh_edges,
                 closed,
-                on_boundary: bnd,
+                on_boundary: kinds.iter().map(|k| *k == Seg::Boundary).collect(),
+                gap: kinds.iter().map(|k| *k == Seg::Gap).collect(),
             }
         })
         .collect()
@@ -103,7 +144,10 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
 /// Whether a ray from the source just beside the projected edge misses the mesh on one side.
 fn on_outer_boundary(mesh: &TriMesh, view: &View, e: [u32; 2]) -> bool {
     let verts = mesh.vertices();
-    let (a, b) = (view.project_point(verts[e[0] as usize]).0, view.project_point(verts[e[1] as usize]).0);
+    let (a, b) = (
+        view.project_point(verts[e[0] as usize]).0,
+        view.project_point(verts[e[1] as usize]).0,
+    );
     let d = [b[0] - a[0], b[1] - a[1]];
     let len = (d[0] * d[0] + d[1] * d[1]).sqrt();
     let mid = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
@@ -131,7 +175,15 @@ fn on_outer_boundary(mesh: &TriMesh, view: &View, e: [u32; 2]) -> bool {
     misses(1.0) != misses(-1.0) || (misses(1.0) && misses(-1.0))
 }
 
-type Chain = (Vec<u32>, bool, Vec<bool>);
+/// What a segment of a chain is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Seg {
+    Fold,
+    Boundary,
+    Gap,
+}
+
+type Chain = (Vec<u32>, bool, Vec<Seg>);
 
 /// Chains edges into polylines: open chains between vertices of degree ≠ 2 first, then loops.
 fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
@@ -156,7 +208,11 @@ fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
             let next = adj[&cur].iter().find(|(_, ei)| !used[*ei]).copied();
             let Some((nv, ei)) = next else { break };
             used[ei] = true;
-            bnd.push(edges[ei].1);
+            bnd.push(if edges[ei].1 {
+                Seg::Boundary
+            } else {
+                Seg::Fold
+            });
             if nv == start {
                 return Some((vs, true, bnd));
             }
@@ -189,6 +245,9 @@ fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
 fn close_gaps(chains: Vec<Chain>, px: &dyn Fn(u32) -> [f64; 2]) -> Vec<Chain> {
     let (mut closed, mut open): (Vec<Chain>, Vec<Chain>) = chains.into_iter().partition(|c| c.1);
     let dist = |a: u32, b: u32| {
+        if a == b {
+            return 0.0;
+        }
         let (p, q) = (px(a), px(b));
         ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
     };
@@ -215,20 +274,123 @@ fn close_gaps(chains: Vec<Chain>, px: &dyn Fn(u32) -> [f64; 2]) -> Vec<Chain> {
                         c.0.reverse();
                         c.2.reverse();
                     }
-                    cur.2.push(false); // the gap
+                    if c.0[0] == end {
+                        // chains meeting at a junction vertex: no bridge, no repeated point
+                        c.0.remove(0);
+                    } else {
+                        cur.2.push(Seg::Gap);
+                    }
                     cur.0.extend(c.0);
                     cur.2.extend(c.2);
                 }
                 _ => {
-                    cur.1 = cur.0.len() > 2;
-                    if cur.1 {
-                        cur.2.push(false);
+                    if end == start && cur.0.len() > 1 {
+                        cur.0.pop(); // the loop came back to its first vertex
+                    } else {
+                        cur.2.push(Seg::Gap);
                     }
-                    closed.push(cur);
+                    cur.1 = true;
+                    // a loop needs three distinct points to enclose anything
+                    if cur.0.len() >= 3 {
+                        closed.push(cur);
+                    }
                     break;
                 }
             }
         }
     }
     closed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_meshes::sphere;
+    use std::collections::HashSet;
+
+    /// Contour edges by brute force: every edge whose two faces disagree on facing the source.
+    fn brute(mesh: &TriMesh, s: P3) -> HashSet<[u32; 2]> {
+        let facing: Vec<bool> = mesh
+            .face_planes()
+            .iter()
+            .map(|p| p[0] * s[0] + p[1] * s[1] + p[2] * s[2] > p[3])
+            .collect();
+        let t = mesh.topology();
+        t.edges()
+            .iter()
+            .zip(t.edge_face_pairs())
+            .filter(|(_, fp)| fp[1] == NO_FACE || facing[fp[0] as usize] != facing[fp[1] as usize])
+            .map(|(e, _)| *e)
+            .collect()
+    }
+
+    #[test]
+    fn normal_cone_culling_finds_exactly_the_contour_edges() {
+        // a bumpy, non-convex closed surface
+        let base = sphere(10.0, 4);
+        let verts: Vec<P3> = base
+            .vertices()
+            .iter()
+            .map(|v| {
+                let r = 1.0 + 0.25 * (3.0 * v[0] / 10.0).sin() * (2.0 * v[1] / 10.0).cos();
+                [v[0] * r * 1.4, v[1] * r, v[2] * r * 0.8]
+            })
+            .collect();
+        let mesh = TriMesh::from_vec(verts, base.faces().to_vec()).unwrap();
+        let sources: [P3; 4] = [
+            [0.0, -300.0, 0.0],
+            [120.0, 80.0, -60.0],
+            [0.0, 0.0, 14.0],
+            [2.0, 1.0, 0.5],
+        ];
+        for (i, src) in sources.iter().enumerate() {
+            // camera looking from `src` at the origin
+            let z = {
+                let l = (src[0] * src[0] + src[1] * src[1] + src[2] * src[2]).sqrt();
+                [-src[0] / l, -src[1] / l, -src[2] / l]
+            };
+            let up = if z[2].abs() < 0.9 {
+                [0.0, 0.0, 1.0]
+            } else {
+                [1.0, 0.0, 0.0]
+            };
+            let x = crate::mesh::cross(z, up);
+            let xl = crate::mesh::norm(x);
+            let x = [x[0] / xl, x[1] / xl, x[2] / xl];
+            let y = crate::mesh::cross(z, x);
+            let r = [x, y, z];
+            let t: P3 = [0, 1, 2].map(|k| -crate::mesh::dot(r[k], *src));
+            let view = View::from_intrinsics(
+                [[800.0, 0.0, 256.0], [0.0, 800.0, 256.0], [0.0, 0.0, 1.0]],
+                r,
+                t,
+                512,
+                512,
+            )
+            .unwrap();
+            let got: HashSet<[u32; 2]> = silhouette(&mesh, &view, false)
+                .iter()
+                .flat_map(|c| {
+                    let n = if c.closed {
+                        c.vertices.len()
+                    } else {
+                        c.vertices.len() - 1
+                    };
+                    (0..n).map(move |k| {
+                        let (a, b) = (c.vertices[k], c.vertices[(k + 1) % c.vertices.len()]);
+                        [a.min(b), a.max(b)]
+                    })
+                })
+                .collect();
+            // in front of the source only
+            let want: HashSet<[u32; 2]> = brute(&mesh, *src)
+                .into_iter()
+                .filter(|e| {
+                    e.iter()
+                        .all(|&v| view.project_point(mesh.vertices()[v as usize]).1 > 0.0)
+                })
+                .collect();
+            assert_eq!(got, want, "view {i}");
+        }
+    }
 }

@@ -3,12 +3,21 @@
 use crate::error::{Error, Result};
 
 fn check(name: &'static str, a: &[f64], b: &[f64], mask: Option<&[bool]>) -> Result<()> {
-    if a.len() != b.len() || mask.is_some_and(|m| m.len() != a.len()) {
+    if a.len() != b.len() {
         return Err(Error::Shape {
             name,
             expected: format!("{} values, as the first image", a.len()),
             got: format!("{} values", b.len()),
         });
+    }
+    if let Some(m) = mask {
+        if m.len() != a.len() {
+            return Err(Error::Shape {
+                name: "mask",
+                expected: format!("{} values, as the images", a.len()),
+                got: format!("{} values", m.len()),
+            });
+        }
     }
     if a.is_empty() {
         return Err(Error::TooFew {
@@ -22,13 +31,13 @@ fn check(name: &'static str, a: &[f64], b: &[f64], mask: Option<&[bool]>) -> Res
 }
 
 /// Normalized cross-correlation of two images (any shape, same length), over `mask` if
-/// given: in `[-1, 1]`; 0 when either image is constant.
+/// given and over the pixels finite in both: in `[-1, 1]`; 0 when either image is constant.
 ///
 /// # Errors
 /// [`Error::Shape`] on different sizes, [`Error::TooFew`] for empty images.
 pub fn normalized_cross_correlation(a: &[f64], b: &[f64], mask: Option<&[bool]>) -> Result<f64> {
     check("b", a, b, mask)?;
-    let sel = |i: usize| mask.is_none_or(|m| m[i]);
+    let sel = |i: usize| mask.is_none_or(|m| m[i]) && a[i].is_finite() && b[i].is_finite();
     let (mut sa, mut sb, mut n) = (0.0, 0.0, 0.0);
     for i in 0..a.len() {
         if sel(i) {
