@@ -97,31 +97,38 @@ def test_bad_parameters():
 
 def test_demo_writes_the_report(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "-n", "10", "--seed", "2"]) == 0
+    args = ["demo", "--out", str(out), "-n", "6", "--seed", "2", "--iterations", "1"]
+    assert main([*args, "--resolution", "3.5", "-q"]) == 0
     text = capsys.readouterr().out
-    assert "explained variance by mode" in text
+    assert "not in correspondence" in text and "explained variance by mode" in text
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["n_shapes"] == 10
+    assert metrics["n_shapes"] == 6 and metrics["n_registered"] == 6
+    # every femur had its own tessellation, the atlas has the template's
+    assert len(set(metrics["mesh_vertices"])) > 1
+    assert max(metrics["registration_surface_distance_mm"]) < 0.5
     r = np.array(metrics["explained_variance_ratio"])
     assert np.all(np.diff(r) <= 1e-12) and 0.999 < r.sum() <= 1.0 + 1e-9
-    assert (
-        metrics["mean_vertex_error_mm_by_modes"]["1"]
-        > metrics["mean_vertex_error_mm_by_modes"]["5"]
-    )
+    g = metrics["generalization_vertex_mm"]
+    assert g[0] > g[-1]
     import matplotlib.image as mpimg
 
-    img = mpimg.imread(out / "modes.png")
-    assert img.shape[0] > 500 and img.shape[1] > 500
-    # not a blank figure: the rendered femurs colour a good part of it
-    assert (img[..., :3].std(axis=2) > 0.05).mean() > 0.02
+    for name in ("modes.png", "validation.png"):
+        img = mpimg.imread(out / name)
+        assert img.shape[0] > 300 and img.shape[1] > 300
+        # not a blank figure
+        assert (img[..., :3].std(axis=2) > 0.05).mean() > 0.01
     mean = trimesh.load(out / "mean.ply", process=False)
-    assert mean.is_watertight and len(mean.vertices) == metrics["n_vertices"]
+    assert mean.is_watertight and len(mean.vertices) == metrics["template_vertices"]
+    from shapeatlas import Atlas
+
+    atlas = Atlas.load(out / "atlas.h5")
+    assert atlas.n_modes == metrics["n_modes"] and len(atlas.names) == 6
 
 
 def test_demo_bad_output_is_an_error(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
-    assert main(["demo", "--out", str(f / "sub"), "-n", "3"]) == 2
+    assert main(["demo", "--out", str(f / "sub"), "-n", "3", "-q"]) == 2
     assert "error" in capsys.readouterr().err
 
 

@@ -22,8 +22,9 @@ View, silhouette, project_mask, drr
     Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
 """
 
-from . import synth
+from . import io, synth, validation
 from ._core import __version__
+from .correspondence import Atlas, RegistrationReport, build_atlas
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
@@ -60,6 +61,11 @@ __all__ = [
     "KERNELS",
     "farthest_point_sampling",
     "synth",
+    "io",
+    "validation",
+    "Atlas",
+    "RegistrationReport",
+    "build_atlas",
     "Mesh",
     "as_mesh",
     "Volume",

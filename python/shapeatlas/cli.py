@@ -24,53 +24,196 @@ def _write_json_atomic(path: str, obj: Any) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Synthetic femurs → shape model → report (PNG + JSON) in ``--out``."""
-    from . import ShapeModel, synth
+    """Synthetic femurs with their own tessellations → atlas (template registration,
+    bootstrapping) → validation → report (PNG + JSON) in ``--out``."""
+    from . import synth
+    from .correspondence import build_atlas
     from .plots import plot_modes
+    from .validation import validate
 
     out = args.out
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
-    pop = synth.femur_population(args.n, seed=args.seed, resolution=args.resolution)
+    meshes, params = synth.femur_scans(args.n, seed=args.seed)
+    template = synth.femur_template(args.resolution)
     t_pop = time.perf_counter() - t0
+    sizes = sorted({len(m.vertices) for m in meshes})
     print(
-        f"generated {len(pop)} synthetic proximal femurs ({pop.vertices.shape[1]} vertices, "
-        f"{pop.faces.shape[0]} faces, in correspondence) in {t_pop:.1f} s"
+        f"generated {len(meshes)} synthetic proximal femurs, each with its own tessellation "
+        f"({sizes[0]}–{sizes[-1]} vertices: not in correspondence) in {t_pop:.1f} s"
     )
+    print(f"template: the mean femur, {len(template[0])} vertices")
     t0 = time.perf_counter()
-    model = ShapeModel.build(pop.meshes)
-    t_model = time.perf_counter() - t0
-    ratio = model.explained_variance_ratio
+    atlas = build_atlas(
+        meshes,
+        template,
+        iterations=args.iterations,
+        progress=not args.quiet,
+        names=[f"femur_{i:02d}" for i in range(len(meshes))],
+    )
+    t_atlas = time.perf_counter() - t0
+    ratio = atlas.explained_variance_ratio
     cum = np.cumsum(ratio)
-    print(f"built {model!r} in {t_model:.2f} s ({model.method})")
+    dist = [r.surface_distance for r in atlas.report if r.ok]
+    print(
+        f"built {atlas!r} in {t_atlas:.1f} s; registration: symmetric mean surface distance "
+        f"{np.mean(dist):.3f} mm (worst {np.max(dist):.3f} mm)"
+    )
     print("explained variance by mode:")
-    for i in range(min(8, model.n_modes)):
+    for i in range(min(8, atlas.n_modes)):
         print(f"  mode {i + 1:2d}: {100 * ratio[i]:6.2f}%   cumulative {100 * cum[i]:6.2f}%")
-    # leave-nothing-out reconstruction error with the first modes, as a sanity figure
-    errs = {}
-    for k in (1, 3, 5):
-        if k <= model.n_modes:
-            m = model.truncate(k)
-            rec = m.reconstruct(pop.vertices)
-            errs[str(k)] = float(np.linalg.norm(rec - pop.vertices, axis=2).mean())
-    png = plot_modes(model, os.path.join(out, "modes.png"), n_modes=3)
+    t0 = time.perf_counter()
+    val = validate(atlas, out_dir=out, n_samples=50, max_modes=min(8, atlas.n_modes))
+    t_val = time.perf_counter() - t0
+    g = val["generalization"]
+    print(
+        "leave-one-out generalization (mean vertex distance, mm) by modes: "
+        + ", ".join(f"{m}: {v:.2f}" for m, v in zip(g["modes"], g["vertex"], strict=True))
+    )
+    png = plot_modes(atlas, os.path.join(out, "modes.png"), n_modes=3)
+    atlas.save(os.path.join(out, "atlas.h5"))
     metrics = {
-        "n_shapes": len(pop),
-        "n_vertices": int(pop.vertices.shape[1]),
-        "n_faces": int(pop.faces.shape[0]),
+        "n_shapes": len(meshes),
+        "n_registered": len(atlas.names),
+        "template_vertices": int(atlas.n_points),
+        "mesh_vertices": [int(len(m.vertices)) for m in meshes],
         "seed": args.seed,
-        "n_modes": model.n_modes,
-        "method": model.method,
+        "iterations": args.iterations,
+        "n_modes": atlas.n_modes,
         "explained_variance_ratio": [float(r) for r in ratio],
         "cumulative_explained_variance": [float(c) for c in cum],
-        "mode_std_mm": [float(s) for s in model.std],
-        "mean_vertex_error_mm_by_modes": errs,
-        "parameters": {k: [float(x) for x in v] for k, v in pop.parameters.items()},
-        "timing_s": {"population": t_pop, "model": t_model},
+        "mode_std_mm": [float(s) for s in atlas.std],
+        "registration_surface_distance_mm": [float(d) for d in dist],
+        "generalization_vertex_mm": g["vertex"],
+        "generalization_surface_mm": g["surface"],
+        "specificity_mm": val["specificity"]["specificity"],
+        "parameters": {k: [float(x) for x in v] for k, v in params.items()},
+        "timing_s": {"population": t_pop, "atlas": t_atlas, "validation": t_val},
     }
     _write_json_atomic(os.path.join(out, "metrics.json"), metrics)
-    model.mesh().export(os.path.join(out, "mean.ply"))
-    print(f"wrote {png}, {os.path.join(out, 'metrics.json')}, {os.path.join(out, 'mean.ply')}")
+    atlas.mesh().export(os.path.join(out, "mean.ply"))
+    print(
+        f"wrote {png}, validation.png, validation.json, metrics.json, atlas.h5, mean.ply to {out}"
+    )
+    return 0
+
+
+def _expand(items: Sequence[str]) -> list[str]:
+    import glob
+
+    out: list[str] = []
+    for it in items:
+        if os.path.isdir(it):
+            for ext in ("ply", "stl", "obj", "off", "vtk", "vtu"):
+                out.extend(sorted(glob.glob(os.path.join(it, f"*.{ext}"))))
+        elif any(c in it for c in "*?["):
+            out.extend(sorted(glob.glob(it)))
+        else:
+            out.append(it)
+    return out
+
+
+def _landmarks_for(mesh_path: str, where: str | None) -> str:
+    stem = os.path.splitext(os.path.basename(mesh_path))[0]
+    folder = where if where else os.path.dirname(mesh_path)
+    for ext in (".json", ".fcsv", ".csv"):
+        cand = os.path.join(folder, stem + ext)
+        if os.path.isfile(cand):
+            return cand
+    raise ValueError(
+        f"no landmark file for mesh {mesh_path!r} (looked for {stem}.json/.fcsv/.csv in {folder!r})"
+    )
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    """Build an atlas from a folder / glob of meshes and a template."""
+    from .correspondence import build_atlas
+
+    files = _expand(args.meshes)
+    if len(files) < 2:
+        raise ValueError(f"Expected at least 2 meshes, found {len(files)} in {args.meshes}")
+    landmarks = None
+    if args.template_landmarks:
+        landmarks = [_landmarks_for(f, args.landmarks) for f in files]
+    print(f"building an atlas of {len(files)} meshes, template {args.template}")
+    atlas = build_atlas(
+        files,
+        args.template,
+        args.template_landmarks,
+        landmarks,
+        iterations=args.iterations,
+        n_modes=args.n_modes,
+        progress=not args.quiet,
+    )
+    atlas.save(args.output)
+    from dataclasses import asdict
+
+    report = os.path.splitext(args.output)[0] + "_report.json"
+    _write_json_atomic(report, [asdict(r) for r in atlas.report])
+    for r in atlas.report:
+        status = (
+            f"surface distance {r.surface_distance:.3f} mm, Hausdorff {r.hausdorff:.2f} mm"
+            if r.ok
+            else f"FAILED: {r.error}"
+        )
+        print(f"  {r.name}: {status}")
+    print(f"wrote {args.output} ({atlas!r}) and {report}")
+    return 0 if not atlas.failures else 1
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Leave-out generalization, compactness and specificity of a model → PNG + JSON."""
+    from .correspondence import Atlas
+    from .validation import validate
+
+    atlas = Atlas.load(args.model)
+    shapes: Any = None
+    if args.meshes:
+        from .io import read_mesh
+        from .procrustes import generalized_procrustes
+
+        read = [read_mesh(f) for f in _expand(args.meshes)]
+        shapes = generalized_procrustes([m.vertices for m in read], scaling=False).aligned
+    res = validate(atlas, shapes, out_dir=args.out, k=args.k, n_samples=args.n_samples)
+    g = res["generalization"]
+    print(f"{res['n_shapes']} shapes, leave-{g['k']}-out generalization (mm) by modes:")
+    for m, v, s in zip(g["modes"], g["vertex"], g["surface"], strict=True):
+        print(f"  {m:3d}: vertex {v:.3f}   surface {s:.3f}")
+    print(f"wrote {os.path.join(args.out, 'validation.png')} and validation.json")
+    return 0
+
+
+def cmd_sample(args: argparse.Namespace) -> int:
+    """Random instances of a model as meshes."""
+    from .io import write_mesh
+    from .model import ShapeModel
+
+    model = ShapeModel.load(args.model)
+    if model.faces is None:
+        raise ValueError(f"the model in {args.model!r} has no faces: cannot write meshes")
+    os.makedirs(args.out, exist_ok=True)
+    shapes = model.sample(args.n, seed=args.seed)
+    for i, s in enumerate(shapes):
+        write_mesh(os.path.join(args.out, f"sample_{i:03d}.{args.format}"), (s, model.faces))
+    print(f"wrote {args.n} samples to {args.out}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    """What is in a model file."""
+    from .correspondence import Atlas
+
+    atlas = Atlas.load(args.model)
+    print(f"{args.model}: {atlas!r}")
+    print(f"  total variance {atlas.total_variance:.4g}, noise variance {atlas.noise_variance:.3g}")
+    cum = np.cumsum(atlas.explained_variance_ratio)
+    for i in range(min(10, atlas.n_modes)):
+        print(f"  mode {i + 1:2d}: sd {atlas.std[i]:8.3f}   cumulative {100 * cum[i]:6.2f}%")
+    if atlas.names:
+        more = " …" if len(atlas.names) > 8 else ""
+        print(f"  trained on {len(atlas.names)} shapes: {', '.join(atlas.names[:8])}{more}")
+    if atlas.failures:
+        print(f"  {len(atlas.failures)} failed: {', '.join(r.name for r in atlas.failures)}")
     return 0
 
 
@@ -84,14 +227,56 @@ def build_parser() -> argparse.ArgumentParser:
 
     p.add_argument("--version", action="version", version=f"shapeatlas {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demo", help="build a shape model of synthetic femurs and write a report")
-    d.add_argument("--out", default="demo-output", help="output folder (default: demo-output)")
-    d.add_argument("-n", "--n", type=int, default=30, help="number of femurs (default: 30)")
-    d.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    d.add_argument(
-        "--resolution", type=float, default=2.0, help="template grid spacing in mm (default: 2)"
+    d = sub.add_parser(
+        "demo", help="build and validate an atlas of synthetic femurs, write a report"
     )
+    d.add_argument("--out", default="demo-output", help="output folder (default: demo-output)")
+    d.add_argument("-n", "--n", type=int, default=16, help="number of femurs (default: 16)")
+    d.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    d.add_argument("--iterations", type=int, default=2, help="registration rounds (default: 2)")
+    d.add_argument(
+        "--resolution", type=float, default=2.5, help="template grid spacing in mm (default: 2.5)"
+    )
+    d.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     d.set_defaults(func=cmd_demo)
+
+    b = sub.add_parser("build", help="build an atlas from meshes not in correspondence")
+    b.add_argument("meshes", nargs="+", help="mesh files, folders or globs")
+    b.add_argument("--template", required=True, help="template mesh")
+    b.add_argument("--template-landmarks", help="template landmarks (Scalismo JSON, FCSV, CSV)")
+    b.add_argument(
+        "--landmarks",
+        help="folder of the meshes' landmark files, matched by name (default: next to each mesh)",
+    )
+    b.add_argument("--iterations", type=int, default=2, help="registration rounds (default: 2)")
+    b.add_argument("--n-modes", type=int, default=None, help="keep at most this many modes")
+    b.add_argument("-o", "--output", required=True, help="atlas file (.h5 Statismo, or .npz)")
+    b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    b.set_defaults(func=cmd_build)
+
+    v = sub.add_parser("validate", help="leave-out generalization, compactness, specificity")
+    v.add_argument("model", help="atlas / model file")
+    v.add_argument(
+        "meshes",
+        nargs="*",
+        help="meshes in correspondence with the model (default: its training shapes)",
+    )
+    v.add_argument("--out", default="validation", help="report folder (default: validation)")
+    v.add_argument("-k", type=int, default=1, help="shapes left out per fold (default: 1)")
+    v.add_argument("--n-samples", type=int, default=100, help="samples for specificity")
+    v.set_defaults(func=cmd_validate)
+
+    s = sub.add_parser("sample", help="random instances of a model as meshes")
+    s.add_argument("model", help="model file")
+    s.add_argument("-n", type=int, default=10, help="number of samples (default: 10)")
+    s.add_argument("-o", "--out", required=True, help="output folder")
+    s.add_argument("--seed", type=int, default=None, help="random seed")
+    s.add_argument("--format", default="ply", help="mesh format (default: ply)")
+    s.set_defaults(func=cmd_sample)
+
+    i = sub.add_parser("info", help="what is in a model file")
+    i.add_argument("model", help="model file")
+    i.set_defaults(func=cmd_info)
     return p
 
 

@@ -388,6 +388,38 @@ class ShapeModel:
         m._method = self._method
         return m
 
+    # ------------------------------------------------------------------ files
+    def save(self, path: Any) -> None:
+        """Write the model atomically; the format from the suffix: ``.h5``/``.hdf5`` Statismo
+        0.9 (opens in Scalismo and Statismo; float32 there, with a float64 copy that
+        shapeatlas reads back), ``.npz`` (float64, no pickle)."""
+        from .io import save_model
+
+        save_model(self, path)
+
+    @classmethod
+    def load(cls, path: Any) -> ShapeModel:
+        """Read a model written by :meth:`save`, or a Statismo 0.8/0.9 / Scalismo HDF5 file.
+
+        Raises
+        ------
+        ValueError
+            Naming the file when it is missing, truncated or not a shape model.
+        """
+        from .io import load_model_arrays
+
+        a, _ = load_model_arrays(path)
+        m = cls(
+            a["mean"],
+            a["basis"],
+            a["variance"],
+            faces=a["faces"],
+            total_variance=a["total_variance"],
+            noise_variance=a["noise_variance"],
+            scores=a["scores"],
+        )
+        return m
+
     def mesh(self, beta: Any = None) -> Any:
         """The instance for ``beta`` as a ``trimesh.Trimesh`` (needs faces)."""
         if self._faces is None:

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "femur_scans",
     "FEMUR_PARAMETERS",
     "FemurPopulation",
     "femur_parameters",
@@ -414,3 +415,30 @@ def femur_population(n: int = 20, seed: int | None = 0, resolution: float = 2.0)
         ]
     )
     return FemurPopulation(verts, template[1], params)
+
+
+def femur_scans(
+    n: int = 16, seed: int | None = 0, resolution: tuple[float, float] = (1.6, 2.4)
+) -> tuple[list[Any], dict[str, NDArray[np.float64]]]:
+    """``n`` synthetic femurs each with its own tessellation (NOT in correspondence), as a
+    segmentation pipeline would give them: marching cubes of each femur's implicit surface on
+    its own grid (spacing drawn in ``resolution`` mm, random offset).
+
+    Returns
+    -------
+    meshes : list of trimesh.Trimesh
+    parameters : dict of name → (n,) float64
+    """
+    import trimesh
+
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"Expected `n` to be a positive integer, got {n!r}")
+    params = femur_parameters(int(n), seed)
+    rng = np.random.default_rng(None if seed is None else seed + 1)
+    meshes = []
+    for i in range(int(n)):
+        p = {k: float(v[i]) for k, v in params.items()}
+        h = float(rng.uniform(*resolution))
+        v, f = femur_template(h, params=p, offset=rng.uniform(0, h, 3))
+        meshes.append(trimesh.Trimesh(v, f, process=False))
+    return meshes, params

@@ -1,0 +1,230 @@
+"""How good is a shape model: leave-k-out generalization, compactness and specificity
+(Styner et al. 2003; Davies 2002), with plots like seed 000's leave-out figures.
+
+All measures take the training shapes in the model's frame (``Atlas.aligned``, or shapes
+aligned by generalized Procrustes) and report distances in their units (mm).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validation import check_positive_int
+from .model import ShapeModel, stack_shapes
+from .procrustes import procrustes
+
+__all__ = ["generalization", "compactness", "specificity", "validate", "plot_validation"]
+
+
+def _surface_distances(
+    a: NDArray[np.float64], b: NDArray[np.float64], faces: Any
+) -> tuple[float, float]:
+    """Symmetric mean and Hausdorff distance between two meshes of the same faces."""
+    from .mesh import Mesh
+
+    ma, mb = Mesh(a, faces), Mesh(b, faces)
+    d1 = mb.closest_points(a).distance
+    d2 = ma.closest_points(b).distance
+    return float(0.5 * (d1.mean() + d2.mean())), float(max(d1.max(), d2.max()))
+
+
+def generalization(
+    shapes: Any,
+    faces: Any = None,
+    k: int = 1,
+    max_modes: int | None = None,
+    align: bool = True,
+) -> dict[str, Any]:
+    """Leave-``k``-out generalization: each fold's left-out shapes are reconstructed by a model
+    built without them, with the first ``m`` modes, ``m = 1 … N − k − 1``.
+
+    Parameters
+    ----------
+    shapes : (N, V, D) array or sequence of meshes in correspondence
+    faces : (F, 3) int, optional
+        For surface-to-surface distances (taken from the meshes when given meshes).
+    k : int
+        Shapes left out per fold (folds are consecutive groups).
+    max_modes : int, optional
+        Evaluate at most this many modes.
+    align : bool
+        Rigidly align each left-out shape to the fold model's mean before reconstructing it.
+
+    Returns
+    -------
+    dict
+        ``modes`` (M,), and per mode the mean over left-out shapes of ``vertex`` (mean
+        vertex–vertex distance), ``surface`` (symmetric mean surface distance) and
+        ``hausdorff``, plus the per-shape values ``vertex_per_shape`` (N, M), etc.
+    """
+    data, f = stack_shapes(shapes)
+    faces = f if faces is None else np.asarray(faces)
+    n = data.shape[0]
+    k = check_positive_int(k, "k")
+    if n - k < 2:
+        raise ValueError(f"Expected at least {k + 2} shapes to leave {k} out, got {n}")
+    m_max = n - k - 1
+    if max_modes is not None:
+        m_max = min(m_max, check_positive_int(max_modes, "max_modes"))
+    modes = np.arange(1, m_max + 1)
+    vv = np.full((n, m_max), np.nan)
+    ss = np.full((n, m_max), np.nan)
+    hd = np.full((n, m_max), np.nan)
+    for start in range(0, n, k):
+        out = list(range(start, min(start + k, n)))
+        keep = [i for i in range(n) if i not in out]
+        model = ShapeModel.build(data[keep])
+        for i in out:
+            x = data[i]
+            if align:
+                x = procrustes(x, model.mean, scaling=False).apply(x)
+            beta = model.project(x)
+            for j, m in enumerate(modes):
+                mm = min(int(m), model.n_modes)
+                rec = model.instance(beta[:mm])
+                vv[i, j] = np.linalg.norm(rec - x, axis=1).mean()
+                if faces is not None and data.shape[2] == 3:
+                    ss[i, j], hd[i, j] = _surface_distances(rec, x, faces)
+    return {
+        "modes": modes.tolist(),
+        "vertex": np.nanmean(vv, axis=0).tolist(),
+        "surface": (
+            np.nanmean(ss, axis=0) if faces is not None else np.full(m_max, np.nan)
+        ).tolist(),
+        "hausdorff": (
+            np.nanmean(hd, axis=0) if faces is not None else np.full(m_max, np.nan)
+        ).tolist(),
+        "vertex_per_shape": vv.tolist(),
+        "surface_per_shape": ss.tolist(),
+        "hausdorff_per_shape": hd.tolist(),
+        "k": k,
+    }
+
+
+def compactness(model: ShapeModel) -> dict[str, Any]:
+    """Cumulative explained variance (fraction and absolute) by number of modes."""
+    ratio = model.explained_variance_ratio
+    return {
+        "modes": list(range(1, model.n_modes + 1)),
+        "cumulative_ratio": np.cumsum(ratio).tolist(),
+        "cumulative_variance": np.cumsum(model.variance).tolist(),
+    }
+
+
+def specificity(
+    model: ShapeModel,
+    shapes: Any,
+    n_samples: int = 100,
+    seed: int | None = 0,
+    max_modes: int | None = None,
+) -> dict[str, Any]:
+    """Specificity: the mean vertex distance of random model instances (``m`` modes) to their
+    nearest training shape — low when the model only makes shapes like the training ones."""
+    data, _ = stack_shapes(shapes)
+    n_samples = check_positive_int(n_samples, "n_samples")
+    m_max = (
+        model.n_modes
+        if max_modes is None
+        else min(model.n_modes, check_positive_int(max_modes, "max_modes"))
+    )
+    rng = np.random.default_rng(seed)
+    beta = rng.standard_normal((n_samples, model.n_modes))
+    out = []
+    for m in range(1, m_max + 1):
+        b = beta.copy()
+        b[:, m:] = 0.0
+        samples = model.mean + ((b * model.std) @ model.basis.T).reshape(
+            n_samples, *model.mean.shape
+        )
+        d = np.linalg.norm(samples[:, None] - data[None], axis=3).mean(axis=2)  # (S, N)
+        out.append(float(d.min(axis=1).mean()))
+    return {"modes": list(range(1, m_max + 1)), "specificity": out, "n_samples": n_samples}
+
+
+def plot_validation(results: dict[str, Any], path: Any) -> str:
+    """A PNG with the generalization, compactness and specificity curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    g = results.get("generalization")
+    if g:
+        ax = axes[0]
+        ax.plot(g["modes"], g["vertex"], "o-", label="vertex–vertex")
+        if not np.all(np.isnan(g["surface"])):
+            ax.plot(g["modes"], g["surface"], "s-", label="surface (symmetric mean)")
+            ax.plot(g["modes"], g["hausdorff"], "^--", label="Hausdorff")
+        ax.set_xlabel("number of modes")
+        ax.set_ylabel("distance (mm)")
+        ax.set_title(f"leave-{g['k']}-out generalization")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    c = results.get("compactness")
+    if c:
+        ax = axes[1]
+        ax.plot(c["modes"], np.asarray(c["cumulative_ratio"]) * 100, "o-")
+        ax.set_xlabel("number of modes")
+        ax.set_ylabel("cumulative variance (%)")
+        ax.set_title("compactness")
+        ax.grid(alpha=0.3)
+    s = results.get("specificity")
+    if s:
+        ax = axes[2]
+        ax.plot(s["modes"], s["specificity"], "o-")
+        ax.set_xlabel("number of modes")
+        ax.set_ylabel("distance to nearest training shape (mm)")
+        ax.set_title(f"specificity ({s['n_samples']} samples)")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    from .io import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return str(path)
+
+
+def validate(
+    model: ShapeModel,
+    shapes: Any = None,
+    out_dir: Any = None,
+    k: int = 1,
+    n_samples: int = 100,
+    max_modes: int | None = None,
+    seed: int | None = 0,
+) -> dict[str, Any]:
+    """Generalization (leave-``k``-out), compactness and specificity of ``model`` on
+    ``shapes`` (default: an Atlas's ``aligned`` training shapes); with ``out_dir``, writes
+    ``validation.png`` and ``validation.json`` there."""
+    if shapes is None:
+        shapes = getattr(model, "aligned", None)
+        if shapes is None or len(shapes) == 0:
+            raise ValueError(
+                "Expected `shapes` (the training shapes) for a model that is not an Atlas"
+            )
+    data, f = stack_shapes(shapes)
+    faces = model.faces if model.faces is not None else f
+    results = {
+        "n_shapes": int(data.shape[0]),
+        "generalization": generalization(data, faces, k=k, max_modes=max_modes),
+        "compactness": compactness(model),
+        "specificity": specificity(
+            model, data, n_samples=n_samples, seed=seed, max_modes=max_modes
+        ),
+    }
+    if out_dir is not None:
+        from .io import atomic_path
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        plot_validation(results, out / "validation.png")
+        with atomic_path(out / "validation.json") as tmp, open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(results, fh, indent=1, allow_nan=True)
+    return results
