@@ -19,7 +19,8 @@ def test_setup_commands_come_first():
     assert README.read_text().index("```bash") < README.read_text().index("```python")
 
 
-def test_python_example_runs():
+def test_python_example_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the examples write files where they run
     blocks = _blocks("python")
     assert blocks
     for code in blocks:

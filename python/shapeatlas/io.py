@@ -54,7 +54,8 @@ _MESHIO_SUFFIXES = {".vtk", ".vtu", ".vtp"}
 
 
 def read_mesh(path: Any) -> Any:
-    """A ``trimesh.Trimesh`` read from ``path`` (vertices and faces as stored: no merging).
+    """A ``trimesh.Trimesh`` read from ``path``: vertices and faces as stored (no merging, no
+    reordering), except STL, whose triangles share no vertices: exact duplicates are merged.
 
     Raises
     ------
@@ -80,10 +81,14 @@ def read_mesh(path: Any) -> Any:
                 np.asarray(m.points, dtype=np.float64)[:, :3], np.vstack(tri), process=False
             )
         else:
-            mesh = trimesh.load(p, process=False, force="mesh")
+            mesh = trimesh.load(p, process=False, force="mesh", maintain_order=True)
+            if suffix == ".stl" and hasattr(mesh, "merge_vertices"):
+                # STL stores every triangle's corners apart: unmerged, a template read from
+                # STL has no connectivity (the registration's stiffness would tie nothing)
+                mesh.merge_vertices()
     except ValueError as exc:
         raise ValueError(f"Cannot read mesh {str(p)!r}: {exc}") from None
-    except Exception as exc:  # trimesh raises many kinds for foreign or truncated files
+    except (Exception, SystemExit) as exc:  # trimesh: many kinds; meshio: sys.exit(1)
         raise ValueError(f"Cannot read mesh {str(p)!r}: {type(exc).__name__}: {exc}") from None
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0 or len(mesh.vertices) == 0:
         raise ValueError(f"Cannot read mesh {str(p)!r}: no triangles in it")
@@ -153,7 +158,7 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
                     pts.append(vals)
         else:
             raise ValueError(f"unknown suffix {suffix!r} (expected .json, .fcsv or .csv)")
-    except (KeyError, IndexError, TypeError, json.JSONDecodeError, ValueError) as exc:
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError) as exc:
         raise ValueError(f"Cannot read landmarks {str(p)!r}: {exc}") from None
     arr = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     if len(arr) == 0:

@@ -75,6 +75,7 @@ def generalization(
     vv = np.full((n, m_max), np.nan)
     ss = np.full((n, m_max), np.nan)
     hd = np.full((n, m_max), np.nan)
+    surf = faces is not None and data.shape[2] == 3  # surface distances need 3D meshes
     for start in range(0, n, k):
         out = list(range(start, min(start + k, n)))
         keep = [i for i in range(n) if i not in out]
@@ -88,17 +89,13 @@ def generalization(
                 mm = min(int(m), model.n_modes)
                 rec = model.instance(beta[:mm])
                 vv[i, j] = np.linalg.norm(rec - x, axis=1).mean()
-                if faces is not None and data.shape[2] == 3:
+                if surf:
                     ss[i, j], hd[i, j] = _surface_distances(rec, x, faces)
     return {
         "modes": modes.tolist(),
         "vertex": np.nanmean(vv, axis=0).tolist(),
-        "surface": (
-            np.nanmean(ss, axis=0) if faces is not None else np.full(m_max, np.nan)
-        ).tolist(),
-        "hausdorff": (
-            np.nanmean(hd, axis=0) if faces is not None else np.full(m_max, np.nan)
-        ).tolist(),
+        "surface": (np.nanmean(ss, axis=0) if surf else np.full(m_max, np.nan)).tolist(),
+        "hausdorff": (np.nanmean(hd, axis=0) if surf else np.full(m_max, np.nan)).tolist(),
         "vertex_per_shape": vv.tolist(),
         "surface_per_shape": ss.tolist(),
         "hausdorff_per_shape": hd.tolist(),
@@ -126,6 +123,11 @@ def specificity(
     """Specificity: the mean vertex distance of random model instances (``m`` modes) to their
     nearest training shape — low when the model only makes shapes like the training ones."""
     data, _ = stack_shapes(shapes)
+    if data.shape[1:] != model.mean.shape:
+        raise ValueError(
+            f"Expected `shapes` in correspondence with the model, shape (N, {model.mean.shape[0]}, "
+            f"{model.mean.shape[1]}), got {data.shape}"
+        )
     n_samples = check_positive_int(n_samples, "n_samples")
     m_max = (
         model.n_modes
@@ -141,8 +143,13 @@ def specificity(
         samples = model.mean + ((b * model.std) @ model.basis.T).reshape(
             n_samples, *model.mean.shape
         )
-        d = np.linalg.norm(samples[:, None] - data[None], axis=3).mean(axis=2)  # (S, N)
-        out.append(float(d.min(axis=1).mean()))
+        # nearest training shape of each sample, one training shape at a time: memory stays
+        # at (S, V, D) whatever the population size
+        nearest = np.full(n_samples, np.inf)
+        for x in data:
+            d = np.linalg.norm(samples - x[None], axis=2).mean(axis=1)  # (S,)
+            np.minimum(nearest, d, out=nearest)
+        out.append(float(nearest.mean()))
     return {"modes": list(range(1, m_max + 1)), "specificity": out, "n_samples": n_samples}
 
 
@@ -191,6 +198,17 @@ def plot_validation(results: dict[str, Any], path: Any) -> str:
     return str(path)
 
 
+def _strict_json(obj: Any) -> Any:
+    """``obj`` with every NaN / infinity replaced by None (``null``: strict JSON)."""
+    if isinstance(obj, dict):
+        return {k: _strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict_json(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def validate(
     model: ShapeModel,
     shapes: Any = None,
@@ -202,7 +220,8 @@ def validate(
 ) -> dict[str, Any]:
     """Generalization (leave-``k``-out), compactness and specificity of ``model`` on
     ``shapes`` (default: an Atlas's ``aligned`` training shapes); with ``out_dir``, writes
-    ``validation.png`` and ``validation.json`` there."""
+    ``validation.png`` and ``validation.json`` there (strict JSON: a value that is not a
+    number — a surface distance without faces — is ``null``)."""
     if shapes is None:
         shapes = getattr(model, "aligned", None)
         if shapes is None or len(shapes) == 0:
@@ -226,5 +245,5 @@ def validate(
         out.mkdir(parents=True, exist_ok=True)
         plot_validation(results, out / "validation.png")
         with atomic_path(out / "validation.json") as tmp, open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(results, fh, indent=1, allow_nan=True)
+            json.dump(_strict_json(results), fh, indent=1, allow_nan=False)
     return results

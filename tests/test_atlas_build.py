@@ -1,0 +1,429 @@
+"""``build_atlas`` behaviour on small synthetic femurs (each with its own tessellation): the
+registration, bootstrapping, executors, failures reported by name, unit warnings, and bad
+arguments; and the ``shapeatlas build / validate / sample / info`` commands."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import multiprocessing
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+from conftest import require
+
+import shapeatlas as sa
+from shapeatlas import synth
+from shapeatlas.cli import main
+from shapeatlas.io import read_mesh, write_landmarks, write_mesh
+
+trimesh = pytest.importorskip("trimesh")
+
+
+@pytest.fixture(scope="module")
+def scans():
+    meshes, params = synth.femur_scans(5, seed=3, resolution=(3.0, 4.0))
+    return meshes, params
+
+
+@pytest.fixture(scope="module")
+def template():
+    return synth.femur_template(5.0)
+
+
+@pytest.fixture(scope="module")
+def atlas(scans, template):
+    return sa.build_atlas(scans[0], template, iterations=2, progress=False)
+
+
+def _oracle_mean_distance(mesh, points):
+    return float(trimesh.proximity.closest_point(mesh, points)[1].mean())
+
+
+def test_meshes_not_in_correspondence(scans):
+    sizes = {len(m.vertices) for m in scans[0]}
+    assert len(sizes) == len(scans[0])  # every scan has its own tessellation
+
+
+def test_registered_fit_each_scan(atlas, scans, template):
+    assert atlas.failures == []
+    assert atlas.registered.shape == (5, len(template[0]), 3)
+    np.testing.assert_array_equal(atlas.faces, template[1])
+    for mesh, fitted, rep in zip(scans[0], atlas.registered, atlas.report, strict=True):
+        d = _oracle_mean_distance(mesh, fitted)
+        assert d < 0.3, d
+        assert rep.mean_distance == pytest.approx(d, abs=1e-6)
+        assert rep.ok and rep.iteration == 1 and rep.seconds > 0
+        assert np.isnan(rep.landmark_error)  # no landmarks given
+
+
+def test_model_captures_the_population(atlas, scans):
+    """The synthetic femurs differ by a handful of parameters; most variance is in few modes,
+    and every training shape is reconstructed by the model to well under a millimetre."""
+    assert atlas.n_modes == 4
+    for x in atlas.aligned:
+        rec = atlas.reconstruct(x)
+        assert np.abs(rec - x).max() < 1e-8  # training shapes lie in the model's span
+    assert atlas.explained_variance_ratio[0] > 0.3
+
+
+def test_bootstrapping_changes_the_template(scans, template):
+    one = sa.build_atlas(scans[0], template, iterations=1, progress=False)
+    two = sa.build_atlas(scans[0], template, iterations=2, progress=False)
+    assert {r.iteration for r in one.report} == {0}
+    assert {r.iteration for r in two.report} == {1}
+    # both fit; the second round starts from the mean, so its fits differ from the first's
+    assert not np.allclose(one.registered, two.registered, atol=1e-3)
+    for a, b in zip(one.report, two.report, strict=True):
+        assert a.mean_distance < 0.3 and b.mean_distance < 0.3
+
+
+def test_custom_map_is_used(scans, template):
+    calls = []
+
+    def recording_map(fn, jobs):
+        jobs = list(jobs)
+        calls.append(len(jobs))
+        return [fn(j) for j in jobs]
+
+    a = sa.build_atlas(scans[0][:3], template, iterations=2, map=recording_map, progress=False)
+    b = sa.build_atlas(scans[0][:3], template, iterations=2, map=map, progress=False)
+    assert calls == [3, 3]
+    np.testing.assert_allclose(a.registered, b.registered, atol=1e-9)
+
+
+def test_process_pool_map(scans, template):
+    """The jobs are picklable: a process pool's map gives the same atlas as the default."""
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx) as pool:
+        a = sa.build_atlas(scans[0][:3], template, iterations=1, map=pool.map, progress=False)
+    b = sa.build_atlas(scans[0][:3], template, iterations=1, progress=False)
+    np.testing.assert_allclose(a.registered, b.registered, atol=1e-9)
+    assert a.names == b.names
+
+
+def test_progress_bar(scans, template, capsys):
+    sa.build_atlas(scans[0][:2], template, iterations=1, progress=True)
+    err = capsys.readouterr().err
+    assert "registering (iteration 1/1)" in err and "2/2" in err
+
+
+def test_files_as_input(scans, template, tmp_path):
+    paths = []
+    for i, m in enumerate(scans[0][:3]):
+        p = tmp_path / f"femur_{i}.ply"
+        m.export(p)
+        paths.append(p)
+    tp = tmp_path / "template.stl"
+    write_mesh(tp, template)
+    a = sa.build_atlas(paths, tp, iterations=1, progress=False)
+    assert a.names == ["femur_0", "femur_1", "femur_2"]
+    assert a.failures == []
+
+
+# ----------------------------------------------------------------------------- failures
+def test_unreadable_file_reported_by_name(scans, template, tmp_path):
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\n")
+    missing = tmp_path / "missing.ply"
+    with pytest.warns(UserWarning, match="2 of 5 meshes failed") as rec:
+        a = sa.build_atlas([*scans[0][:3], bad, missing], template, iterations=1, progress=False)
+    assert "broken" in str(rec[0].message) and "missing" in str(rec[0].message)
+    assert a.names == ["shape_0", "shape_1", "shape_2"]
+    assert [r.name for r in a.report] == ["shape_0", "shape_1", "shape_2", "broken", "missing"]
+    failed = {r.name: r.error for r in a.failures}
+    assert set(failed) == {"broken", "missing"}
+    assert str(bad) in failed["broken"] and "no such file" in failed["missing"]
+    assert a.registered.shape[0] == 3
+
+
+def test_failed_registration_reported_and_rest_go_on(scans, template, monkeypatch, tmp_path):
+    """A fit that raises inside the registration (not a bad argument) is reported with its
+    traceback; the other shapes are fitted and kept, and the report survives a save."""
+    import shapeatlas.registration as reg
+
+    real = reg.nonrigid_icp
+    victim = len(scans[0][1].vertices)
+
+    def flaky(template_mesh, target, *args, **kwargs):
+        if len(target.vertices) == victim:
+            raise RuntimeError("solver exploded")
+        return real(template_mesh, target, *args, **kwargs)
+
+    monkeypatch.setattr(reg, "nonrigid_icp", flaky)
+    with pytest.warns(UserWarning, match=r"1 of 4 meshes failed.*shape_1"):
+        a = sa.build_atlas(scans[0][:4], template, iterations=2, progress=False)
+    assert a.names == ["shape_0", "shape_2", "shape_3"]
+    (f,) = a.failures
+    assert f.name == "shape_1" and "RuntimeError: solver exploded" in f.error
+    assert "Traceback" in f.error
+    assert a.n_modes == 2
+    path = tmp_path / "a.npz"
+    a.save(path)
+    back = sa.Atlas.load(path)
+    assert [r.name for r in back.failures] == ["shape_1"]
+    assert back.names == a.names
+
+
+def test_too_few_registered_is_an_error(scans, template, monkeypatch):
+    import shapeatlas.registration as reg
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no")
+
+    monkeypatch.setattr(reg, "nonrigid_icp", broken)
+    with pytest.raises(ValueError, match=r"Fewer than 2 meshes registered \(0\).*shape_0"):
+        sa.build_atlas(scans[0][:3], template, iterations=1, progress=False)
+
+
+def test_units_warning_names_the_mesh(scans, template):
+    metres = trimesh.Trimesh(scans[0][2].vertices / 1000.0, scans[0][2].faces, process=False)
+    meshes = [*scans[0][:2], metres, scans[0][3]]
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        sa.build_atlas(meshes, template, iterations=1, progress=False)
+    msgs = [str(w.message) for w in rec]
+    assert any("'shape_2'" in m and "other units" in m for m in msgs), msgs
+    assert not any("'shape_0'" in m or "'shape_1'" in m for m in msgs)
+
+
+def test_template_units_warning(scans, template):
+    big = (template[0] * 25.4, template[1])
+    with pytest.warns(UserWarning, match="the template is .* across"):
+        sa.build_atlas(scans[0][:2], big, iterations=1, progress=False)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"iterations": -1}, "`iterations`"),
+        ({"iterations": 1.5}, "`iterations`"),
+        ({"iterations": True}, "`iterations`"),
+        ({"names": ["a"]}, "`names` to have 3"),
+        ({"template_landmarks": np.arange(5)}, "both `template_landmarks` and `landmarks`"),
+        ({"landmarks": [np.zeros((5, 3))] * 3}, "both `template_landmarks` and `landmarks`"),
+        (
+            {"template_landmarks": np.arange(5), "landmarks": [np.zeros((5, 3))] * 2},
+            "one set per mesh",
+        ),
+    ],
+)
+def test_bad_arguments(scans, template, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sa.build_atlas(scans[0][:3], template, progress=False, **kwargs)
+
+
+def test_meshes_must_be_a_sequence(scans, template):
+    with pytest.raises(TypeError, match="`meshes`"):
+        sa.build_atlas(scans[0][0], template)
+    with pytest.raises(TypeError, match="`meshes`"):
+        sa.build_atlas("folder/*.ply", template)
+    with pytest.raises(ValueError, match="at least 2"):
+        sa.build_atlas(scans[0][:1], template)
+
+
+# --------------------------------------------------------------------------- landmarks
+@pytest.fixture(scope="module")
+def verse3(data_dir):
+    folder = data_dir / "verse-l1-vertebrae"
+    subjects = ["010", "013", "016"]
+    return {
+        "meshes": [require(folder / "raw" / f"sub-verse{s}_segment_20.ply") for s in subjects],
+        "template": require(folder / "ref_20.ply"),
+        "template_landmarks": require(folder / "ref_20.json"),
+    }
+
+
+def test_mismatched_landmarks_reported_by_name(verse3, tmp_path):
+    """A shape whose landmark file holds the wrong number of points fails by name."""
+    lms = [m.with_suffix(".json") for m in verse3["meshes"]]
+    names, pts = sa.io.read_landmarks(lms[1])
+    short = tmp_path / "short.json"
+    write_landmarks(short, pts[:7], names[:7])
+    with pytest.warns(UserWarning, match="sub-verse013_segment_20"):
+        a = sa.build_atlas(
+            verse3["meshes"],
+            verse3["template"],
+            verse3["template_landmarks"],
+            [lms[0], short, lms[2]],
+            iterations=1,
+            progress=False,
+        )
+    (f,) = a.failures
+    assert f.name == "sub-verse013_segment_20"
+    assert "Expected 10 landmarks" in f.error and "got 7" in f.error
+    assert len(a.names) == 2
+
+
+def test_unreadable_landmarks_reported_by_name(verse3, tmp_path):
+    lms = [m.with_suffix(".json") for m in verse3["meshes"]]
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.warns(UserWarning, match="sub-verse016_segment_20"):
+        a = sa.build_atlas(
+            verse3["meshes"],
+            verse3["template"],
+            verse3["template_landmarks"],
+            [lms[0], lms[1], bad],
+            iterations=1,
+            progress=False,
+        )
+    (f,) = a.failures
+    assert f.name == "sub-verse016_segment_20" and str(bad) in f.error
+
+
+# -------------------------------------------------------------------------------- CLI
+@pytest.fixture(scope="module")
+def scan_folder(scans, template, tmp_path_factory):
+    d = tmp_path_factory.mktemp("scans")
+    for i, m in enumerate(scans[0][:4]):
+        write_mesh(d / f"femur_{i}.ply", m)
+    write_mesh(d.parent / "template.ply", template)
+    return d
+
+
+def test_cli_build_validate_sample_info(scan_folder, tmp_path, capsys):
+    out = tmp_path / "atlas.h5"
+    tmpl = scan_folder.parent / "template.ply"
+    rc = main(["build", str(scan_folder), "--template", str(tmpl), "-o", str(out), "-q"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "femur_0: surface distance" in text
+    atlas = sa.Atlas.load(out)
+    assert atlas.names == [f"femur_{i}" for i in range(4)]
+    assert atlas.n_modes == 3
+    report = json.loads((tmp_path / "atlas_report.json").read_text())
+    assert [r["name"] for r in report] == atlas.names and all(r["ok"] for r in report)
+    assert all(r["mean_distance"] < 0.3 for r in report)
+
+    # a glob gives the same meshes
+    out2 = tmp_path / "glob.npz"
+    rc = main(["build", str(scan_folder / "femur_*.ply"), "--template", str(tmpl), "-o", str(out2)])
+    assert rc == 0
+    np.testing.assert_allclose(sa.Atlas.load(out2).mean, atlas.mean, atol=1e-9)
+    assert "registering (iteration 2/2)" in capsys.readouterr().err  # progress bars
+
+    rep = tmp_path / "report"
+    assert main(["validate", str(out), "--out", str(rep), "--n-samples", "20"]) == 0
+    text = capsys.readouterr().out
+    assert "leave-1-out generalization" in text
+    assert (rep / "validation.png").read_bytes()[:4] == b"\x89PNG"
+    res = json.loads((rep / "validation.json").read_text())
+    assert res["n_shapes"] == 4 and res["generalization"]["modes"] == [1, 2]
+    ref = sa.validation.generalization(atlas.aligned, atlas.faces)
+    np.testing.assert_allclose(res["generalization"]["vertex"], ref["vertex"], rtol=1e-6)
+
+    samples = tmp_path / "samples"
+    assert main(["sample", str(out), "-n", "3", "-o", str(samples), "--seed", "1"]) == 0
+    files = sorted(samples.glob("*.ply"))
+    assert [f.name for f in files] == ["sample_000.ply", "sample_001.ply", "sample_002.ply"]
+    expected = atlas.sample(3, seed=1)
+    for f, e in zip(files, expected, strict=True):
+        m = read_mesh(f)
+        np.testing.assert_array_equal(m.faces, atlas.faces)
+        np.testing.assert_allclose(m.vertices, e, atol=1e-4)  # PLY stores float32
+
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "3 modes" in text and "mode  3: sd" in text and "mode  4" not in text
+    assert "trained on 4 shapes: femur_0, femur_1, femur_2, femur_3" in text
+
+
+def test_cli_validate_with_meshes(scan_folder, tmp_path, capsys, template):
+    """``validate atlas.h5 <meshes>``: meshes in correspondence with the model."""
+    atlas_path = tmp_path / "a.h5"
+    assert (
+        main(
+            [
+                "build",
+                str(scan_folder),
+                "--template",
+                str(scan_folder.parent / "template.ply"),
+                "-o",
+                str(atlas_path),
+                "-q",
+                "--iterations",
+                "1",
+            ]
+        )
+        == 0
+    )
+    atlas = sa.Atlas.load(atlas_path)
+    reg = tmp_path / "registered"
+    for name, v in zip(atlas.names, atlas.registered, strict=True):
+        write_mesh(reg / f"{name}.ply", (v, atlas.faces))
+    rep = tmp_path / "val"
+    assert main(["validate", str(atlas_path), str(reg), "--out", str(rep), "-k", "2"]) == 0
+    res = json.loads((rep / "validation.json").read_text())
+    assert res["n_shapes"] == 4 and res["generalization"]["k"] == 2
+
+
+def test_cli_build_with_landmarks(verse3, tmp_path, capsys):
+    out = tmp_path / "v.h5"
+    rc = main(
+        [
+            "build",
+            *map(str, verse3["meshes"]),
+            "--template",
+            str(verse3["template"]),
+            "--template-landmarks",
+            str(verse3["template_landmarks"]),
+            "--iterations",
+            "1",
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
+    assert rc == 0
+    a = sa.Atlas.load(out)
+    assert len(a.names) == 3
+    assert all(r.landmark_error < 3.0 and r.surface_distance < 0.5 for r in a.report)
+    np.testing.assert_array_equal(a.landmark_vertices.shape, (10,))
+
+
+def test_cli_errors(scan_folder, tmp_path, capsys):
+    tmpl = str(scan_folder.parent / "template.ply")
+    # no landmark files next to the meshes
+    rc = main(
+        ["build", str(scan_folder), "--template", tmpl, "--template-landmarks", tmpl, "-o", "x.h5"]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and "no landmark file for mesh" in err and "femur_0" in err
+    # too few meshes
+    rc = main(["build", str(tmp_path / "*.ply"), "--template", tmpl, "-o", "x.h5"])
+    assert rc == 2 and "at least 2 meshes" in capsys.readouterr().err
+    # unreadable model files, named
+    missing = tmp_path / "nope.h5"
+    for cmd in ("info", "validate", "sample"):
+        argv = [cmd, str(missing)] + (["-o", str(tmp_path / "s")] if cmd == "sample" else [])
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"shapeatlas {cmd}: error" in err and str(missing) in err
+    garbage = tmp_path / "garbage.h5"
+    garbage.write_bytes(b"\x00" * 100)
+    assert main(["info", str(garbage)]) == 2
+    assert str(garbage) in capsys.readouterr().err
+
+
+def test_cli_sample_needs_faces(tmp_path, capsys):
+    model = sa.ShapeModel.build(np.random.default_rng(0).normal(size=(5, 10, 3)))
+    p = tmp_path / "m.npz"
+    model.save(p)
+    assert main(["sample", str(p), "-o", str(tmp_path / "s")]) == 2
+    assert "has no faces" in capsys.readouterr().err
+
+
+def test_console_script_runs():
+    r = subprocess.run(
+        [sys.executable, "-m", "shapeatlas", "info", "/nonexistent/atlas.h5"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode == 2
+    assert "/nonexistent/atlas.h5" in r.stderr and "Traceback" not in r.stderr
