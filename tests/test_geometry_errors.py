@@ -462,6 +462,16 @@ def test_nonrigid_mesh_errors():
         )
 
 
+def test_nonrigid_triangle_soup_template():
+    soup = trimesh.Trimesh(
+        A.vertices[A.faces].reshape(-1, 3),
+        np.arange(3 * len(A.faces)).reshape(-1, 3),
+        process=False,
+    )
+    with pytest.raises(ValueError, match=r"`template` to be a connected surface.*merge_vertices"):
+        sa.nonrigid_icp(soup, B)
+
+
 def test_nonrigid_callback_exception_propagates():
     class Stop(Exception):
         pass

@@ -192,6 +192,12 @@ def nonrigid_icp(
     """
     tm = as_mesh(template, "template")
     tg = as_mesh(target, "target")
+    if len(tm.faces) > 1 and len(np.unique(tm.faces)) == 3 * len(tm.faces):
+        raise ValueError(
+            f"Expected `template` to be a connected surface, got {len(tm.faces)} triangles that "
+            "share no vertex (a triangle soup, e.g. an STL read without merging: merge the "
+            "duplicate vertices first, trimesh's `merge_vertices()`)"
+        )
     if (template_landmarks is None) != (target_landmarks is None):
         raise ValueError("Expected both `template_landmarks` and `target_landmarks`, or neither")
     if template_landmarks is not None:
