@@ -509,17 +509,15 @@ def test_atomic_path_failure(tmp_path):
     assert os.listdir(tmp_path) == ["out.txt"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="atomic_path uses tempfile.mkstemp, whose file is mode 0600: saved files lose the "
-    "umask's group/other read bits (io.py atomic_path)",
-)
 def test_atomic_write_keeps_usual_permissions(tmp_path):
     umask = os.umask(0o022)
     try:
         path = tmp_path / "m.npz"
         _small_model().save(path)
         assert path.stat().st_mode & 0o777 == 0o644
+        os.chmod(path, 0o640)  # an existing file keeps its mode when written over
+        _small_model().save(path)
+        assert path.stat().st_mode & 0o777 == 0o640
     finally:
         os.umask(umask)
 
@@ -712,15 +710,13 @@ def test_landmarks_missing_file(tmp_path):
     _raises_naming(tmp_path / "none.json", read_landmarks, match="no such file")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="read_landmarks reshapes all coordinates with reshape(-1, 3): 3 landmarks with 2 "
-    "coordinates each come back as 2 wrong 3D points, without an error (io.py read_landmarks)",
-)
 def test_landmarks_2d_coordinates_rejected(tmp_path):
     path = tmp_path / "flat.json"
     path.write_text(json.dumps([{"id": c, "coordinates": [i, i + 1]} for i, c in enumerate("abc")]))
-    _raises_naming(path, read_landmarks)
+    _raises_naming(path, read_landmarks, match="2 coordinates, expected 3")
+    csv_path = tmp_path / "flat.csv"
+    csv_path.write_text("1,2\n3,4\n5,6\n")
+    _raises_naming(csv_path, read_landmarks, match="expected x,y,z")
 
 
 def test_write_landmarks_errors(tmp_path):

@@ -40,6 +40,15 @@ def atomic_path(path: Any) -> Iterator[str]:
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     os.close(fd)
+    # mkstemp's file is private (0600): give it the mode a plain open() would (the target's
+    # if it exists, else 0666 less the umask), so the rename does not change who can read it
+    try:
+        mode = target.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
+    os.chmod(tmp, mode)
     try:
         yield tmp
         os.replace(tmp, target)
@@ -137,7 +146,10 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
                 raise ValueError("expected a list of {id, coordinates}")
             for i, item in enumerate(data):
                 names.append(str(item.get("id", i)))
-                pts.append([float(c) for c in item["coordinates"]])
+                xyz = [float(c) for c in item["coordinates"]]
+                if len(xyz) != 3:
+                    raise ValueError(f"landmark {i} has {len(xyz)} coordinates, expected 3")
+                pts.append(xyz)
         elif suffix == ".fcsv":
             for line in p.read_text().splitlines():
                 if not line.strip() or line.startswith("#"):
@@ -150,6 +162,11 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
                 for row in csv.reader(f):
                     if not row or row[0].startswith("#"):
                         continue
+                    if len(row) < 3:
+                        raise ValueError(
+                            f"row {len(pts) + 1} has {len(row)} columns, expected x,y,z "
+                            "(or name,x,y,z)"
+                        )
                     try:
                         vals = [float(x) for x in row[-3:]]
                     except ValueError:
