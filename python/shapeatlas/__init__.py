@@ -24,7 +24,7 @@ View, silhouette, project_mask, drr
 
 from . import io, synth, validation
 from ._core import __version__
-from .correspondence import Atlas, RegistrationReport, build_atlas
+from .correspondence import Atlas, RegistrationReport, build_atlas, register_template
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
@@ -66,6 +66,7 @@ __all__ = [
     "Atlas",
     "RegistrationReport",
     "build_atlas",
+    "register_template",
     "Mesh",
     "as_mesh",
     "Volume",
