@@ -182,9 +182,14 @@ def test_statismo_09_layout(model, tmp_path):
 
         rep = h["representer"]
         for attr in ("name", "version", "datasetType"):
-            assert isinstance(rep.attrs[attr], str), attr
-        assert rep.attrs["datasetType"] == "POLYGON_MESH"
-        assert rep.attrs["name"] == "itkStandardMeshRepresenter"
+            # fixed-length ASCII strings, as Statismo writes them
+            info = h5py.check_string_dtype(rep.attrs.get_id(attr).dtype)
+            assert info is not None and info.encoding == "ascii" and info.length, attr
+        assert rep.attrs["datasetType"].decode() == "POLYGON_MESH"
+        assert rep.attrs["name"].decode() == "itkStandardMeshRepresenter"
+        builder = h["modelinfo/modelBuilder-0"]
+        assert builder["builderName"][()].decode().startswith("shapeatlas")
+        assert {"buildTime", "dataInfo", "parameters"} <= set(builder)
         pts = rep["points"]
         assert pts.dtype == np.float32 and pts.shape == (3, v)
         np.testing.assert_array_equal(pts[:], model.mean.T.astype(np.float32))
@@ -878,3 +883,32 @@ def test_write_mesh_failure_keeps_original(tmp_path, small_mesh):
         write_mesh(path, "not a mesh")
     assert path.read_bytes() == before
     assert os.listdir(tmp_path) == ["m.ply"]
+
+
+def test_statismo_without_faces_or_scores(tmp_path):
+    """No faces: a POINT_SET representer without cells; no scores: Statismo's 1x1 zero
+    dummy (HDF5 readers reject empty matrices); both read back as None."""
+    h5py = pytest.importorskip("h5py")
+    m = _small_model()
+    bare = ShapeModel(m.mean, m.basis, m.variance)
+    path = tmp_path / "bare.h5"
+    bare.save(path)
+    with h5py.File(path, "r") as h:
+        assert h["representer"].attrs["datasetType"].decode() == "POINT_SET"
+        assert "cells" not in h["representer"]
+        assert h["modelinfo/scores"].shape == (1, 1) and h["modelinfo/scores"][0, 0] == 0.0
+        for k in list(h):
+            assert all(d.size > 0 for d in _datasets(h[k])), k
+    back = ShapeModel.load(path)
+    assert back.faces is None and back.scores is None
+    np.testing.assert_array_equal(back.basis, bare.basis)
+
+
+def _datasets(group):
+    import h5py
+
+    out = []
+    if isinstance(group, h5py.Dataset):
+        return [group]
+    group.visititems(lambda _, obj: out.append(obj) if isinstance(obj, h5py.Dataset) else None)
+    return out

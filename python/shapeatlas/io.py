@@ -254,6 +254,11 @@ def _model_arrays(model: Any) -> dict[str, Any]:
     }
 
 
+def _fixed(text: str) -> np.bytes_:
+    """``text`` as a fixed-length ASCII HDF5 string."""
+    return np.bytes_(text.encode("ascii", "replace"))
+
+
 def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> None:
     """Write a :class:`~shapeatlas.ShapeModel` atomically; the format from the suffix.
 
@@ -286,17 +291,31 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
             m.create_dataset("pcaBasis", data=a["basis"].astype(np.float32))
             m.create_dataset("pcaVariance", data=a["variance"].astype(np.float32))
             m.create_dataset("noiseVariance", data=np.float32(a["noise_variance"]))
+            # strings as fixed-length ASCII, as Statismo's HDF5Utils writes them (readers built
+            # on older HDF5 Java bindings do not take variable-length strings)
             r = h.create_group("representer")
-            r.attrs["name"] = "itkStandardMeshRepresenter"
-            r.attrs["version"] = "0.1"
-            r.attrs["datasetType"] = "POLYGON_MESH"
+            r.attrs["name"] = _fixed("itkStandardMeshRepresenter")
+            r.attrs["version"] = _fixed("0.1")
             r.create_dataset("points", data=a["mean"].T.astype(np.float32))
-            faces = np.zeros((0, 3), np.int64) if a["faces"] is None else a["faces"]
-            r.create_dataset("cells", data=faces.T.astype(np.uint32))
+            if a["faces"] is not None and len(a["faces"]):
+                r.attrs["datasetType"] = _fixed("POLYGON_MESH")
+                r.create_dataset("cells", data=a["faces"].T.astype(np.uint32))
+            else:  # no faces: a point set (Scalismo reads POLYGON_MESH only with cells)
+                r.attrs["datasetType"] = _fixed("POINT_SET")
             info = h.create_group("modelinfo")
-            info.create_dataset("build-time", data=datetime.datetime.now().isoformat())
-            scores = a["scores"] if a["scores"] is not None else np.zeros((0, a["variance"].size))
-            info.create_dataset("scores", data=scores.T)
+            now = _fixed(datetime.datetime.now().strftime("%a %b %d %H:%M:%S %Y"))
+            info.create_dataset("build-time", data=now)
+            # HDF5 readers choke on empty matrices: Statismo writes a 1x1 zero for "no scores"
+            scores = a["scores"].T if a["scores"] is not None else np.zeros((1, 1))
+            info.create_dataset("scores", data=scores)
+            builder = info.create_group("modelBuilder-0")
+            from . import __version__
+
+            builder.create_dataset("builderName", data=_fixed(f"shapeatlas {__version__} PCA"))
+            builder.create_dataset("buildTime", data=now)
+            builder.create_group("dataInfo")
+            params = builder.create_group("parameters")
+            params.create_dataset("NoiseVariance", data=_fixed(repr(a["noise_variance"])))
             own = h.create_group("shapeatlas")
             own.attrs["format"] = "shapeatlas-model-1"
             own.create_dataset("mean", data=a["mean"])
@@ -407,6 +426,8 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         scores = None
         if "modelinfo" in h and "scores" in h["modelinfo"]:
             s = np.asarray(h["modelinfo"]["scores"], dtype=np.float64)
+            if s.shape == (1, 1) and s[0, 0] == 0.0:
+                s = s[:0]  # Statismo's dummy for "no scores"
             if s.size:
                 scores = s.T
     if basis.shape != (mean.size, variance.size):
