@@ -354,12 +354,34 @@ def test_cli_validate_with_meshes(scan_folder, tmp_path, capsys, template):
     )
     atlas = sa.Atlas.load(atlas_path)
     reg = tmp_path / "registered"
-    for name, v in zip(atlas.names, atlas.registered, strict=True):
-        write_mesh(reg / f"{name}.ply", (v, atlas.faces))
+    rng = np.random.default_rng(7)
+    # the registered shapes as another pipeline would hand them over: in their own poses
+    # (rotated, moved) and in another order
+    for i, v in enumerate(atlas.registered[::-1]):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        q *= np.sign(np.linalg.det(q))
+        write_mesh(reg / f"shape_{i}.vtk", (v @ q.T + rng.normal(size=3) * 50, atlas.faces))
     rep = tmp_path / "val"
-    assert main(["validate", str(atlas_path), str(reg), "--out", str(rep), "-k", "2"]) == 0
+    assert main(["validate", str(atlas_path), str(reg), "--out", str(rep)]) == 0
     res = json.loads((rep / "validation.json").read_text())
-    assert res["n_shapes"] == 4 and res["generalization"]["k"] == 2
+    ref = sa.validation.validate(atlas, n_samples=100)
+    assert res["n_shapes"] == 4
+    np.testing.assert_allclose(
+        res["generalization"]["vertex"], ref["generalization"]["vertex"], rtol=1e-5
+    )
+    np.testing.assert_allclose(
+        res["specificity"]["specificity"], ref["specificity"]["specificity"], rtol=1e-5
+    )
+    # k=2 and a mode limit
+    assert main(["validate", str(atlas_path), str(reg), "--out", str(rep), "-k", "2"]) == 0
+    assert json.loads((rep / "validation.json").read_text())["generalization"]["k"] == 2
+    assert main(["validate", str(atlas_path), "--out", str(rep), "--max-modes", "1"]) == 0
+    assert json.loads((rep / "validation.json").read_text())["generalization"]["modes"] == [1]
+    # a mesh of another size is named
+    write_mesh(reg / "zz_other.ply", synth.femur_template(8.0))
+    capsys.readouterr()
+    assert main(["validate", str(atlas_path), str(reg), "--out", str(rep)]) == 2
+    assert "zz_other.ply" in capsys.readouterr().err
 
 
 def test_cli_build_with_landmarks(verse3, tmp_path, capsys):
@@ -394,9 +416,23 @@ def test_cli_errors(scan_folder, tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert rc == 2 and "no landmark file for mesh" in err and "femur_0" in err
-    # too few meshes
+    # a glob that matches nothing, a folder without meshes, too few meshes
     rc = main(["build", str(tmp_path / "*.ply"), "--template", tmpl, "-o", "x.h5"])
-    assert rc == 2 and "at least 2 meshes" in capsys.readouterr().err
+    assert rc == 2 and f"no files match {str(tmp_path / '*.ply')!r}" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc = main(["build", str(empty), "--template", tmpl, "-o", "x.h5"])
+    assert rc == 2 and "no mesh files" in capsys.readouterr().err
+    one = tmp_path / "one"
+    one.mkdir()
+    write_mesh(one / "A.PLY", read_mesh(tmpl))  # suffixes in any case
+    rc = main(["build", str(one), "--template", tmpl, "-o", "x.h5"])
+    assert rc == 2 and "at least 2 meshes, found 1" in capsys.readouterr().err
+    # --landmarks without the template's
+    rc = main(
+        ["build", str(scan_folder), "--template", tmpl, "--landmarks", str(one), "-o", "x.h5"]
+    )
+    assert rc == 2 and "--landmarks needs --template-landmarks" in capsys.readouterr().err
     # unreadable model files, named
     missing = tmp_path / "nope.h5"
     for cmd in ("info", "validate", "sample"):
@@ -427,3 +463,162 @@ def test_console_script_runs():
     )
     assert r.returncode == 2
     assert "/nonexistent/atlas.h5" in r.stderr and "Traceback" not in r.stderr
+
+
+# ------------------------------------------------------------- checks before any registration
+def _never_called(fn, jobs):
+    raise AssertionError("registration started although an argument was bad")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "match"),
+    [
+        ({"n_modes": 0}, ValueError, "`n_modes`"),
+        (
+            {"nonrigid_options": {"stifness": 1}},
+            ValueError,
+            "Unknown `nonrigid_options` 'stifness'",
+        ),
+        ({"nonrigid_options": {"align": True}}, ValueError, "Unknown `nonrigid_options` 'align'"),
+        ({"names": ["a", "b", "a"]}, ValueError, "distinct `names`, got a more than once"),
+        ({"template": ("nope.ply")}, ValueError, "Invalid `template`: Cannot read mesh"),
+    ],
+)
+def test_bad_arguments_fail_before_registering(scans, template, kwargs, exc, match):
+    kw = {"template": template, **kwargs}
+    with pytest.raises(exc, match=match):
+        sa.build_atlas(scans[0][:3], map=_never_called, progress=False, **kw)
+
+
+def test_map_must_be_callable(scans, template):
+    with pytest.raises(TypeError, match="`map` to be callable"):
+        sa.build_atlas(scans[0][:3], template, map=4, progress=False)
+
+
+def test_futures_returning_map(scans, template):
+    """A client's ``map`` that returns futures (as Dask's does) is resolved."""
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+
+        def futures_map(fn, jobs):
+            return [pool.submit(fn, j) for j in jobs]
+
+        a = sa.build_atlas(scans[0][:3], template, iterations=1, map=futures_map, progress=False)
+    b = sa.build_atlas(scans[0][:3], template, iterations=1, map=map, progress=False)
+    np.testing.assert_allclose(a.registered, b.registered, atol=1e-9)
+
+
+def test_default_names_unique_from_folders(scans, template, tmp_path):
+    """``case*/mesh.ply``: the stems repeat, so the names take their folder; a failure in one
+    of them is not hidden by another of the same stem."""
+    paths = []
+    for i, m in enumerate(scans[0][:3]):
+        (tmp_path / f"case{i}").mkdir()
+        paths.append(tmp_path / f"case{i}" / "mesh.ply")
+        m.export(paths[-1])
+    (tmp_path / "case3").mkdir()
+    bad = tmp_path / "case3" / "mesh.ply"
+    bad.write_bytes(b"garbage")
+    with pytest.warns(UserWarning, match="case3/mesh"):
+        a = sa.build_atlas([*paths, bad], template, iterations=1, progress=False)
+    assert a.names == ["case0/mesh", "case1/mesh", "case2/mesh"]
+    assert [r.name for r in a.failures] == ["case3/mesh"]
+
+
+def test_earlier_round_fit_kept(scans, template, monkeypatch):
+    """A shape that fits in round 1 but fails in round 2 keeps its round-1 fit (warned)."""
+    import threading
+
+    import shapeatlas.registration as reg
+
+    real = reg.nonrigid_icp
+    victim = len(scans[0][1].vertices)
+    calls = {"n": 0}
+    lock = threading.Lock()
+
+    def second_round_fails(template_mesh, target, *args, **kwargs):
+        if len(target.vertices) == victim:
+            with lock:
+                calls["n"] += 1
+                if calls["n"] == 2:
+                    raise RuntimeError("diverged")
+        return real(template_mesh, target, *args, **kwargs)
+
+    monkeypatch.setattr(reg, "nonrigid_icp", second_round_fails)
+    with pytest.warns(UserWarning, match="shape_1 failed in round 2.*round 1 fit is kept"):
+        a = sa.build_atlas(scans[0][:3], template, iterations=2, progress=False)
+    assert a.names == ["shape_0", "shape_1", "shape_2"] and a.failures == []
+    assert [r.iteration for r in a.report] == [1, 0, 1]
+    assert a.report[1].mean_distance < 0.3
+
+
+# ---------------------------------------------------------------- template landmarks checks
+def test_template_landmark_checks(verse3, tmp_path):
+    lms = [m.with_suffix(".json") for m in verse3["meshes"]]
+    names, tpts = sa.io.read_landmarks(verse3["template_landmarks"])
+    common = {"map": _never_called, "progress": False}
+    with pytest.raises(
+        ValueError, match=r"`template_landmarks` to hold vertex indices in \[0, 5000\)"
+    ):
+        sa.build_atlas(verse3["meshes"], verse3["template"], np.arange(9990, 10000), lms, **common)
+    close = tpts.copy()
+    close[4] = close[3] + 0.01
+    with pytest.raises(ValueError, match=r"distinct template vertices.*\[3, 4\]"):
+        sa.build_atlas(verse3["meshes"], verse3["template"], close, lms, **common)
+    far = tpts.copy()
+    far[2] += 500.0
+    with pytest.raises(ValueError, match=r"on the template's surface.*\[2\]"):
+        sa.build_atlas(verse3["meshes"], verse3["template"], far, lms, **common)
+    bad = tmp_path / "t.json"
+    bad.write_text("[")
+    with pytest.raises(ValueError, match="Invalid `template_landmarks`"):
+        sa.build_atlas(verse3["meshes"], verse3["template"], bad, lms, **common)
+
+
+def test_landmarks_matched_by_name(verse3, tmp_path):
+    """A landmark file listing the same landmarks in another order is reordered by name; one
+    with other names fails by name."""
+    lms = [m.with_suffix(".json") for m in verse3["meshes"]]
+    names, pts = sa.io.read_landmarks(lms[0])
+    order = np.random.default_rng(0).permutation(len(names))
+    shuffled = tmp_path / "shuffled.json"
+    write_landmarks(shuffled, pts[order], [names[i] for i in order])
+    renamed = tmp_path / "renamed.json"
+    write_landmarks(renamed, pts, [*names[:-1], "Z"])
+    kw = {"iterations": 1, "progress": False}
+    ref = sa.build_atlas(
+        verse3["meshes"][:2], verse3["template"], verse3["template_landmarks"], lms[:2], **kw
+    )
+    with pytest.warns(UserWarning, match="sub-verse013_segment_20"):
+        a = sa.build_atlas(
+            verse3["meshes"],
+            verse3["template"],
+            verse3["template_landmarks"],
+            [shuffled, renamed, lms[2]],
+            **kw,
+        )
+    assert a.report[0].landmark_error == pytest.approx(ref.report[0].landmark_error, rel=1e-9)
+    np.testing.assert_allclose(a.registered[0], ref.registered[0], atol=1e-9)
+    err = a.report[1].error
+    assert "named as the template's" in err and "missing J" in err and "unknown Z" in err
+
+
+def test_landmarks_far_from_their_mesh_warn(verse3):
+    lms = [sa.io.read_landmarks(m.with_suffix(".json"))[1] for m in verse3["meshes"]]
+    flipped = lms[1] * np.array([-1.0, -1.0, 1.0])  # RAS instead of LPS
+    with pytest.warns(
+        UserWarning, match=r"landmarks of 'sub-verse013_segment_20' are .*RAS vs LPS"
+    ):
+        sa.build_atlas(
+            verse3["meshes"],
+            verse3["template"],
+            verse3["template_landmarks"],
+            [lms[0], flipped, lms[2]],
+            iterations=1,
+            progress=False,
+        )
+
+
+def test_atlas_constructed_directly():
+    x = np.random.default_rng(0).normal(size=(5, 8, 3))
+    a = sa.Atlas.build(x)
+    assert "0 shapes" in repr(a) and a.failures == [] and a.registered.shape == (0, 8, 3)

@@ -507,3 +507,13 @@ def test_specificity_checks_the_shapes():
     model = ShapeModel.build(np.random.default_rng(0).normal(size=(6, 10, 2)))
     with pytest.raises(ValueError, match=r"`shapes`.*\(N, 10, 2\), got \(6, 11, 2\)"):
         specificity(model, np.random.default_rng(1).normal(size=(6, 11, 2)))
+
+
+def test_plot_validation_from_json(tmp_path):
+    """A validation.json read back (null for NaN) plots again."""
+    x = np.random.default_rng(5).normal(size=(6, 12, 3))
+    model = ShapeModel.build(x)
+    validate(model, x, out_dir=tmp_path, n_samples=5)
+    loaded = json.loads((tmp_path / "validation.json").read_text())
+    out = plot_validation(loaded, tmp_path / "again.png")
+    assert (tmp_path / "again.png").read_bytes()[:4] == b"\x89PNG" and out.endswith("again.png")

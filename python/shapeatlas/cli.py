@@ -16,11 +16,13 @@ __all__ = ["main"]
 
 
 def _write_json_atomic(path: str, obj: Any) -> None:
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(obj, f, indent=2)
+    """Strict JSON (a value that is not a number is ``null``), written atomically."""
+    from .io import atomic_path
+    from .validation import _strict_json
+
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
+        json.dump(_strict_json(obj), f, indent=2, allow_nan=False)
         f.write("\n")
-    os.replace(tmp, path)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -98,16 +100,29 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+_MESH_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb", ".vtk", ".vtu", ".vtp")
+
+
 def _expand(items: Sequence[str]) -> list[str]:
+    """Mesh files from files, folders (their mesh files, any suffix case) and globs."""
     import glob
 
     out: list[str] = []
     for it in items:
         if os.path.isdir(it):
-            for ext in ("ply", "stl", "obj", "off", "vtk", "vtu"):
-                out.extend(sorted(glob.glob(os.path.join(it, f"*.{ext}"))))
+            found = sorted(
+                os.path.join(it, f)
+                for f in os.listdir(it)
+                if f.lower().endswith(_MESH_SUFFIXES) and os.path.isfile(os.path.join(it, f))
+            )
+            if not found:
+                raise ValueError(f"no mesh files ({', '.join(_MESH_SUFFIXES)}) in folder {it!r}")
+            out.extend(found)
         elif any(c in it for c in "*?["):
-            out.extend(sorted(glob.glob(it)))
+            found = sorted(glob.glob(it))
+            if not found:
+                raise ValueError(f"no files match {it!r}")
+            out.extend(found)
         else:
             out.append(it)
     return out
@@ -133,7 +148,17 @@ def cmd_build(args: argparse.Namespace) -> int:
     if len(files) < 2:
         raise ValueError(f"Expected at least 2 meshes, found {len(files)} in {args.meshes}")
     landmarks = None
+    if args.landmarks and not args.template_landmarks:
+        raise ValueError("--landmarks needs --template-landmarks (the template's landmarks)")
     if args.template_landmarks:
+        if args.landmarks:
+            stems = [os.path.splitext(os.path.basename(f))[0] for f in files]
+            dup = sorted({x for x in stems if stems.count(x) > 1})
+            if dup:
+                raise ValueError(
+                    f"meshes with the same name ({', '.join(dup)}) cannot be matched to landmark "
+                    f"files in {args.landmarks!r}: put each mesh's landmarks next to it instead"
+                )
         landmarks = [_landmarks_for(f, args.landmarks) for f in files]
     print(f"building an atlas of {len(files)} meshes, template {args.template}")
     atlas = build_atlas(
@@ -170,11 +195,26 @@ def cmd_validate(args: argparse.Namespace) -> int:
     shapes: Any = None
     if args.meshes:
         from .io import read_mesh
-        from .procrustes import generalized_procrustes
+        from .procrustes import procrustes
 
-        read = [read_mesh(f) for f in _expand(args.meshes)]
-        shapes = generalized_procrustes([m.vertices for m in read], scaling=False).aligned
-    res = validate(atlas, shapes, out_dir=args.out, k=args.k, n_samples=args.n_samples)
+        shapes = []
+        for f in _expand(args.meshes):
+            v = np.asarray(read_mesh(f).vertices, dtype=np.float64)
+            if v.shape != atlas.mean.shape:
+                raise ValueError(
+                    f"mesh {f!r} has {len(v)} vertices, the model {atlas.n_points}: not in "
+                    "correspondence with it"
+                )
+            # into the model's frame: rigidly onto its mean (as the training shapes are)
+            shapes.append(procrustes(v, atlas.mean, scaling=False).apply(v))
+    res = validate(
+        atlas,
+        shapes,
+        out_dir=args.out,
+        k=args.k,
+        n_samples=args.n_samples,
+        max_modes=args.max_modes,
+    )
     g = res["generalization"]
     print(f"{res['n_shapes']} shapes, leave-{g['k']}-out generalization (mm) by modes:")
     for m, v, s in zip(g["modes"], g["vertex"], g["surface"], strict=True):
@@ -264,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", default="validation", help="report folder (default: validation)")
     v.add_argument("-k", type=int, default=1, help="shapes left out per fold (default: 1)")
     v.add_argument("--n-samples", type=int, default=100, help="samples for specificity")
+    v.add_argument("--max-modes", type=int, default=None, help="evaluate at most this many modes")
     v.set_defaults(func=cmd_validate)
 
     s = sub.add_parser("sample", help="random instances of a model as meshes")
@@ -286,7 +327,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, TypeError, OSError) as exc:
+    except (ValueError, TypeError, OSError, RuntimeError, KeyError) as exc:
         print(f"shapeatlas {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_points, is_mesh_like
+from ._validation import as_points, check_positive_int, is_mesh_like
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import generalized_procrustes, procrustes
@@ -67,15 +67,40 @@ def _load_mesh(obj: Any, name: str) -> tuple[NDArray[np.float64], NDArray[np.int
     return np.array(mm.vertices), np.array(mm.faces)
 
 
-def _load_landmarks(obj: Any, name: str) -> NDArray[np.float64] | NDArray[np.int64]:
+def _load_landmarks(
+    obj: Any, name: str
+) -> tuple[list[str] | None, NDArray[np.float64] | NDArray[np.int64]]:
+    """Landmark names (None when they carry none: arrays, or files with default ids) and
+    points ``(L, 3)`` or vertex indices ``(L,)``."""
     if isinstance(obj, (str, Path)):
         from .io import read_landmarks
 
-        return read_landmarks(obj)[1]
+        names, pts = read_landmarks(obj)
+        default = [str(i) for i in range(len(pts))]
+        return (None if names == default else names), pts
     a = np.asarray(obj)
     if a.ndim == 1 and np.issubdtype(a.dtype, np.integer):
-        return a.astype(np.int64)
-    return as_points(a, name, dim=3)
+        return None, a.astype(np.int64)
+    return None, as_points(a, name, dim=3)
+
+
+def _match_landmark_names(
+    template_names: list[str] | None, names: list[str] | None, pts: Any, where: str
+) -> Any:
+    """The shape's landmarks in the template's order (by name, when both have names)."""
+    if template_names is None or names is None:
+        return pts
+    if sorted(template_names) != sorted(names) or len(set(names)) != len(names):
+        missing = sorted(set(template_names) - set(names))
+        extra = sorted(set(names) - set(template_names))
+        raise ValueError(
+            f"Expected the landmarks of {where} to be named as the template's "
+            f"({', '.join(template_names)}), got {', '.join(names)}"
+            + (f"; missing {', '.join(missing)}" if missing else "")
+            + (f"; unknown {', '.join(extra)}" if extra else "")
+        )
+    order = [names.index(n) for n in template_names]
+    return np.asarray(pts)[order]
 
 
 def register_template(
@@ -99,6 +124,10 @@ def register_template(
         tgt = Mesh(gv, gf)
         lv = None
         lp = None
+        if (template_landmarks is None) != (target_landmarks is None):
+            raise ValueError(
+                "Expected both `template_landmarks` and `target_landmarks`, or neither"
+            )
         if template_landmarks is not None and target_landmarks is not None:
             tl = np.asarray(template_landmarks)
             if tl.ndim == 1:
@@ -205,6 +234,10 @@ class Atlas(ShapeModel):
 
     __slots__ = ("registered", "aligned", "names", "report", "landmark_vertices")
 
+    def _post_init(self) -> None:
+        empty = np.zeros((0, *self.mean.shape))
+        self._attach(empty, empty, [], [], None)
+
     def _attach(
         self,
         registered: Any,
@@ -261,12 +294,20 @@ class Atlas(ShapeModel):
             noise_variance=a["noise_variance"],
             scores=a["scores"],
         )
-        names = json.loads(str(extras["names"])) if "names" in extras else []
-        report = (
-            [RegistrationReport(**r) for r in json.loads(str(extras["report"]))]
-            if "report" in extras
-            else []
-        )
+        try:
+            names = (
+                [str(n) for n in json.loads(_text(extras["names"]))] if "names" in extras else []
+            )
+            report = (
+                [RegistrationReport(**r) for r in json.loads(_text(extras["report"]))]
+                if "report" in extras
+                else []
+            )
+        except (ValueError, TypeError) as exc:
+            raise ValueError(
+                f"Cannot load an atlas from {str(path)!r}: its names / registration report are "
+                f"damaged ({type(exc).__name__}: {exc})"
+            ) from None
         atlas._attach(
             extras.get("registered", np.zeros((0, *a["mean"].shape))),
             extras.get("aligned", np.zeros((0, *a["mean"].shape))),
@@ -275,6 +316,12 @@ class Atlas(ShapeModel):
             extras.get("landmark_vertices"),
         )
         return atlas
+
+
+def _text(value: Any) -> str:
+    """A string stored in a model file (str, bytes, or a 0-d array of either)."""
+    v = value.item() if isinstance(value, np.ndarray) else value
+    return v.decode() if isinstance(v, bytes) else str(v)
 
 
 def _progress(done: int, total: int, label: str, enabled: bool) -> None:
@@ -370,14 +417,22 @@ def build_atlas(
         or iterations < 0
     ):
         raise ValueError(f"Expected `iterations` to be an integer >= 0, got {iterations!r}")
+    # every argument is checked before any registration: a typo must not cost a cohort's fits
+    if n_modes is not None:
+        n_modes = check_positive_int(n_modes, "n_modes")
+    if map is not None and not callable(map):
+        raise TypeError(
+            f"Expected `map` to be callable (an executor's map), got {type(map).__name__}"
+        )
+    _check_nonrigid_options(nonrigid_options)
     if names is None:
-        names = [
-            Path(m).stem if isinstance(m, (str, Path)) else f"shape_{i}"
-            for i, m in enumerate(meshes)
-        ]
+        names = _default_names(meshes)
     names = [str(n) for n in names]
     if len(names) != len(meshes):
         raise ValueError(f"Expected `names` to have {len(meshes)} entries, got {len(names)}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"Expected distinct `names`, got {', '.join(map_str(dup))} more than once")
     if landmarks is not None and len(landmarks) != len(meshes):
         raise ValueError(
             f"Expected `landmarks` to hold one set per mesh ({len(meshes)}), got {len(landmarks)}"
@@ -385,64 +440,89 @@ def build_atlas(
     if (template_landmarks is None) != (landmarks is None):
         raise ValueError("Expected both `template_landmarks` and `landmarks`, or neither")
 
-    # read everything up front: unreadable files are reported by name
-    loaded: list[tuple[NDArray[np.float64], NDArray[np.int64]] | None] = []
-    report: dict[str, RegistrationReport] = {}
-    for m, n in zip(meshes, names, strict=True):
+    # the template and its landmarks: errors here concern every shape, so they raise
+    try:
+        tv, tf = _load_mesh(template, "template")
+    except ValueError as exc:
+        raise ValueError(f"Invalid `template`: {exc}") from None
+    template_mesh = Mesh(tv, tf)
+    lv: NDArray[np.int64] | None = None
+    tnames: list[str] | None = None
+    if template_landmarks is not None:
         try:
-            loaded.append(_load_mesh(m, n))
-        except (ValueError, TypeError) as exc:
-            loaded.append(None)
-            report[n] = RegistrationReport(name=n, ok=False, error=str(exc))
-    tv, tf = _load_mesh(template, "template")
-    tl = (
-        None
-        if template_landmarks is None
-        else _load_landmarks(template_landmarks, "template_landmarks")
-    )
-    lms: list[Any] = [None] * len(meshes)
-    if landmarks is not None:
-        for i, (lm, n) in enumerate(zip(landmarks, names, strict=True)):
-            try:
-                lms[i] = _load_landmarks(lm, f"landmarks[{i}]")
-            except (ValueError, TypeError) as exc:
-                loaded[i] = None
-                report[n] = RegistrationReport(name=n, ok=False, error=str(exc))
-    ok_idx = [i for i, x in enumerate(loaded) if x is not None]
-    _check_sizes([loaded[i] for i in ok_idx], [names[i] for i in ok_idx], tv)  # type: ignore[misc]
+            tnames, tl = _load_landmarks(template_landmarks, "template_landmarks")
+        except (ValueError, TypeError, OSError) as exc:
+            raise ValueError(f"Invalid `template_landmarks`: {exc}") from None
+        lv = _template_landmark_vertices(template_mesh, tl)
 
+    # read every shape up front: unreadable files are reported by name, the rest go on
+    n = len(meshes)
+    loaded: list[tuple[NDArray[np.float64], NDArray[np.int64]] | None] = [None] * n
+    report: list[RegistrationReport | None] = [None] * n
+    lms: list[Any] = [None] * n
+    for i, (m, nm) in enumerate(zip(meshes, names, strict=True)):
+        try:
+            loaded[i] = _load_mesh(m, nm)
+        except (ValueError, TypeError, OSError) as exc:
+            report[i] = RegistrationReport(name=nm, ok=False, error=str(exc))
+            continue
+        if landmarks is not None and lv is not None:
+            try:
+                where = repr(str(landmarks[i])) if isinstance(landmarks[i], (str, Path)) else nm
+                lnames, pts = _load_landmarks(landmarks[i], f"landmarks[{i}]")
+                if np.asarray(pts).ndim != 2:
+                    raise ValueError(f"Expected the landmarks of {nm!r} to be (L, 3) points")
+                if len(pts) != len(lv):
+                    raise ValueError(
+                        f"Expected {len(lv)} landmarks for {nm!r} (as many as the template's), "
+                        f"got {len(pts)} in {where}"
+                    )
+                lms[i] = _match_landmark_names(tnames, lnames, pts, where)
+            except (ValueError, TypeError, OSError) as exc:
+                loaded[i] = None
+                report[i] = RegistrationReport(name=nm, ok=False, error=str(exc))
+    ok_idx = [i for i in range(n) if loaded[i] is not None]
+    if not ok_idx:
+        raise ValueError(
+            "No mesh could be read: " + "; ".join(f"{r.name}: {r.error}" for r in report if r)
+        )
+    _check_sizes([loaded[i] for i in ok_idx], [names[i] for i in ok_idx], tv)  # type: ignore[misc]
+    if lv is not None:
+        _check_landmarks_on_meshes(
+            [loaded[i] for i in ok_idx],  # type: ignore[misc]
+            [lms[i] for i in ok_idx],
+            [names[i] for i in ok_idx],
+        )
+
+    fits: list[NDArray[np.float64] | None] = [None] * n
     if iterations == 0:
-        shapes = [loaded[i][0] for i in ok_idx]  # type: ignore[index]
-        if len({s.shape for s in shapes}) != 1:
+        sizes = sorted({loaded[i][0].shape[0] for i in ok_idx})  # type: ignore[index]
+        if len(sizes) != 1:
             raise ValueError(
                 "Expected meshes with the same number of vertices for `iterations=0` (already "
-                "in correspondence), got " + ", ".join(sorted({str(s.shape[0]) for s in shapes}))
+                "in correspondence), got " + ", ".join(map_str(sizes))
             )
-        registered = np.stack(shapes)
-        kept = [names[i] for i in ok_idx]
         faces = loaded[ok_idx[0]][1]  # type: ignore[index]
         for i in ok_idx:
-            report[names[i]] = RegistrationReport(
+            if not np.array_equal(loaded[i][1], faces):  # type: ignore[index]
+                raise ValueError(
+                    f"Expected meshes with the same faces for `iterations=0`, but {names[i]!r} "
+                    f"has other faces than {names[ok_idx[0]]!r}"
+                )
+            fits[i] = loaded[i][0]  # type: ignore[index]
+            report[i] = RegistrationReport(
                 name=names[i], ok=True, mean_distance=0.0, reverse_distance=0.0, hausdorff=0.0
             )
-        lv = None if tl is None or np.asarray(tl).ndim != 1 else np.asarray(tl)
     else:
         template_v, faces = tv, tf
-        lv = None
-        if tl is not None:
-            from .registration import _landmark_vertices
-
-            lv = (
-                np.asarray(tl, dtype=np.int64)
-                if np.asarray(tl).ndim == 1
-                else _landmark_vertices(Mesh(tv, tf), tl).astype(np.int64)
-            )
         mapper = map
         pool = None
         if mapper is None:
             mapper, pool = _default_map(len(ok_idx))
+        notes: list[str] = []
         try:
             for it in range(iterations):
+                label = f"registering (iteration {it + 1}/{iterations})"
                 jobs = [
                     (
                         (template_v, faces),
@@ -456,33 +536,48 @@ def build_atlas(
                     for i in ok_idx
                 ]
                 results: list[tuple[NDArray[np.float64] | None, RegistrationReport]] = []
-                _progress(0, len(jobs), f"registering (iteration {it + 1}/{iterations})", progress)
+                _progress(0, len(jobs), label, progress)
                 for r in mapper(_register_job, jobs):
+                    if hasattr(r, "result") and callable(r.result):
+                        r = r.result()  # a client's map returning futures (Dask)
                     results.append(r)
-                    _progress(
-                        len(results),
-                        len(jobs),
-                        f"registering (iteration {it + 1}/{iterations})",
-                        progress,
+                    _progress(len(results), len(jobs), label, progress)
+                if len(results) != len(jobs):
+                    raise ValueError(
+                        f"Expected `map` to return one result per shape ({len(jobs)}), got "
+                        f"{len(results)}"
                     )
-                for _, rep in results:
-                    report[rep.name] = rep
-                good = [
-                    (i, v) for i, (v, rep) in zip(ok_idx, results, strict=True) if v is not None
-                ]
+                for i, (v, rep) in zip(ok_idx, results, strict=True):
+                    if v is not None:
+                        fits[i], report[i] = v, rep
+                    elif fits[i] is not None and report[i] is not None:
+                        # a shape that fitted in an earlier round keeps that fit: nothing lost
+                        why = (rep.error or "").splitlines()[0] if rep.error else "?"
+                        before = report[i].iteration + 1  # type: ignore[union-attr]
+                        notes.append(
+                            f"{names[i]} failed in round {it + 1} ({why}); its round {before} "
+                            "fit is kept"
+                        )
+                    else:
+                        report[i] = rep
+                good = [i for i in ok_idx if fits[i] is not None]
                 if len(good) < 2:
-                    errs = "; ".join(f"{r.name}: {r.error}" for r in report.values() if not r.ok)
+                    errs = "; ".join(f"{r.name}: {r.error}" for r in report if r and not r.ok)
                     raise ValueError(f"Fewer than 2 meshes registered ({len(good)}): {errs}")
-                registered = np.stack([v for _, v in good])
-                kept = [names[i] for i, _ in good]
                 if it + 1 < iterations:
                     # bootstrapping: the mean, in the first shape's pose, is the next template
-                    gpa = generalized_procrustes(registered, scaling=scaling)
-                    back = procrustes(gpa.mean, registered[0], scaling=True)
+                    stack = np.stack([fits[i] for i in good])  # type: ignore[misc]
+                    gpa = generalized_procrustes(stack, scaling=scaling)
+                    back = procrustes(gpa.mean, stack[0], scaling=True)
                     template_v = back.apply(gpa.mean)
         finally:
             if pool is not None:
-                pool.shutdown()
+                pool.shutdown(wait=True, cancel_futures=True)
+        for note in notes:
+            warnings.warn(note, UserWarning, stacklevel=2)
+    kept_idx = [i for i in range(n) if fits[i] is not None]
+    registered = np.stack([fits[i] for i in kept_idx])  # type: ignore[misc]
+    kept = [names[i] for i in kept_idx]
     gpa = generalized_procrustes(registered, scaling=scaling)
     model = ShapeModel.build(gpa.aligned, n_modes=n_modes)
     atlas = Atlas(
@@ -495,7 +590,11 @@ def build_atlas(
         scores=model.scores,
     )
     atlas._method = model.method
-    atlas._attach(registered, gpa.aligned, kept, [report[n] for n in names], lv)
+    full_report = [
+        r if r is not None else RegistrationReport(name=nm, ok=False, error="not registered")
+        for r, nm in zip(report, names, strict=True)
+    ]
+    atlas._attach(registered, gpa.aligned, kept, full_report, lv)
     failed = atlas.failures
     if failed:
         warnings.warn(
@@ -505,3 +604,99 @@ def build_atlas(
             stacklevel=2,
         )
     return atlas
+
+
+def map_str(items: Iterable[Any]) -> list[str]:
+    """``str`` of each item (for messages)."""
+    return [str(x) for x in items]
+
+
+def _default_names(meshes: Sequence[Any]) -> list[str]:
+    """File stems (made unique with their folders when stems repeat, as in ``case*/mesh.ply``),
+    else ``shape_<i>``."""
+    names = [
+        Path(m).stem if isinstance(m, (str, Path)) else f"shape_{i}" for i, m in enumerate(meshes)
+    ]
+    if len(set(names)) == len(names):
+        return names
+    paths = [Path(m) if isinstance(m, (str, Path)) else None for m in meshes]
+    depth = 1
+    while depth < 8:
+        cand = [
+            "/".join([*p.parent.parts[-depth:], p.stem]) if p is not None else names[i]
+            for i, p in enumerate(paths)
+        ]
+        if len(set(cand)) == len(cand):
+            return cand
+        depth += 1
+    return [f"{nm}_{i}" for i, nm in enumerate(names)]
+
+
+def _check_nonrigid_options(options: dict[str, Any] | None) -> None:
+    if options is None:
+        return
+    if not isinstance(options, dict):
+        raise TypeError(f"Expected `nonrigid_options` to be a dict, got {type(options).__name__}")
+    import inspect
+
+    from .registration import nonrigid_icp
+
+    params = inspect.signature(nonrigid_icp).parameters
+    reserved = {"template", "target", "template_landmarks", "target_landmarks", "align"}
+    bad = [k for k in options if k not in params or k in reserved]
+    if bad:
+        allowed = sorted(k for k in params if k not in reserved)
+        raise ValueError(
+            f"Unknown `nonrigid_options` {', '.join(map(repr, bad))}: expected keyword "
+            f"arguments of nonrigid_icp ({', '.join(allowed)})"
+        )
+
+
+def _template_landmark_vertices(template: Mesh, tl: Any) -> NDArray[np.int64]:
+    """The template's landmarks as distinct vertex indices, checked once for the cohort."""
+    from .registration import _landmark_vertices
+
+    lv = _landmark_vertices(template, tl).astype(np.int64)
+    if len(lv) < 3:
+        raise ValueError(f"Expected at least 3 `template_landmarks`, got {len(lv)}")
+    a = np.asarray(tl)
+    if a.ndim == 2:
+        diag = float(np.linalg.norm(template.vertices.max(axis=0) - template.vertices.min(axis=0)))
+        d = np.linalg.norm(template.vertices[lv] - a, axis=1)
+        far = np.flatnonzero(d > 0.1 * diag)
+        if far.size:
+            raise ValueError(
+                f"Expected `template_landmarks` on the template's surface, but landmarks "
+                f"{far.tolist()} are {d[far].max():.3g} from it (the template is {diag:.3g} "
+                f"across): another frame or other units?"
+            )
+    u, counts = np.unique(lv, return_counts=True)
+    if (counts > 1).any():
+        which = [int(i) for i, v in enumerate(lv) if v in set(u[counts > 1].tolist())]
+        raise ValueError(
+            f"Expected `template_landmarks` on distinct template vertices, but landmarks "
+            f"{which} fall on the same vertex (too close together for this tessellation)"
+        )
+    return lv
+
+
+def _check_landmarks_on_meshes(
+    shapes: list[tuple[NDArray[np.float64], NDArray[np.int64]]],
+    lms: list[Any],
+    names: list[str],
+) -> None:
+    """Warn about shapes whose landmarks lie far from their own surface (another frame, other
+    units, the wrong file, or Slicer's RAS against LPS meshes)."""
+    for (v, f), pts, nm in zip(shapes, lms, names, strict=True):
+        if pts is None:
+            continue
+        diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+        d = Mesh(v, f).closest_points(np.asarray(pts, dtype=np.float64)).distance
+        if np.median(d) > 0.1 * diag:
+            warnings.warn(
+                f"the landmarks of {nm!r} are {np.median(d):.3g} from its surface (median; the "
+                f"mesh is {diag:.3g} across): another coordinate frame (RAS vs LPS?), other "
+                f"units, or the wrong file?",
+                UserWarning,
+                stacklevel=3,
+            )

@@ -175,7 +175,7 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
                     pts.append(vals)
         else:
             raise ValueError(f"unknown suffix {suffix!r} (expected .json, .fcsv or .csv)")
-    except (KeyError, IndexError, TypeError, AttributeError, ValueError) as exc:
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError, OSError) as exc:
         raise ValueError(f"Cannot read landmarks {str(p)!r}: {exc}") from None
     arr = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     if len(arr) == 0:

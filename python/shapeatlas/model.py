@@ -151,6 +151,10 @@ class ShapeModel:
         self._noise_variance = float(noise_variance)
         self._scores = None if scores is None else _readonly(as_array(scores, "scores"))
         self._method = "given"
+        self._post_init()
+
+    def _post_init(self) -> None:
+        """Subclasses' own attributes (every constructor path ends here)."""
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -208,6 +212,7 @@ class ShapeModel:
         model._noise_variance = float(r["noise_variance"])
         model._scores = _readonly(r["scores"])
         model._method = r["method"]
+        model._post_init()
         return model
 
     # ------------------------------------------------------------------ attributes

@@ -33,6 +33,14 @@ def _surface_distances(
     return float(0.5 * (d1.mean() + d2.mean())), float(max(d1.max(), d2.max()))
 
 
+def _column_mean(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean of each column over its finite entries (NaN where there are none), quietly."""
+    ok = np.isfinite(a)
+    count = ok.sum(axis=0)
+    total = np.where(ok, a, 0.0).sum(axis=0)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
 def generalization(
     shapes: Any,
     faces: Any = None,
@@ -60,7 +68,9 @@ def generalization(
     dict
         ``modes`` (M,), and per mode the mean over left-out shapes of ``vertex`` (mean
         vertex–vertex distance), ``surface`` (symmetric mean surface distance) and
-        ``hausdorff``, plus the per-shape values ``vertex_per_shape`` (N, M), etc.
+        ``hausdorff``, plus the per-shape values ``vertex_per_shape`` (N, M), etc. A fold
+        whose model has fewer than ``m`` modes (duplicate shapes) reconstructs with all of
+        them: the missing modes have zero variance.
     """
     data, f = stack_shapes(shapes)
     faces = f if faces is None else np.asarray(faces)
@@ -86,16 +96,17 @@ def generalization(
                 x = procrustes(x, model.mean, scaling=False).apply(x)
             beta = model.project(x)
             for j, m in enumerate(modes):
-                mm = min(int(m), model.n_modes)
-                rec = model.instance(beta[:mm])
+                # a fold of rank < m (duplicate shapes): its missing modes have zero variance,
+                # so its m-mode reconstruction is its all-mode one
+                rec = model.instance(beta[: min(int(m), model.n_modes)])
                 vv[i, j] = np.linalg.norm(rec - x, axis=1).mean()
                 if surf:
                     ss[i, j], hd[i, j] = _surface_distances(rec, x, faces)
     return {
         "modes": modes.tolist(),
-        "vertex": np.nanmean(vv, axis=0).tolist(),
-        "surface": (np.nanmean(ss, axis=0) if surf else np.full(m_max, np.nan)).tolist(),
-        "hausdorff": (np.nanmean(hd, axis=0) if surf else np.full(m_max, np.nan)).tolist(),
+        "vertex": _column_mean(vv).tolist(),
+        "surface": _column_mean(ss).tolist(),
+        "hausdorff": _column_mean(hd).tolist(),
         "vertex_per_shape": vv.tolist(),
         "surface_per_shape": ss.tolist(),
         "hausdorff_per_shape": hd.tolist(),
@@ -164,10 +175,14 @@ def plot_validation(results: dict[str, Any], path: Any) -> str:
     g = results.get("generalization")
     if g:
         ax = axes[0]
-        ax.plot(g["modes"], g["vertex"], "o-", label="vertex–vertex")
-        if not np.all(np.isnan(g["surface"])):
-            ax.plot(g["modes"], g["surface"], "s-", label="surface (symmetric mean)")
-            ax.plot(g["modes"], g["hausdorff"], "^--", label="Hausdorff")
+        # numbers from validate(), or from a validation.json read back (null for NaN)
+        vertex = np.asarray(g["vertex"], dtype=float)
+        surface = np.asarray(g["surface"], dtype=float)
+        hausdorff = np.asarray(g["hausdorff"], dtype=float)
+        ax.plot(g["modes"], vertex, "o-", label="vertex–vertex")
+        if not np.all(np.isnan(surface)):
+            ax.plot(g["modes"], surface, "s-", label="surface (symmetric mean)")
+            ax.plot(g["modes"], hausdorff, "^--", label="Hausdorff")
         ax.set_xlabel("number of modes")
         ax.set_ylabel("distance (mm)")
         ax.set_title(f"leave-{g['k']}-out generalization")
