@@ -205,7 +205,11 @@ def _default_map(n_jobs: int) -> tuple[Callable[..., Iterable[Any]], Any]:
     released, so threads register shapes in parallel without pickling meshes or re-importing
     the caller's script (which a process pool started with "spawn" would do). For a process
     pool or a cluster, pass its ``map``."""
-    workers = min(n_jobs, os.cpu_count() or 1)
+    try:
+        cores = len(os.sched_getaffinity(0))  # the cores this process may use (cgroups, taskset)
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    workers = min(n_jobs, cores)
     if workers <= 1:
         return map, None
     import concurrent.futures
