@@ -4,8 +4,9 @@
 
 use super::{dot, norm, sub, TriMesh, NO_FACE, P3};
 
-/// Faces per patch.
+/// Faces per patch (at most 64: a patch's facings are the bits of one `u64`).
 const PATCH: usize = 64;
+const _: () = assert!(PATCH <= 64);
 
 /// Which way the faces of a patch face a given point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,10 +19,16 @@ pub(crate) enum PatchFacing {
     Mixed,
 }
 
+/// An edge as the silhouette tests it: the positions (in patch order, see
+/// [`FacePatches::facing_bits`]) of its two faces (`u32::MAX`: none) and its two vertices.
+pub(crate) type EdgeRecord = [u32; 4];
+
 #[derive(Debug, Clone)]
 pub(crate) struct FacePatches {
-    /// patch of each face
-    pub face_patch: Vec<u32>,
+    /// number of faces
+    n_faces: usize,
+    /// face planes in patch order: patch `p` holds positions `64 p .. 64 (p + 1)`
+    planes: Vec<[f64; 4]>,
     /// per patch: centre, unit cone axis, cone half-angle, min and max of `n·c − d` over its faces
     centre: Vec<P3>,
     axis: Vec<P3>,
@@ -33,7 +40,7 @@ pub(crate) struct FacePatches {
     /// grouped by the patch of their other face (`groups[gptr[p]..gptr[p + 1]]`: `(patch, end)`)
     ptr: Vec<u32>,
     split: Vec<u32>,
-    pub edges: Vec<u32>,
+    edges: Vec<EdgeRecord>,
     gptr: Vec<u32>,
     groups: Vec<(u32, u32)>,
 }
@@ -61,6 +68,10 @@ impl FacePatches {
         let mut cone = Vec::with_capacity(n_p);
         let mut e_range = Vec::with_capacity(n_p);
         let planes = mesh.face_planes();
+        let mut face_pos = vec![0u32; faces.len()];
+        for (k, &f) in order.iter().enumerate() {
+            face_pos[f as usize] = k as u32;
+        }
         for (p, chunk) in order.chunks(PATCH).enumerate() {
             let mut c = [0.0; 3];
             let mut a = [0.0; 3];
@@ -127,6 +138,19 @@ impl FacePatches {
                 external[p].push((q, e as u32));
             }
         }
+        let all_edges = mesh.topology().edges();
+        let record = |e: u32| -> EdgeRecord {
+            let fp = pairs[e as usize];
+            let pos = |f: u32| {
+                if f == NO_FACE {
+                    u32::MAX
+                } else {
+                    face_pos[f as usize]
+                }
+            };
+            let [v0, v1] = all_edges[e as usize];
+            [pos(fp[0]), pos(fp[1]), v0, v1]
+        };
         let mut ptr = Vec::with_capacity(n_p + 1);
         let mut split = Vec::with_capacity(n_p);
         let mut edges = Vec::with_capacity(pairs.len());
@@ -135,12 +159,12 @@ impl FacePatches {
         ptr.push(0u32);
         gptr.push(0u32);
         for p in 0..n_p {
-            edges.extend_from_slice(&internal[p]);
+            edges.extend(internal[p].iter().map(|&e| record(e)));
             split.push(edges.len() as u32);
             let ext = &mut external[p];
             ext.sort_unstable();
             for (k, &(q, e)) in ext.iter().enumerate() {
-                edges.push(e);
+                edges.push(record(e));
                 if k + 1 == ext.len() || ext[k + 1].0 != q {
                     groups.push((q, edges.len() as u32));
                 }
@@ -149,7 +173,8 @@ impl FacePatches {
             gptr.push(groups.len() as u32);
         }
         Self {
-            face_patch,
+            n_faces: faces.len(),
+            planes: order.iter().map(|&f| planes[f as usize]).collect(),
             centre,
             axis,
             cone,
@@ -204,10 +229,36 @@ impl FacePatches {
         }
     }
 
+    /// The bits of [`facing_bits`](Self::facing_bits) that stand for faces of patch `p`.
+    #[inline]
+    pub(crate) fn full_mask(&self, p: usize) -> u64 {
+        let len = ((p + 1) * PATCH).min(self.n_faces) - p * PATCH;
+        if len >= 64 {
+            u64::MAX
+        } else {
+            (1u64 << len) - 1
+        }
+    }
+
+    /// Bit `i` set when face `64 p + i` (in patch order) faces the point `s`.
+    #[inline]
+    pub(crate) fn facing_bits(&self, p: usize, s: P3) -> u64 {
+        let end = ((p + 1) * PATCH).min(self.n_faces);
+        let mut bits = 0u64;
+        for (i, pl) in self.planes[p * PATCH..end].iter().enumerate() {
+            let front = pl[0] * s[0] + pl[1] * s[1] + pl[2] * s[2] > pl[3];
+            bits |= (front as u64) << i;
+        }
+        bits
+    }
+
     /// The internal edges of patch `p`, and its other edges grouped by the patch of their
     /// other face (`u32::MAX` for boundary and non-manifold edges).
     #[inline]
-    pub(crate) fn patch_edges(&self, p: usize) -> (&[u32], impl Iterator<Item = (u32, &[u32])>) {
+    pub(crate) fn patch_edges(
+        &self,
+        p: usize,
+    ) -> (&[EdgeRecord], impl Iterator<Item = (u32, &[EdgeRecord])>) {
         let (a, m) = (self.ptr[p] as usize, self.split[p] as usize);
         let gs = &self.groups[self.gptr[p] as usize..self.gptr[p + 1] as usize];
         let mut start = m;

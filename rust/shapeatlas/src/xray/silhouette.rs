@@ -4,11 +4,10 @@
 //! templates with 2D–3D correspondence).
 
 use super::View;
-use crate::mesh::patches::PatchFacing;
-use crate::mesh::{TriMesh, NO_FACE, P3};
+use crate::mesh::patches::{EdgeRecord, PatchFacing};
+use crate::mesh::{TriMesh, P3};
 use faer::MatRef;
 use rayon::prelude::*;
-use std::collections::HashMap;
 
 /// One chained contour.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,52 +47,60 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
     // away) has no contour edge inside; only the edges of mixed patches and the edges between
     // patches of different facing are tested face by face.
     let patches = mesh.face_patches();
-    let planes = mesh.face_planes();
-    let status: Vec<PatchFacing> = (0..patches.len()).map(|p| patches.classify(p, s)).collect();
-    let facing = |f: u32| -> bool {
-        match status[patches.face_patch[f as usize] as usize] {
-            PatchFacing::Front => true,
-            PatchFacing::Back => false,
+    let mut status: Vec<PatchFacing> = (0..patches.len()).map(|p| patches.classify(p, s)).collect();
+    // each face's facing as one bit, in patch order: whole words for uniform patches, a
+    // plane test per face (once) for the others — which turn out uniform after all when the
+    // cone test was only conservative
+    let bits: Vec<u64> = (0..patches.len())
+        .map(|p| match status[p] {
+            PatchFacing::Front => u64::MAX,
+            PatchFacing::Back => 0,
             PatchFacing::Mixed => {
-                let p = planes[f as usize];
-                p[0] * s[0] + p[1] * s[1] + p[2] * s[2] > p[3]
-            }
-        }
-    };
-    let topo = mesh.topology();
-    let pairs = topo.edge_face_pairs();
-    let all_edges = topo.edges();
-    let in_front = |v: u32| view.project_point(verts[v as usize]).1 > 0.0;
-    let test = |e: u32| -> Option<([u32; 2], bool)> {
-        let fp = pairs[e as usize];
-        let edge = all_edges[e as usize];
-        let boundary = match fp {
-            [f, NO_FACE] if f != NO_FACE => true,
-            [a, b] if a != NO_FACE && facing(a) != facing(b) => false,
-            _ => return None,
-        };
-        (in_front(edge[0]) && in_front(edge[1])).then_some((edge, boundary))
-    };
-    let mut edges: Vec<([u32; 2], bool)> = (0..patches.len())
-        .into_par_iter()
-        .with_min_len(64)
-        .flat_map_iter(|p| {
-            let (internal, groups) = patches.patch_edges(p);
-            let mixed = status[p] == PatchFacing::Mixed;
-            let mut out = Vec::new();
-            if mixed {
-                out.extend(internal.iter().filter_map(|&e| test(e)));
-            }
-            for (q, es) in groups {
-                // between two patches facing the same uniform way there is no contour edge
-                let same = !mixed && q != u32::MAX && status[q as usize] == status[p];
-                if !same {
-                    out.extend(es.iter().filter_map(|&e| test(e)));
+                let b = patches.facing_bits(p, s);
+                let full = patches.full_mask(p);
+                if b == 0 {
+                    status[p] = PatchFacing::Back;
+                    0
+                } else if b == full {
+                    status[p] = PatchFacing::Front;
+                    u64::MAX
+                } else {
+                    b
                 }
             }
-            out
         })
         .collect();
+    let facing = |pos: u32| (bits[(pos >> 6) as usize] >> (pos & 63)) & 1 == 1;
+    let in_front = |v: u32| view.project_point(verts[v as usize]).1 > 0.0;
+    let test = |r: &EdgeRecord| -> Option<([u32; 2], bool)> {
+        let [fa, fb, v0, v1] = *r;
+        if fa == u32::MAX {
+            return None; // non-manifold
+        }
+        let boundary = if fb == u32::MAX {
+            true
+        } else if facing(fa) != facing(fb) {
+            false
+        } else {
+            return None;
+        };
+        (in_front(v0) && in_front(v1)).then_some(([v0, v1], boundary))
+    };
+    let mut edges: Vec<([u32; 2], bool)> = Vec::new();
+    for p in 0..patches.len() {
+        let (internal, groups) = patches.patch_edges(p);
+        let mixed = status[p] == PatchFacing::Mixed;
+        if mixed {
+            edges.extend(internal.iter().filter_map(test));
+        }
+        for (q, es) in groups {
+            // between two patches facing the same uniform way there is no contour edge
+            let same = !mixed && q != u32::MAX && status[q as usize] == status[p];
+            if !same {
+                edges.extend(es.iter().filter_map(test));
+            }
+        }
+    }
     if outer_only && !edges.is_empty() {
         let keep: Vec<bool> = edges
             .par_iter()
@@ -187,53 +194,87 @@ type Chain = (Vec<u32>, bool, Vec<Seg>);
 
 /// Chains edges into polylines: open chains between vertices of degree ≠ 2 first, then loops.
 fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
-    let mut adj: HashMap<u32, Vec<(u32, usize)>> = HashMap::new();
+    // Edge ends sorted by vertex (packed keys: vertex, edge, side), so the ends at a vertex
+    // form a group; each end knows its group and the other end of its edge: walking is O(1)
+    // per step, with no hashing.
+    let n = edges.len();
+    let mut ends: Vec<u64> = Vec::with_capacity(2 * n);
     for (i, (e, _)) in edges.iter().enumerate() {
-        adj.entry(e[0]).or_default().push((e[1], i));
-        adj.entry(e[1]).or_default().push((e[0], i));
+        for side in 0..2 {
+            ends.push(((e[side] as u64) << 32) | ((i as u64) << 1) | side as u64);
+        }
     }
-    let mut used = vec![false; edges.len()];
+    ends.sort_unstable();
+    let vertex = |k: usize| (ends[k] >> 32) as u32;
+    let edge = |k: usize| ((ends[k] & 0xffff_ffff) >> 1) as usize;
+    let mut group = vec![(0u32, 0u32); ends.len()]; // (first end, count) of each end's vertex
+    let mut other = vec![0u32; ends.len()]; // the end at the edge's other vertex
+    let mut at = vec![[0u32; 2]; n]; // each edge's two ends, by side
+    let mut starts: Vec<usize> = Vec::new(); // groups not of exactly two ends
+    let mut k = 0;
+    while k < ends.len() {
+        let v = vertex(k);
+        let mut m = k + 1;
+        while m < ends.len() && vertex(m) == v {
+            m += 1;
+        }
+        for j in k..m {
+            group[j] = (k as u32, (m - k) as u32);
+            at[edge(j)][(ends[j] & 1) as usize] = j as u32;
+        }
+        if m - k != 2 {
+            starts.push(k);
+        }
+        k = m;
+    }
+    for (i, a) in at.iter().enumerate() {
+        debug_assert!(edge(a[0] as usize) == i && edge(a[1] as usize) == i);
+        other[a[0] as usize] = a[1];
+        other[a[1] as usize] = a[0];
+    }
+    let mut used = vec![false; n];
     let mut out = Vec::new();
-    let mut starts: Vec<u32> = adj
-        .iter()
-        .filter(|(_, n)| n.len() != 2)
-        .map(|(v, _)| *v)
-        .collect();
-    starts.sort_unstable();
-    let walk = |start: u32, used: &mut Vec<bool>| -> Option<Chain> {
+    let walk = |first: usize, used: &mut Vec<bool>| -> Option<Chain> {
+        let start = vertex(first);
         let mut vs = vec![start];
         let mut bnd = Vec::new();
-        let mut cur = start;
+        let (mut g0, mut gn) = group[first];
         loop {
-            let next = adj[&cur].iter().find(|(_, ei)| !used[*ei]).copied();
-            let Some((nv, ei)) = next else { break };
+            let next = (g0..g0 + gn).map(|j| j as usize).find(|&j| !used[edge(j)]);
+            let Some(j) = next else { break };
+            let ei = edge(j);
             used[ei] = true;
             bnd.push(if edges[ei].1 {
                 Seg::Boundary
             } else {
                 Seg::Fold
             });
+            let o = other[j] as usize;
+            let nv = vertex(o);
             if nv == start {
                 return Some((vs, true, bnd));
             }
             vs.push(nv);
-            cur = nv;
-            if adj[&cur].len() != 2 {
+            (g0, gn) = group[o];
+            if gn != 2 {
                 break;
             }
         }
         (vs.len() > 1).then_some((vs, false, bnd))
     };
-    for &s in &starts {
-        while adj[&s].iter().any(|(_, ei)| !used[*ei]) {
-            if let Some(c) = walk(s, &mut used) {
+    // chains start at the vertices that are not on exactly two contour edges (ends,
+    // junctions), in vertex order; what is left are closed loops
+    for &g in &starts {
+        let (g0, gn) = group[g];
+        while (g0..g0 + gn).any(|j| !used[edge(j as usize)]) {
+            if let Some(c) = walk(g, &mut used) {
                 out.push(c);
             }
         }
     }
-    for i in 0..edges.len() {
+    for i in 0..n {
         if !used[i] {
-            if let Some(c) = walk(edges[i].0[0], &mut used) {
+            if let Some(c) = walk(at[i][0] as usize, &mut used) {
                 out.push(c);
             }
         }
@@ -306,6 +347,7 @@ fn close_gaps(chains: Vec<Chain>, px: &dyn Fn(u32) -> [f64; 2]) -> Vec<Chain> {
 mod tests {
     use super::*;
     use crate::mesh::test_meshes::sphere;
+    use crate::mesh::NO_FACE;
     use std::collections::HashSet;
 
     /// Contour edges by brute force: every edge whose two faces disagree on facing the source.
