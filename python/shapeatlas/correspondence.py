@@ -289,15 +289,7 @@ class Atlas(ShapeModel):
         from .io import load_model_arrays
 
         a, extras = load_model_arrays(path)
-        atlas = cls(
-            a["mean"],
-            a["basis"],
-            a["variance"],
-            faces=a["faces"],
-            total_variance=a["total_variance"],
-            noise_variance=a["noise_variance"],
-            scores=a["scores"],
-        )
+        atlas = cls._from_arrays(a)
         try:
             names = (
                 [str(n) for n in json.loads(_text(extras["names"]))] if "names" in extras else []
@@ -436,7 +428,7 @@ def build_atlas(
         raise ValueError(f"Expected `names` to have {len(meshes)} entries, got {len(names)}")
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise ValueError(f"Expected distinct `names`, got {', '.join(map_str(dup))} more than once")
+        raise ValueError(f"Expected distinct `names`, got {', '.join(_strs(dup))} more than once")
     if landmarks is not None and len(landmarks) != len(meshes):
         raise ValueError(
             f"Expected `landmarks` to hold one set per mesh ({len(meshes)}), got {len(landmarks)}"
@@ -504,7 +496,7 @@ def build_atlas(
         if len(sizes) != 1:
             raise ValueError(
                 "Expected meshes with the same number of vertices for `iterations=0` (already "
-                "in correspondence), got " + ", ".join(map_str(sizes))
+                "in correspondence), got " + ", ".join(_strs(sizes))
             )
         faces = loaded[ok_idx[0]][1]  # type: ignore[index]
         for i in ok_idx:
@@ -610,7 +602,7 @@ def build_atlas(
     return atlas
 
 
-def map_str(items: Iterable[Any]) -> list[str]:
+def _strs(items: Iterable[Any]) -> list[str]:
     """``str`` of each item (for messages)."""
     return [str(x) for x in items]
 

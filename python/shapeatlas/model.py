@@ -413,8 +413,12 @@ class ShapeModel:
         """
         from .io import load_model_arrays
 
-        a, _ = load_model_arrays(path)
-        m = cls(
+        return cls._from_arrays(load_model_arrays(path)[0])
+
+    @classmethod
+    def _from_arrays(cls, a: dict[str, Any]) -> Any:
+        """A model of the arrays :func:`shapeatlas.io.load_model_arrays` reads."""
+        return cls(
             a["mean"],
             a["basis"],
             a["variance"],
@@ -423,7 +427,6 @@ class ShapeModel:
             noise_variance=a["noise_variance"],
             scores=a["scores"],
         )
-        return m
 
     def mesh(self, beta: Any = None) -> Any:
         """The instance for ``beta`` as a ``trimesh.Trimesh`` (needs faces)."""
