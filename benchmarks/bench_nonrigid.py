@@ -37,7 +37,7 @@ def main() -> None:
         return float(fwd), float(back)
 
     t = time.perf_counter()
-    ours_v = sa.nonrigid_icp(man, woman)
+    ours_v = sa.nonrigid_icp(man, woman).vertices
     ours = time.perf_counter() - t
     t = time.perf_counter()
     theirs_v = trimesh.registration.nricp_amberg(man, woman)

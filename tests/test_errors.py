@@ -14,7 +14,7 @@ POP = RNG.normal(size=(6, 10, 3))
 
 # ---------------------------------------------------------------- ShapeModel
 def test_build_needs_two_shapes():
-    with pytest.raises(ValueError, match=r"Expected `shapes` to hold at least 2 shapes, got 1"):
+    with pytest.raises(ValueError, match=r"Expected `shapes` to have at least 2 shapes, got 1"):
         sa.ShapeModel.build(POP[:1])
 
 
@@ -57,7 +57,7 @@ def test_build_rejects_non_numeric():
     [
         ({"n_modes": 0}, r"Expected `n_modes` to be an integer >= 1, got 0"),
         ({"variance_kept": 1.5}, r"Expected `variance_kept` to be a fraction in \(0, 1\], got 1.5"),
-        ({"variance_kept": 0.0}, r"fraction in \(0, 1\], got 0.0"),
+        ({"variance_kept": 0.0}, r"fraction in \(0, 1\], got 0"),
         ({"method": "eig"}, r"Expected `method` to be one of 'auto', 'svd', 'gram', got 'eig'"),
     ],
 )
@@ -94,10 +94,18 @@ def test_model_from_parts_checks_consistency():
         ValueError, match=r"Expected `basis` to have shape \(30, 2\), got \(30, 3\)"
     ):
         sa.ShapeModel(np.zeros((10, 3)), np.zeros((30, 3)), np.ones(2))
-    with pytest.raises(ValueError, match=r"Expected `variance` to hold positive values"):
-        sa.ShapeModel(np.zeros((10, 3)), np.zeros((30, 2)), np.array([1.0, -1.0]))
+    with pytest.raises(
+        ValueError, match=r"Expected `variance` to be positive finite values, got -1"
+    ):
+        sa.ShapeModel(np.zeros((10, 3)), np.eye(30)[:, :2], np.array([1.0, -1.0]))
+    with pytest.raises(
+        ValueError, match=r"Expected `basis` to be orthonormal columns \(unit length\), got column 0"
+    ):
+        sa.ShapeModel(np.zeros((10, 3)), np.zeros((30, 2)), np.ones(2))
+    with pytest.raises(ValueError, match=r"Expected `total_variance` to be a finite non-negative"):
+        sa.ShapeModel(np.zeros((10, 3)), np.eye(30)[:, :2], np.ones(2), total_variance=np.nan)
     with pytest.raises(ValueError, match=r"Expected `faces` to index the 10 points, got index 10"):
-        sa.ShapeModel(np.zeros((10, 3)), np.zeros((30, 1)), np.ones(1), faces=[[0, 1, 10]])
+        sa.ShapeModel(np.zeros((10, 3)), np.eye(30)[:, :1], np.ones(1), faces=[[0, 1, 10]])
 
 
 # ---------------------------------------------------------------- Procrustes
@@ -126,26 +134,22 @@ def test_procrustes_values():
         sa.procrustes(PTS3, bad)
     with pytest.raises(
         ValueError,
-        match=r"Invalid value for `weights`: expected finite non-negative values, got -1 at index 3",
+        match=r"Expected `weights` to be finite non-negative values, got -1 at index 3",
     ):
         w = np.ones(20)
         w[3] = -1
         sa.procrustes(PTS3, PTS3, weights=w)
-    with pytest.raises(
-        ValueError, match=r"Invalid value for `weights`: expected at least one positive weight"
-    ):
+    with pytest.raises(ValueError, match=r"Expected `weights` to be at least one positive weight"):
         sa.procrustes(PTS3, PTS3, weights=np.zeros(20))
     with pytest.raises(ValueError, match=r"Expected `weights` to have shape \(20,\), got \(19,\)"):
         sa.procrustes(PTS3, PTS3, weights=np.ones(19))
     same = np.ones((5, 3))
-    with pytest.raises(
-        ValueError, match=r"Invalid value for `source`: expected points with non-zero spread"
-    ):
+    with pytest.raises(ValueError, match=r"Expected `source` to be points with non-zero spread"):
         sa.procrustes(same, PTS3[:5])
 
 
 def test_gpa_errors():
-    with pytest.raises(ValueError, match=r"Expected `shapes` to hold at least 2 shapes, got 1"):
+    with pytest.raises(ValueError, match=r"Expected `shapes` to have at least 2 shapes, got 1"):
         sa.generalized_procrustes(POP[:1])
     with pytest.raises(ValueError, match=r"Expected `tol` to be positive, got -1.0"):
         sa.generalized_procrustes(POP, tol=-1)
@@ -175,7 +179,7 @@ def test_similarity_transform_checks():
 # ---------------------------------------------------------------- RBF
 def test_rbf_kernel_name():
     with pytest.raises(
-        ValueError, match=r"Expected `kernel` to be one of 'thin_plate_spline', .* got 'spline'"
+        ValueError, match=r"Expected `kernel` to be one of .*'thin_plate_spline'.* got 'spline'"
     ):
         sa.RbfWarp(PTS3, PTS3, kernel="spline")
     with pytest.raises(TypeError, match=r"Expected `kernel` to be a string, got int"):
@@ -295,14 +299,14 @@ def test_tps_dimension_and_wendland_dimension():
     x4 = RNG.uniform(size=(30, 4))
     with pytest.raises(
         ValueError,
-        match=r"Invalid value for `kernel`: expected a dimension of at most 3 for 'wendland'",
+        match=r"Expected `kernel` to be a dimension of at most 3 for 'wendland'",
     ):
         sa.RbfWarp(x4, x4, kernel="wendland", epsilon=1.0)
 
 
 def test_farthest_point_sampling_checks():
     with pytest.raises(
-        ValueError, match=r"Expected `k` to be at most the number of points \(20\), got 21"
+        ValueError, match=r"Expected `k` to be an integer in \[1, 20\] \(at most the number of points\), got 21"
     ):
         sa.farthest_point_sampling(PTS3, 21)
 
@@ -315,11 +319,16 @@ def test_core_errors_are_value_errors_not_panics():
         ValueError, match=r"Expected `target` to have shape \(20, k\) with k >= 1, got \(3, 3\)"
     ):
         _core.RbfCore(PTS3, PTS3[:3], "linear", None, np.zeros(0), 1)
-    with pytest.raises(ValueError, match=r"Invalid value for `kernel`"):
+    with pytest.raises(ValueError, match=r"Expected `kernel` to be"):
         _core.RbfCore(PTS3, PTS3, "nope", None, np.zeros(0), 1)
     with pytest.raises(ValueError, match=r"Expected `shapes` to have at least 2 shapes, got 1"):
-        _core.pca_fit(np.zeros((1, 6)))
-    with pytest.raises(ValueError, match=r"Expected `data` to be a C-contiguous float64 array"):
-        _core.pca_fit(np.zeros((6, 4))[:, ::2])
+        _core.PcaModel.fit(np.zeros((1, 6)))
+    with pytest.raises(ValueError, match=r"Expected `shapes` to be a C-contiguous array"):
+        _core.PcaModel.fit(np.zeros((6, 4))[:, ::2])
     with pytest.raises(TypeError):
-        _core.pca_fit(np.zeros((4, 6), dtype=np.float32))
+        _core.PcaModel.fit(np.zeros((4, 6), dtype=np.float32))
+    # the package's exceptions: ValueErrors, numerical failures a subclass
+    assert issubclass(sa.ShapeatlasError, ValueError)
+    assert issubclass(sa.NumericalError, sa.ShapeatlasError)
+    with pytest.raises(sa.ShapeatlasError):
+        _core.PcaModel.fit(np.zeros((1, 6)))

@@ -23,7 +23,7 @@ VOL = sa.Volume(np.arange(120.0).reshape(4, 5, 6))
 def test_open_mesh_contains_exact():
     with pytest.raises(
         ValueError,
-        match=r"Invalid value for `mesh`: expected a closed.*exact inside test.*3 boundary edges",
+        match=r"Expected `mesh` to be a closed.*exact inside test.*3 boundary edges",
     ):
         OPEN.contains(PTS, exact=True)
     # the default uses the generalized winding number (documented threshold 0.5)
@@ -40,9 +40,7 @@ def test_open_mesh_contains_exact():
     ids=["voxelize", "sample_inside"],
 )
 def test_open_mesh_voxelize(call):
-    with pytest.raises(
-        ValueError, match=r"Invalid value for `mesh`: expected a closed.*3 boundary edges"
-    ):
+    with pytest.raises(ValueError, match=r"Expected `mesh` to be a closed.*3 boundary edges"):
         call(OPEN)
     # a trimesh with the same hole gets the same error
     with pytest.raises(ValueError, match=r"`mesh`.*boundary edges"):
@@ -73,7 +71,7 @@ def test_degenerate_face_repeated_vertex():
     f[3] = [f[3, 0], f[3, 0], f[3, 1]]
     with pytest.raises(
         ValueError,
-        match=r"Invalid value for `faces`: expected faces with three distinct vertices, got face 3",
+        match=r"Expected `faces` to be faces with three distinct vertices, got face 3",
     ):
         sa.Mesh(V, f)
 
@@ -84,7 +82,7 @@ def test_degenerate_face_zero_area(third):
     f = np.vstack([F, [len(V), len(V) + 1, len(V) + 2]])
     with pytest.raises(
         ValueError,
-        match=rf"`faces`: expected faces of non-zero area.*got face {len(F)} .*zero area",
+        match=rf"Expected `faces` to be faces of non-zero area.*got face {len(F)} .*zero area",
     ):
         sa.Mesh(v, f)
 
@@ -126,7 +124,7 @@ def test_face_index_out_of_range(bad):
             np.zeros((0, 3), int),
             r"Expected `vertices` to have at least 3 points, got 0",
         ),
-        (V, np.zeros((0, 3), int), r"Expected `faces` to hold at least 1 face, got 0"),
+        (V, np.zeros((0, 3), int), r"Expected `faces` to have at least 1 face, got 0"),
         (V[:, :2], F, r"Expected `vertices` to have shape \(n, 3\), got \(42, 2\)"),
         (V, np.c_[F, F[:, 0]], r"Expected `faces` to have shape \(F, 3\), got \(80, 4\)"),
     ],
@@ -210,7 +208,7 @@ def test_ray_arguments():
 def test_zero_ray_direction(method):
     with pytest.raises(
         ValueError,
-        match=r"Invalid value for `directions`: expected non-zero direction vectors, got a zero vector in row 1",
+        match=r"Expected `directions` to be non-zero direction vectors, got a zero vector in row 1",
     ):
         getattr(MESH, method)(np.zeros((2, 3)), np.array([[0, 0, 1.0], [0, 0, 0]]))
 
@@ -239,7 +237,7 @@ def test_subdivide_iterations():
         (
             {"spacing": (1, 0, 1)},
             ValueError,
-            r"Expected `spacing` to be positive, got \[1.0, 0.0, 1.0\]",
+            r"Expected `spacing` to be positive \(three finite values > 0\), got \[1.0, 0.0, 1.0\]",
         ),
         ({"spacing": -1.0}, ValueError, r"Expected `spacing` to be positive"),
         ({"spacing": (1, np.nan, 1)}, ValueError, r"`spacing` to contain only finite values"),
@@ -249,7 +247,7 @@ def test_subdivide_iterations():
         (
             {"direction": [[1, 0, 0], [0, 1, 0], [1, 1, 0]]},
             ValueError,
-            r"Expected `direction` to be an invertible 3×3 matrix, got a singular one",
+            r"Expected `direction` to be an invertible 3×3 matrix, got .* \(determinant 0\)",
         ),
         ({"direction": np.zeros((3, 3))}, ValueError, r"`direction` to be an invertible"),
         (

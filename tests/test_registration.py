@@ -43,7 +43,7 @@ def fits(template, targets):
     out = {}
     for s, (target, lm) in targets.items():
         log: list[dict] = []
-        verts = sa.nonrigid_icp(tmesh, target, tlm, lm, callback=log.append)
+        verts = sa.nonrigid_icp(tmesh, target, tlm, lm, callback=log.append).vertices
         out[s] = (verts, log)
     return out
 
@@ -208,34 +208,24 @@ def test_icp_equals_open3d(vertebra):
     np.testing.assert_allclose(tr.matrix, ref.transformation, rtol=0, atol=1e-6)
 
 
-def test_icp_stops_when_converged(vertebra, monkeypatch):
-    """BUG demonstration: ``tolerance`` is documented as "stop when the RMS changes by less
-    than this fraction". Once point-to-plane ICP has reached an exact fit (RMS ~ 4e-14, the
-    same value iteration after iteration) it does not stop but runs all ``max_iterations``
-    (and reports not converged), so a 200-iteration limit costs 20x a 10-iteration one."""
-    from shapeatlas import _core
-
-    calls = []
-    real = _core.icp
-
-    def spy(*args):
-        out = real(*args)
-        calls.append(out)
-        return out
-
-    monkeypatch.setattr(sa.registration._core, "icp", spy)
+def test_icp_stops_when_converged(vertebra):
+    """``tolerance`` stops the iterations: once point-to-plane ICP reaches an exact fit (the
+    RMS is the same iteration after iteration) it reports convergence instead of running all
+    ``max_iterations``; the result says how many ran."""
     rng = np.random.default_rng(12)
     pts = _sample_surface(vertebra, 20000, rng)
     src, expected = _known_motion(pts, 6.0, [1.0, -2.0, 0.5])
     short, rms_short = sa.icp(src, vertebra, point_to_plane=True, max_iterations=30)
     _assert_transform(short, expected, 1e-9)
     assert rms_short < 1e-9
-    long, rms_long = sa.icp(src, vertebra, point_to_plane=True, max_iterations=200)
-    _assert_transform(long, expected, 1e-9)
-    iterations, converged = calls[-1][4], calls[-1][5]
-    assert iterations < 200 and converged, (
-        f"ran {iterations} of 200 iterations (converged={converged}) at RMS {rms_long:.3g}"
+    res = sa.icp(src, vertebra, point_to_plane=True, max_iterations=200)
+    _assert_transform(res.transform, expected, 1e-9)
+    assert res.iterations < 200 and res.converged, (
+        f"ran {res.iterations} of 200 iterations (converged={res.converged}) at RMS {res.rms:.3g}"
     )
+    assert res.fitness == 1.0  # every source point matched (no trimming, no distance limit)
+    transform, rms = res  # unpacks as before
+    assert rms == res.rms and transform is res.transform
 
 
 def test_icp_max_distance_ignores_far_matches(vertebra):
@@ -299,7 +289,7 @@ def test_nonrigid_landmarks_end_near_targets(fits, template, targets):
     steps = list(sa.registration.DEFAULT_STIFFNESS)
     steps[-1] = (steps[-1][0], 0.5, steps[-1][2])
     target, lm = targets["016"]
-    verts = sa.nonrigid_icp(tmesh, target, idx, lm, stiffness=steps)
+    verts = sa.nonrigid_icp(tmesh, target, idx, lm, stiffness=steps).vertices
     assert np.linalg.norm(verts[idx] - lm, axis=1).max() < 3.0
 
 
@@ -333,7 +323,7 @@ def test_nonrigid_callback_false_stops(fits, template, targets):
         log.append(info)
         return len(log) < 3
 
-    verts = sa.nonrigid_icp(tmesh, target, tlm, lm, callback=stop_after_three)
+    verts = sa.nonrigid_icp(tmesh, target, tlm, lm, callback=stop_after_three).vertices
     assert len(log) == 3 < len(full_log)
     assert verts.shape == tmesh.vertices.shape and np.isfinite(verts).all()
     there, back = _surface_distances(sa.Mesh(verts, tmesh.faces), target)
@@ -346,7 +336,7 @@ def test_nonrigid_landmark_indices_like_points(fits, template, targets):
     target, lm = targets["016"]
     idx = _landmark_vertices(tmesh, tlm)
     assert idx.shape == (10,)
-    verts = sa.nonrigid_icp(tmesh, target, idx.astype(np.int64), lm)
+    verts = sa.nonrigid_icp(tmesh, target, idx.astype(np.int64), lm).vertices
     np.testing.assert_allclose(verts, fits["016"][0], rtol=0, atol=1e-9)
     # points off the surface snap to the nearest template vertex of their closest point
     nudged = tlm + 0.05 * tmesh.vertex_normals[idx]
@@ -362,7 +352,7 @@ def test_nonrigid_without_landmarks_smpl(data_dir):
     before = _surface_distances(man, woman)
     corr_before = np.median(np.linalg.norm(man.vertices - woman.vertices, axis=1))
     steps = sa.registration.DEFAULT_STIFFNESS[:3]
-    verts = sa.nonrigid_icp(man, woman, stiffness=steps)
+    verts = sa.nonrigid_icp(man, woman, stiffness=steps).vertices
     after = _surface_distances(sa.Mesh(verts, man.faces), woman)
     assert 0.5 * sum(after) < 0.35 * 0.5 * sum(before)
     assert 0.5 * sum(after) < 0.005  # 5 mm

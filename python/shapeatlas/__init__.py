@@ -23,13 +23,14 @@ View, silhouette, project_mask, drr
 """
 
 from . import io, synth, validation
-from ._core import __version__
-from .correspondence import Atlas, RegistrationReport, build_atlas, register_template
+from ._core import NumericalError, ShapeatlasError, __version__
+from .atlas import Atlas, RegistrationReport, build_atlas, register_template
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
-from .rbf import KERNELS, RbfWarp, ThinPlateSpline, farthest_point_sampling
-from .registration import icp, nonrigid_icp
+from .rbf import KERNELS, RbfWarp, ThinPlateSpline
+from .spatial import farthest_point_sampling
+from .registration import IcpResult, NonrigidResult, icp, nonrigid_icp
 from .volume import (
     Volume,
     mesh_from_volume,
@@ -51,6 +52,8 @@ from .xray import (
 
 __all__ = [
     "__version__",
+    "ShapeatlasError",
+    "NumericalError",
     "ShapeModel",
     "SimilarityTransform",
     "GpaResult",
@@ -77,6 +80,8 @@ __all__ = [
     "mesh_from_volume",
     "icp",
     "nonrigid_icp",
+    "IcpResult",
+    "NonrigidResult",
     "View",
     "Contour",
     "silhouette",

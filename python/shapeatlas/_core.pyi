@@ -1,19 +1,83 @@
 # Type stubs of the Rust extension module `shapeatlas._core` (rust/shapeatlas-py).
-# tests/test_stubs.py checks that these signatures match the compiled module.
+# tests/test_stubs.py runs mypy.stubtest: every name and signature must match the compiled
+# module (and `__all__` list what it exports).
 
-from typing import Any
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import NDArray
 
 __version__: str
+__all__ = [
+    "GridCore",
+    "MeshCore",
+    "NumericalError",
+    "PcaModel",
+    "RbfCore",
+    "ShapeatlasError",
+    "ViewCore",
+    "__version__",
+    "drr",
+    "farthest_point_sampling",
+    "gpa",
+    "gradient_correlation",
+    "icp",
+    "kernels",
+    "mutual_information",
+    "ncc",
+    "nonrigid_default_schedule",
+    "nonrigid_icp",
+    "procrustes_fit",
+    "project_mask",
+    "silhouette",
+]
 
-def pca_fit(
-    data: NDArray[np.float64],
-    n_modes: int | None = None,
-    variance_kept: float | None = None,
-    method: str = "auto",
-) -> dict[str, Any]: ...
+class ShapeatlasError(ValueError): ...
+class NumericalError(ShapeatlasError): ...
+
+@final
+class PcaModel:
+    @staticmethod
+    def fit(
+        data: NDArray[np.float64],
+        *,
+        n_modes: int | None = None,
+        variance_kept: float | None = None,
+        method: str = "auto",
+    ) -> PcaModel: ...
+    @staticmethod
+    def from_parts(
+        mean: NDArray[np.float64],
+        basis: NDArray[np.float64],
+        variance: NDArray[np.float64],
+        *,
+        total_variance: float | None = None,
+        noise_variance: float = 0.0,
+        scores: NDArray[np.float64] | None = None,
+    ) -> PcaModel: ...
+    @property
+    def mean(self) -> NDArray[np.float64]: ...
+    @property
+    def basis(self) -> NDArray[np.float64]: ...
+    @property
+    def variance(self) -> NDArray[np.float64]: ...
+    @property
+    def scores(self) -> NDArray[np.float64]: ...
+    @property
+    def total_variance(self) -> float: ...
+    @property
+    def noise_variance(self) -> float: ...
+    @property
+    def method(self) -> str: ...
+    @property
+    def n_modes(self) -> int: ...
+    @property
+    def dim(self) -> int: ...
+    def project(self, shapes: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def instance(self, beta: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def sample(self, n: int, seed: int) -> NDArray[np.float64]: ...
+    def truncate(self, k: int) -> PcaModel: ...
+
 def procrustes_fit(
     source: NDArray[np.float64],
     target: NDArray[np.float64],
@@ -35,8 +99,10 @@ def gpa(
     int,
     bool,
 ]: ...
+def kernels() -> list[tuple[str, bool, int]]: ...
 def farthest_point_sampling(points: NDArray[np.float64], k: int) -> NDArray[np.uint64]: ...
 
+@final
 class RbfCore:
     def __new__(
         cls,
@@ -76,26 +142,29 @@ class RbfCore:
     @property
     def affine(self) -> NDArray[np.float64]: ...
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+_F64 = NDArray[np.float64]
+_I64 = NDArray[np.int64]
 
+@final
 class MeshCore:
-    def __new__(cls, vertices: F64, faces: NDArray[np.uint32]) -> MeshCore: ...
-    def closest_points(self, points: F64) -> tuple[F64, F64, I64, F64]: ...
-    def ray_cast(self, origins: F64, directions: F64, max_distance: float) -> tuple[F64, I64]: ...
+    def __new__(cls, vertices: _F64, faces: NDArray[np.uint32]) -> MeshCore: ...
+    def closest_points(self, points: _F64) -> tuple[_F64, _F64, _I64, _F64]: ...
+    def ray_cast(
+        self, origins: _F64, directions: _F64, max_distance: float
+    ) -> tuple[_F64, _I64]: ...
     def ray_cast_all(
-        self, origins: F64, directions: F64, max_distance: float
-    ) -> tuple[I64, F64, I64]: ...
-    def contains(self, points: F64) -> NDArray[np.bool_]: ...
-    def contains_exact(self, points: F64) -> NDArray[np.bool_]: ...
-    def winding_number(self, points: F64) -> F64: ...
-    def signed_distance(self, points: F64) -> F64: ...
-    def vertex_normals(self) -> F64: ...
-    def face_normals(self) -> F64: ...
-    def edges(self) -> I64: ...
-    def adjacency(self) -> tuple[I64, I64]: ...
-    def boundary_loops(self) -> list[I64]: ...
-    def loop_subdivide(self) -> tuple[F64, I64]: ...
+        self, origins: _F64, directions: _F64, max_distance: float
+    ) -> tuple[_I64, _F64, _I64]: ...
+    def contains(self, points: _F64) -> NDArray[np.bool_]: ...
+    def contains_exact(self, points: _F64) -> NDArray[np.bool_]: ...
+    def winding_number(self, points: _F64) -> _F64: ...
+    def signed_distance(self, points: _F64) -> _F64: ...
+    def vertex_normals(self) -> _F64: ...
+    def face_normals(self) -> _F64: ...
+    def edges(self) -> _I64: ...
+    def adjacency(self) -> tuple[_I64, _I64]: ...
+    def boundary_loops(self) -> list[_I64]: ...
+    def loop_subdivide(self) -> tuple[_F64, _I64]: ...
     @property
     def is_watertight(self) -> bool: ...
     @property
@@ -109,64 +178,81 @@ class MeshCore:
     @property
     def n_faces(self) -> int: ...
 
-def grid_sample(
-    data: F64, spacing: F64, origin: F64, direction: F64, points: F64, order: int, fill: float
-) -> F64: ...
-def voxelize(
-    mesh: MeshCore, shape: list[int], spacing: F64, origin: F64, direction: F64
-) -> NDArray[np.bool_]: ...
+@final
+class GridCore:
+    def __new__(
+        cls, shape: tuple[int, int, int] | list[int], spacing: _F64, origin: _F64, direction: _F64
+    ) -> GridCore: ...
+    def index_to_world(self, index: _F64) -> _F64: ...
+    def world_to_index(self, points: _F64) -> _F64: ...
+    def sample(self, data: NDArray[Any], points: _F64, order: int, fill: float) -> _F64: ...
+    def voxelize(self, mesh: MeshCore) -> NDArray[np.bool_]: ...
+
 def icp(
-    source: F64,
-    target_mesh: MeshCore | None,
-    target_points: F64 | None,
-    target_normals: F64 | None,
-    init_rotation: F64,
-    init_scale: float,
-    init_translation: F64,
-    scaling: bool,
-    point_to_plane: bool,
-    max_iterations: int,
-    trim: float | None,
-    max_distance: float,
-    tolerance: float,
-) -> tuple[F64, float, F64, float, int, bool, float]: ...
+    source: _F64,
+    *,
+    target_mesh: MeshCore | None = None,
+    target_points: _F64 | None = None,
+    target_normals: _F64 | None = None,
+    init_rotation: _F64 | None = None,
+    init_scale: float = 1.0,
+    init_translation: _F64 | None = None,
+    scaling: bool | None = None,
+    point_to_plane: bool | None = None,
+    max_iterations: int | None = None,
+    trim: float | None = None,
+    max_distance: float | None = None,
+    tolerance: float | None = None,
+) -> tuple[_F64, float, _F64, float, int, bool, float]: ...
 def nonrigid_icp(
     template: MeshCore,
     target: MeshCore,
-    landmark_vertices: NDArray[np.uint32],
-    landmark_points: F64,
-    steps: F64,
-    gamma: float,
-    distance_threshold: float,
-    normal_threshold: float,
-    exclude_boundary: bool,
-    symmetric: bool,
-    affine_iterations: int,
-    tolerance: float,
+    *,
+    template_landmarks: NDArray[np.uint32] | None = None,
+    target_landmarks: _F64 | None = None,
+    stiffness: list[tuple[float, float, int]] | None = None,
+    gamma: float | None = None,
+    distance_threshold: float | None = None,
+    normal_threshold: float | None = None,
+    exclude_boundary: bool | None = None,
+    symmetric: bool | None = None,
+    affine_iterations: int | None = None,
+    tolerance: float | None = None,
     callback: Any = None,
-) -> tuple[F64, int, bool]: ...
-def view_info(matrix: F64, width: int, height: int) -> tuple[F64, F64, F64, F64, F64]: ...
-def project(matrix: F64, width: int, height: int, points: F64) -> tuple[F64, F64]: ...
-def ray_directions(matrix: F64, width: int, height: int, pixels: F64) -> F64: ...
-def silhouette(
-    mesh: MeshCore, matrix: F64, width: int, height: int, outer_only: bool
-) -> list[dict[str, Any]]: ...
-def project_mask(mesh: MeshCore, matrix: F64, width: int, height: int) -> NDArray[np.bool_]: ...
+) -> tuple[_F64, int, bool, bool, float, float]: ...
+def nonrigid_default_schedule() -> list[tuple[float, float, int]]: ...
+
+@final
+class ViewCore:
+    def __new__(cls, matrix: _F64, width: int, height: int) -> ViewCore: ...
+    @staticmethod
+    def from_intrinsics(K: _F64, R: _F64, t: _F64, width: int, height: int) -> ViewCore: ...  # noqa: N803
+    @property
+    def matrix(self) -> _F64: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def source(self) -> _F64: ...
+    def decompose(self) -> tuple[_F64, _F64, _F64]: ...
+    def project(self, points: _F64) -> tuple[_F64, _F64]: ...
+    def ray_directions(self, pixels: _F64) -> _F64: ...
+
+def silhouette(mesh: MeshCore, view: ViewCore, outer_only: bool) -> list[dict[str, Any]]: ...
+def project_mask(mesh: MeshCore, view: ViewCore) -> NDArray[np.bool_]: ...
 def drr(
-    data: F64,
-    spacing: F64,
-    origin: F64,
-    direction: F64,
-    include: NDArray[np.bool_] | None,
-    matrix: F64,
-    width: int,
-    height: int,
-    method: str,
-    step: float,
-    mu_water: float | None,
+    data: NDArray[Any],
+    grid: GridCore,
+    view: ViewCore,
+    *,
+    include: NDArray[np.bool_] | None = None,
+    method: str = "siddon",
+    step: float = 1.0,
+    mu_water: float | None = None,
 ) -> NDArray[np.float32]: ...
-def ncc(a: F64, b: F64, mask: NDArray[np.bool_] | None = None) -> float: ...
-def gradient_correlation(a: F64, b: F64) -> float: ...
+def ncc(a: _F64, b: _F64, mask: NDArray[np.bool_] | None = None) -> float: ...
+def gradient_correlation(a: _F64, b: _F64) -> float: ...
 def mutual_information(
-    a: F64, b: F64, bins: int, mask: NDArray[np.bool_] | None = None
+    a: _F64, b: _F64, bins: int, mask: NDArray[np.bool_] | None = None
 ) -> float: ...

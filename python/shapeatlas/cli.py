@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from ._core import ShapeatlasError
+
 __all__ = ["main"]
 
 
@@ -29,7 +31,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """Synthetic femurs with their own tessellations → atlas (template registration,
     bootstrapping) → validation → report (PNG + JSON) in ``--out``."""
     from . import synth
-    from .correspondence import build_atlas
+    from .atlas import build_atlas
     from .plots import plot_modes
     from .validation import validate
 
@@ -116,12 +118,14 @@ def _expand(items: Sequence[str]) -> list[str]:
                 if f.lower().endswith(_MESH_SUFFIXES) and os.path.isfile(os.path.join(it, f))
             )
             if not found:
-                raise ValueError(f"no mesh files ({', '.join(_MESH_SUFFIXES)}) in folder {it!r}")
+                raise ShapeatlasError(
+                    f"no mesh files ({', '.join(_MESH_SUFFIXES)}) in folder {it!r}"
+                )
             out.extend(found)
         elif any(c in it for c in "*?["):
             found = sorted(glob.glob(it))
             if not found:
-                raise ValueError(f"no files match {it!r}")
+                raise ShapeatlasError(f"no files match {it!r}")
             out.extend(found)
         else:
             out.append(it)
@@ -135,27 +139,27 @@ def _landmarks_for(mesh_path: str, where: str | None) -> str:
         cand = os.path.join(folder, stem + ext)
         if os.path.isfile(cand):
             return cand
-    raise ValueError(
+    raise ShapeatlasError(
         f"no landmark file for mesh {mesh_path!r} (looked for {stem}.json/.fcsv/.csv in {folder!r})"
     )
 
 
 def cmd_build(args: argparse.Namespace) -> int:
     """Build an atlas from a folder / glob of meshes and a template."""
-    from .correspondence import build_atlas
+    from .atlas import build_atlas
 
     files = _expand(args.meshes)
     if len(files) < 2:
-        raise ValueError(f"Expected at least 2 meshes, found {len(files)} in {args.meshes}")
+        raise ShapeatlasError(f"Expected at least 2 meshes, found {len(files)} in {args.meshes}")
     landmarks = None
     if args.landmarks and not args.template_landmarks:
-        raise ValueError("--landmarks needs --template-landmarks (the template's landmarks)")
+        raise ShapeatlasError("--landmarks needs --template-landmarks (the template's landmarks)")
     if args.template_landmarks:
         if args.landmarks:
             stems = [os.path.splitext(os.path.basename(f))[0] for f in files]
             dup = sorted({x for x in stems if stems.count(x) > 1})
             if dup:
-                raise ValueError(
+                raise ShapeatlasError(
                     f"meshes with the same name ({', '.join(dup)}) cannot be matched to landmark "
                     f"files in {args.landmarks!r}: put each mesh's landmarks next to it instead"
                 )
@@ -188,7 +192,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Leave-out generalization, compactness and specificity of a model → PNG + JSON."""
-    from .correspondence import Atlas
+    from .atlas import Atlas
     from .validation import validate
 
     atlas = Atlas.load(args.model)
@@ -201,7 +205,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
         for f in _expand(args.meshes):
             v = np.asarray(read_mesh(f).vertices, dtype=np.float64)
             if v.shape != atlas.mean.shape:
-                raise ValueError(
+                raise ShapeatlasError(
                     f"mesh {f!r} has {len(v)} vertices, the model {atlas.n_points}: not in "
                     "correspondence with it"
                 )
@@ -230,7 +234,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
     model = ShapeModel.load(args.model)
     if model.faces is None:
-        raise ValueError(f"the model in {args.model!r} has no faces: cannot write meshes")
+        raise ShapeatlasError(f"the model in {args.model!r} has no faces: cannot write meshes")
     os.makedirs(args.out, exist_ok=True)
     shapes = model.sample(args.n, seed=args.seed)
     for i, s in enumerate(shapes):
@@ -241,7 +245,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     """What is in a model file."""
-    from .correspondence import Atlas
+    from .atlas import Atlas
 
     atlas = Atlas.load(args.model)
     print(f"{args.model}: {atlas!r}")

@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._core import ShapeatlasError
+
 __all__ = [
     "read_mesh",
     "write_mesh",
@@ -76,7 +78,7 @@ def read_mesh(path: Any) -> Any:
     p = Path(path)
     suffix = p.suffix.lower()
     if not p.is_file():
-        raise ValueError(f"Cannot read mesh {str(p)!r}: no such file")
+        raise ShapeatlasError(f"Cannot read mesh {str(p)!r}: no such file")
     mesh: Any
     try:
         if suffix in _MESHIO_SUFFIXES:
@@ -85,7 +87,7 @@ def read_mesh(path: Any) -> Any:
             m = meshio.read(p)
             tri = [c.data for c in m.cells if c.type == "triangle"]
             if not tri:
-                raise ValueError("no triangle cells")
+                raise ShapeatlasError("no triangle cells")
             mesh = trimesh.Trimesh(
                 np.asarray(m.points, dtype=np.float64)[:, :3], np.vstack(tri), process=False
             )
@@ -96,11 +98,11 @@ def read_mesh(path: Any) -> Any:
                 # STL has no connectivity (the registration's stiffness would tie nothing)
                 mesh.merge_vertices()
     except ValueError as exc:
-        raise ValueError(f"Cannot read mesh {str(p)!r}: {exc}") from None
+        raise ShapeatlasError(f"Cannot read mesh {str(p)!r}: {exc}") from None
     except (Exception, SystemExit) as exc:  # trimesh: many kinds; meshio: sys.exit(1)
-        raise ValueError(f"Cannot read mesh {str(p)!r}: {type(exc).__name__}: {exc}") from None
+        raise ShapeatlasError(f"Cannot read mesh {str(p)!r}: {type(exc).__name__}: {exc}") from None
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0 or len(mesh.vertices) == 0:
-        raise ValueError(f"Cannot read mesh {str(p)!r}: no triangles in it")
+        raise ShapeatlasError(f"Cannot read mesh {str(p)!r}: no triangles in it")
     return mesh
 
 
@@ -124,7 +126,7 @@ def write_mesh(path: Any, mesh: Any) -> None:
         elif suffix in _TRIMESH_SUFFIXES:
             trimesh.Trimesh(m.vertices, m.faces, process=False).export(tmp, file_type=suffix[1:])
         else:
-            raise ValueError(f"Cannot write mesh {str(p)!r}: unknown suffix {suffix!r}")
+            raise ShapeatlasError(f"Cannot write mesh {str(p)!r}: unknown suffix {suffix!r}")
 
 
 def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
@@ -135,7 +137,7 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
     """
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"Cannot read landmarks {str(p)!r}: no such file")
+        raise ShapeatlasError(f"Cannot read landmarks {str(p)!r}: no such file")
     suffix = p.suffix.lower()
     names: list[str] = []
     pts: list[list[float]] = []
@@ -143,12 +145,12 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
         if suffix == ".json":
             data = json.loads(p.read_text())
             if not isinstance(data, list):
-                raise ValueError("expected a list of {id, coordinates}")
+                raise ShapeatlasError("expected a list of {id, coordinates}")
             for i, item in enumerate(data):
                 names.append(str(item.get("id", i)))
                 xyz = [float(c) for c in item["coordinates"]]
                 if len(xyz) != 3:
-                    raise ValueError(f"landmark {i} has {len(xyz)} coordinates, expected 3")
+                    raise ShapeatlasError(f"landmark {i} has {len(xyz)} coordinates, expected 3")
                 pts.append(xyz)
         elif suffix == ".fcsv":
             for line in p.read_text().splitlines():
@@ -163,7 +165,7 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
                     if not row or row[0].startswith("#"):
                         continue
                     if len(row) < 3:
-                        raise ValueError(
+                        raise ShapeatlasError(
                             f"row {len(pts) + 1} has {len(row)} columns, expected x,y,z "
                             "(or name,x,y,z)"
                         )
@@ -174,25 +176,25 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
                     names.append(row[0] if len(row) > 3 else str(len(names)))
                     pts.append(vals)
         else:
-            raise ValueError(f"unknown suffix {suffix!r} (expected .json, .fcsv or .csv)")
+            raise ShapeatlasError(f"unknown suffix {suffix!r} (expected .json, .fcsv or .csv)")
     except (KeyError, IndexError, TypeError, AttributeError, ValueError, OSError) as exc:
-        raise ValueError(f"Cannot read landmarks {str(p)!r}: {exc}") from None
+        raise ShapeatlasError(f"Cannot read landmarks {str(p)!r}: {exc}") from None
     arr = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     if len(arr) == 0:
-        raise ValueError(f"Cannot read landmarks {str(p)!r}: no landmarks in it")
+        raise ShapeatlasError(f"Cannot read landmarks {str(p)!r}: no landmarks in it")
     if not np.isfinite(arr).all():
-        raise ValueError(f"Cannot read landmarks {str(p)!r}: non-finite coordinates")
+        raise ShapeatlasError(f"Cannot read landmarks {str(p)!r}: non-finite coordinates")
     return names, arr
 
 
 def write_landmarks(path: Any, points: Any, names: Any = None) -> None:
     """Write ``(L, 3)`` landmarks (with optional names) atomically as Scalismo JSON, FCSV or CSV."""
-    from ._validation import as_points
+    from ._checks import as_points
 
     pts = as_points(points, "points", dim=3)
     ids = [str(i) for i in range(len(pts))] if names is None else [str(n) for n in names]
     if len(ids) != len(pts):
-        raise ValueError(f"Expected `names` to have {len(pts)} entries, got {len(ids)}")
+        raise ShapeatlasError(f"Expected `names` to have {len(pts)} entries, got {len(ids)}")
     p = Path(path)
     suffix = p.suffix.lower()
     with atomic_path(p) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
@@ -238,7 +240,7 @@ def write_landmarks(path: Any, points: Any, names: Any = None) -> None:
             for n, x in zip(ids, pts, strict=True):
                 w.writerow([n, *map(repr, map(float, x))])
         else:
-            raise ValueError(f"Cannot write landmarks {str(p)!r}: unknown suffix {suffix!r}")
+            raise ShapeatlasError(f"Cannot write landmarks {str(p)!r}: unknown suffix {suffix!r}")
 
 
 # ----------------------------------------------------------------------------- shape models
@@ -279,7 +281,7 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
 
         v, d = a["mean"].shape
         if d != 3:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Statismo HDF5 stores 3D meshes: the model's points are {d}D (use .npz)"
             )
         with atomic_path(p) as tmp, h5py.File(tmp, "w") as h:
@@ -340,7 +342,9 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
             with open(tmp, "wb") as f:
                 np.savez(f, **arrays)  # type: ignore[arg-type]
     else:
-        raise ValueError(f"Cannot save a model to {str(p)!r}: expected a .h5, .hdf5 or .npz suffix")
+        raise ShapeatlasError(
+            f"Cannot save a model to {str(p)!r}: expected a .h5, .hdf5 or .npz suffix"
+        )
 
 
 def load_model_arrays(path: Any) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -352,7 +356,7 @@ def load_model_arrays(path: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     """
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"Cannot load a model from {str(p)!r}: no such file")
+        raise ShapeatlasError(f"Cannot load a model from {str(p)!r}: no such file")
     suffix = p.suffix.lower()
     try:
         if suffix in (".h5", ".hdf5"):
@@ -360,7 +364,7 @@ def load_model_arrays(path: Any) -> tuple[dict[str, Any], dict[str, Any]]:
         if suffix == ".npz":
             with np.load(p, allow_pickle=False) as z:
                 if "format" not in z or "mean" not in z:
-                    raise ValueError("not a shapeatlas model file")
+                    raise ShapeatlasError("not a shapeatlas model file")
                 a = {
                     "mean": z["mean"],
                     "basis": z["basis"],
@@ -373,12 +377,14 @@ def load_model_arrays(path: Any) -> tuple[dict[str, Any], dict[str, Any]]:
                 extras = {k[6:]: z[k] for k in z.files if k.startswith("extra_")}
             return a, extras
     except ValueError as exc:
-        raise ValueError(f"Cannot load a model from {str(p)!r}: {exc}") from None
+        raise ShapeatlasError(f"Cannot load a model from {str(p)!r}: {exc}") from None
     except Exception as exc:  # truncated / foreign files: h5py, zipfile errors
-        raise ValueError(
+        raise ShapeatlasError(
             f"Cannot load a model from {str(p)!r}: {type(exc).__name__}: {exc}"
         ) from None
-    raise ValueError(f"Cannot load a model from {str(p)!r}: expected a .h5, .hdf5 or .npz suffix")
+    raise ShapeatlasError(
+        f"Cannot load a model from {str(p)!r}: expected a .h5, .hdf5 or .npz suffix"
+    )
 
 
 def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -386,7 +392,7 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
     with h5py.File(p, "r") as h:
         if "model" not in h or "mean" not in h["model"]:
-            raise ValueError("no /model/mean: not a Statismo model")
+            raise ShapeatlasError("no /model/mean: not a Statismo model")
         extras: dict[str, Any] = {}
         if "shapeatlas" in h:
             own = h["shapeatlas"]
@@ -406,7 +412,7 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
             minor = int(np.asarray(h["version"]["minorVersion"])) if "version" in h else 8
             flat = np.asarray(h["model"]["mean"], dtype=np.float64).reshape(-1)
             if flat.size % 3:
-                raise ValueError(f"/model/mean has {flat.size} values, not 3 per point")
+                raise ShapeatlasError(f"/model/mean has {flat.size} values, not 3 per point")
             mean = flat.reshape(-1, 3)
             basis = np.asarray(h["model"]["pcaBasis"], dtype=np.float64)
             variance = np.asarray(h["model"]["pcaVariance"], dtype=np.float64).reshape(-1)
@@ -431,7 +437,7 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
             if s.size:
                 scores = s.T
     if basis.shape != (mean.size, variance.size):
-        raise ValueError(
+        raise ShapeatlasError(
             f"inconsistent sizes: mean {mean.shape}, basis {basis.shape}, variance {variance.shape}"
         )
     return (

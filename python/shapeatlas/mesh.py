@@ -14,7 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._validation import as_array, as_points, is_mesh_like
+from ._checks import as_array, as_points, is_mesh_like
+from ._core import ShapeatlasError
 
 __all__ = ["Mesh", "as_mesh", "ClosestPoints", "WINDING_THRESHOLD"]
 
@@ -40,12 +41,12 @@ def _faces_array(faces: Any, n_vertices: int, name: str = "faces") -> NDArray[np
     if f.dtype == np.bool_ or not np.issubdtype(f.dtype, np.integer):
         raise TypeError(f"Expected `{name}` to be an integer array, got dtype {f.dtype}")
     if f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"Expected `{name}` to have shape (F, 3), got {f.shape}")
+        raise ShapeatlasError(f"Expected `{name}` to have shape (F, 3), got {f.shape}")
     if f.shape[0] == 0:
-        raise ValueError(f"Expected `{name}` to hold at least 1 face, got 0")
+        raise ShapeatlasError(f"Expected `{name}` to have at least 1 face, got 0")
     if f.min() < 0 or f.max() >= n_vertices:
         bad = f[(f < 0) | (f >= n_vertices)][0]
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `{name}` to hold vertex indices in [0, {n_vertices}), got {bad}"
         )
     return np.ascontiguousarray(f, dtype=np.uint32)
@@ -233,7 +234,7 @@ class Mesh:
         """Loop subdivision, ``iterations`` times (each: 4× the faces). The old vertices keep
         their indices (moved by the Loop rule); one new vertex per edge follows, in the order
         of :attr:`edges`. Boundaries are kept as B-spline curves."""
-        from ._validation import check_positive_int
+        from ._checks import check_positive_int
 
         iterations = check_positive_int(iterations, "iterations", minimum=0)
         m = self

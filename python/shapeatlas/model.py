@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._validation import as_array, as_vector, check_positive_int, is_mesh_like
+from ._checks import as_array, as_vector, check_positive_int, is_mesh_like
+from ._core import ShapeatlasError
 
 __all__ = ["ShapeModel", "stack_shapes"]
 
@@ -30,9 +31,11 @@ def _readonly(a: NDArray[Any]) -> NDArray[Any]:
 def _check_faces(faces: Any, n_points: int) -> NDArray[np.int64]:
     f = np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
-        raise ValueError(f"Expected `faces` to be an (F, 3) integer array, got {f.shape}")
+        raise ShapeatlasError(f"Expected `faces` to be an (F, 3) integer array, got {f.shape}")
     if f.size and (f.min() < 0 or f.max() >= n_points):
-        raise ValueError(f"Expected `faces` to index the {n_points} points, got index {f.max()}")
+        raise ShapeatlasError(
+            f"Expected `faces` to index the {n_points} points, got index {f.max()}"
+        )
     return _readonly(f.astype(np.int64))
 
 
@@ -58,7 +61,7 @@ def stack_shapes(
     if isinstance(shapes, np.ndarray) and shapes.dtype != object:
         arr = as_array(shapes, name)
         if arr.ndim != 3:
-            raise ValueError(f"Expected `{name}` to have shape (N, V, D), got {arr.shape}")
+            raise ShapeatlasError(f"Expected `{name}` to have shape (N, V, D), got {arr.shape}")
         return arr, None
     if not isinstance(shapes, Sequence) or isinstance(shapes, (str, bytes)):
         raise TypeError(
@@ -66,7 +69,7 @@ def stack_shapes(
             f"meshes, got {type(shapes).__name__}"
         )
     if len(shapes) == 0:
-        raise ValueError(f"Expected `{name}` to hold at least 1 shape, got 0")
+        raise ShapeatlasError(f"Expected `{name}` to have at least 1 shape, got 0")
     items: list[NDArray[np.float64]] = []
     for i, s in enumerate(shapes):
         if is_mesh_like(s):
@@ -75,9 +78,9 @@ def stack_shapes(
             s = s.vertices
         a = as_array(s, f"{name}[{i}]")
         if a.ndim != 2:
-            raise ValueError(f"Expected `{name}[{i}]` to have shape (V, D), got {a.shape}")
+            raise ShapeatlasError(f"Expected `{name}[{i}]` to have shape (V, D), got {a.shape}")
         if items and a.shape != items[0].shape:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected every shape in `{name}` to have shape {items[0].shape} (the shape of "
                 f"`{name}[0]`; shapes must be in correspondence), got {a.shape} for `{name}[{i}]`"
             )
@@ -89,7 +92,9 @@ class ShapeModel:
     """A linear statistical shape model (PCA). Immutable.
 
     Build one with :meth:`ShapeModel.build`; the constructor assembles a model from its parts
-    (e.g. read from a file).
+    (e.g. read from a file). The model itself lives in the Rust core (``_core.PcaModel``);
+    every operation (``project``, ``instance``, ``reconstruct``, ``mahalanobis``, ``sample``,
+    ``truncate``) runs there, and the arrays below are read-only copies made once.
 
     Parameters
     ----------
@@ -107,19 +112,21 @@ class ShapeModel:
         Isotropic noise variance (probabilistic PCA).
     scores : (N, K) float64, optional
         Standardized coefficients of the training shapes.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> pop = sa.synth.femur_population(6, seed=1)
+    >>> model = sa.ShapeModel.build(pop.meshes)
+    >>> model.n_modes, model.mean.shape == pop.vertices[0].shape
+    (5, True)
+    >>> beta = model.project(pop.vertices[0])
+    >>> bool(abs(model.instance(beta) - pop.vertices[0]).max() < 1e-6)
+    True
     """
 
     _faces: NDArray[np.int64] | None
-    __slots__ = (
-        "_mean",
-        "_basis",
-        "_variance",
-        "_faces",
-        "_total_variance",
-        "_noise_variance",
-        "_scores",
-        "_method",
-    )
+    __slots__ = ("_core", "_shape", "_faces", "_cache")
 
     def __init__(
         self,
@@ -134,27 +141,55 @@ class ShapeModel:
     ) -> None:
         mean_a = as_array(mean, "mean")
         if mean_a.ndim != 2:
-            raise ValueError(f"Expected `mean` to have shape (V, D), got {mean_a.shape}")
-        p = mean_a.size
-        var = as_vector(variance, "variance")
-        k = var.shape[0]
-        basis_a = as_array(basis, "basis")
-        if basis_a.shape != (p, k):
-            raise ValueError(f"Expected `basis` to have shape ({p}, {k}), got {basis_a.shape}")
-        if k and not (var > 0).all():
-            raise ValueError(f"Expected `variance` to hold positive values, got {var.min()}")
-        self._mean = _readonly(mean_a)
-        self._basis = _readonly(basis_a)
-        self._variance = _readonly(var)
-        self._faces = None if faces is None else _check_faces(faces, mean_a.shape[0])
-        self._total_variance = float(var.sum() if total_variance is None else total_variance)
-        self._noise_variance = float(noise_variance)
-        self._scores = None if scores is None else _readonly(as_array(scores, "scores"))
-        self._method = "given"
+            raise ShapeatlasError(f"Expected `mean` to have shape (V, D), got {mean_a.shape}")
+        core = _core.PcaModel.from_parts(
+            mean_a.reshape(-1),
+            as_array(basis, "basis"),
+            as_vector(variance, "variance"),
+            total_variance=None if total_variance is None else float(total_variance),
+            noise_variance=float(noise_variance),
+            scores=None if scores is None else as_array(scores, "scores"),
+        )
+        self._init(core, mean_a.shape, faces)
+
+    def _init(self, core: Any, shape: tuple[int, ...], faces: Any) -> None:
+        self._core = core
+        self._shape = (int(shape[0]), int(shape[1]))
+        self._faces = None if faces is None else _check_faces(faces, self._shape[0])
+        self._cache: dict[str, NDArray[np.float64]] = {}
         self._post_init()
+
+    @classmethod
+    def _wrap(cls, core: Any, shape: tuple[int, ...], faces: Any) -> Any:
+        """A model around a core ``PcaModel`` (valid by construction)."""
+        model = cls.__new__(cls)
+        ShapeModel._init(model, core, shape, faces)
+        return model
 
     def _post_init(self) -> None:
         """Subclasses' own attributes (every constructor path ends here)."""
+
+    def __reduce__(self) -> Any:
+        # picklable (for Dask and multiprocessing) from the arrays, never from Rust memory
+        return (
+            _rebuild,
+            (
+                type(self),
+                self.mean,
+                self.basis,
+                self.variance,
+                self._faces,
+                self.total_variance,
+                self.noise_variance,
+                self.scores,
+                self._core.method,
+                self._extra_state(),
+            ),
+        )
+
+    def _extra_state(self) -> dict[str, Any]:
+        """Subclasses' attributes for pickling."""
+        return {}
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -185,87 +220,86 @@ class ShapeModel:
         Returns
         -------
         ShapeModel
+
+        Examples
+        --------
+        >>> import shapeatlas as sa
+        >>> pop = sa.synth.femur_population(8, seed=2)
+        >>> sa.ShapeModel.build(pop.vertices, n_modes=3).n_modes
+        3
         """
         data, faces = stack_shapes(shapes)
         n, v, d = data.shape
-        if n < 2:
-            raise ValueError(f"Expected `shapes` to hold at least 2 shapes, got {n}")
         if n_modes is not None:
             n_modes = check_positive_int(n_modes, "n_modes")
-        if variance_kept is not None:
-            vk = float(variance_kept)
-            if not 0.0 < vk <= 1.0:
-                raise ValueError(f"Expected `variance_kept` to be a fraction in (0, 1], got {vk}")
-            variance_kept = vk
-        if method not in ("auto", "svd", "gram"):
-            raise ValueError(
-                f"Expected `method` to be one of 'auto', 'svd', 'gram', got {method!r}"
-            )
-        r = _core.pca_fit(data.reshape(n, v * d), n_modes, variance_kept, method)
-        # the core's arrays are valid by construction: no second validation pass
-        model = cls.__new__(cls)
-        model._mean = _readonly(r["mean"].reshape(v, d))
-        model._basis = _readonly(r["basis"])
-        model._variance = _readonly(r["variance"])
-        model._faces = None if faces is None else _check_faces(faces, v)
-        model._total_variance = float(r["total_variance"])
-        model._noise_variance = float(r["noise_variance"])
-        model._scores = _readonly(r["scores"])
-        model._method = r["method"]
-        model._post_init()
-        return model
+        core = _core.PcaModel.fit(
+            data.reshape(n, v * d),
+            n_modes=n_modes,
+            variance_kept=None if variance_kept is None else float(variance_kept),
+            method=method,
+        )
+        return cls._wrap(core, (v, d), faces)
 
     # ------------------------------------------------------------------ attributes
+    def _array(self, name: str) -> NDArray[np.float64]:
+        a = self._cache.get(name)
+        if a is None:
+            a = _readonly(getattr(self._core, name))
+            if name == "mean":
+                a = _readonly(a.reshape(self._shape))
+            self._cache[name] = a
+        return a
+
     @property
     def mean(self) -> NDArray[np.float64]:
         """(V, D) float64: the mean shape."""
-        return self._mean
+        return self._array("mean")
 
     @property
     def basis(self) -> NDArray[np.float64]:
         """(V·D, K) float64: orthonormal modes, point-interleaved."""
-        return self._basis
+        return self._array("basis")
 
     @property
     def variance(self) -> NDArray[np.float64]:
         """(K,) float64: variance of each mode, decreasing."""
-        return self._variance
+        return self._array("variance")
 
     @property
     def std(self) -> NDArray[np.float64]:
         """(K,) float64: standard deviation of each mode."""
-        return np.sqrt(self._variance)
+        return np.sqrt(self.variance)
 
     @property
     def explained_variance_ratio(self) -> NDArray[np.float64]:
         """(K,) float64: fraction of the training population's total variance per mode."""
-        t = self._total_variance if self._total_variance > 0 else 1.0
-        return self._variance / t
+        t = self.total_variance if self.total_variance > 0 else 1.0
+        return self.variance / t
 
     @property
     def total_variance(self) -> float:
         """Total variance of the training population."""
-        return self._total_variance
+        return float(self._core.total_variance)
 
     @property
     def noise_variance(self) -> float:
         """Isotropic noise variance (probabilistic PCA: unexplained variance per dimension)."""
-        return self._noise_variance
+        return float(self._core.noise_variance)
 
     @property
     def n_modes(self) -> int:
         """Number of modes ``K``."""
-        return int(self._variance.shape[0])
+        return int(self._core.n_modes)
 
     @property
     def n_points(self) -> int:
         """Number of points ``V``."""
-        return int(self._mean.shape[0])
+        return self._shape[0]
 
     @property
     def dim(self) -> int:
         """Dimension ``D`` of the points."""
-        return int(self._mean.shape[1])
+        return self._shape[1]
 
     @property
     def faces(self) -> NDArray[np.int64] | None:
@@ -275,12 +309,13 @@ class ShapeModel:
     @property
     def scores(self) -> NDArray[np.float64] | None:
         """(N, K) standardized coefficients of the training shapes, or None."""
-        return self._scores
+        s = self._array("scores")
+        return s if s.shape[0] else None
 
     @property
     def method(self) -> str:
         """Decomposition used to build the model (``"svd"``, ``"gram"`` or ``"given"``)."""
-        return self._method
+        return str(self._core.method)
 
     def __repr__(self) -> str:
         mesh = f", {self._faces.shape[0]} faces" if self._faces is not None else ""
@@ -290,14 +325,15 @@ class ShapeModel:
         )
 
     # ------------------------------------------------------------------ operations
-    def _shape_array(self, shape: Any, name: str) -> NDArray[np.float64]:
+    def _rows(self, shape: Any, name: str) -> tuple[NDArray[np.float64], bool]:
+        """``shape`` as rows ``(M, V·D)`` for the core, and whether one shape was given."""
         a = as_array(shape, name)
-        v, d = self._mean.shape
-        if a.shape == (v, d) or (a.ndim == 3 and a.shape[1:] == (v, d)):
-            return a
-        if a.shape == (v * d,):
-            return a.reshape(v, d)
-        raise ValueError(f"Expected `{name}` to have shape ({v}, {d}), got {a.shape}")
+        v, d = self._shape
+        if a.shape == (v, d) or a.shape == (v * d,):
+            return a.reshape(1, v * d), True
+        if a.ndim == 3 and a.shape[1:] == (v, d):
+            return a.reshape(a.shape[0], v * d), False
+        raise ShapeatlasError(f"Expected `{name}` to have shape ({v}, {d}), got {a.shape}")
 
     def project(self, shape: Any) -> NDArray[np.float64]:
         """Standardized coefficients of a shape.
@@ -310,88 +346,106 @@ class ShapeModel:
         -------
         beta : (K,) float64, or (M, K)
             ``basis.T @ (shape - mean) / sqrt(variance)``.
+
+        Examples
+        --------
+        >>> import shapeatlas as sa
+        >>> model = sa.ShapeModel.build(sa.synth.femur_population(6, seed=1).vertices)
+        >>> model.project(model.mean).tolist() == [0.0] * model.n_modes
+        True
         """
-        a = self._shape_array(shape, "shape")
-        flat = (a - self._mean).reshape(*a.shape[:-2], -1)
-        return (flat @ self._basis) / np.sqrt(self._variance)
+        rows, one = self._rows(shape, "shape")
+        beta = np.ascontiguousarray(self._core.project(rows))
+        return beta[0] if one else beta
 
     def instance(self, beta: Any = None) -> NDArray[np.float64]:
         """The shape ``mean + basis @ (sqrt(variance) * beta)``.
 
         Parameters
         ----------
-        beta : (k,) array_like with k <= K, optional
+        beta : (k,) array_like with k <= K, or (M, k) for several shapes, optional
             Standardized coefficients of the first ``k`` modes (the rest are 0); default: the mean.
 
         Returns
         -------
-        (V, D) float64
+        (V, D) float64, or (M, V, D)
+
+        Examples
+        --------
+        >>> import shapeatlas as sa
+        >>> model = sa.ShapeModel.build(sa.synth.femur_population(6, seed=1).vertices)
+        >>> model.instance([2.0]).shape == model.mean.shape
+        True
         """
         if beta is None:
-            return self._mean.copy()
-        b = as_vector(beta, "beta")
-        if b.shape[0] > self.n_modes:
-            raise ValueError(
+            return self.mean.copy()
+        b = as_array(beta, "beta")
+        if b.ndim not in (1, 2):
+            raise ShapeatlasError(
                 f"Expected `beta` to have shape (k,) with k <= {self.n_modes}, got {b.shape}"
             )
-        k = b.shape[0]
-        flat = self._basis[:, :k] @ (np.sqrt(self._variance[:k]) * b)
-        return self._mean + flat.reshape(self._mean.shape)
+        rows = self._core.instance(b.reshape(-1, b.shape[-1]) if b.size else b.reshape(1, 0))
+        out = np.ascontiguousarray(rows).reshape(-1, *self._shape)
+        return out[0] if b.ndim == 1 else out
 
     def reconstruct(self, shape: Any) -> NDArray[np.float64]:
-        """The model's closest shape to ``shape``: ``instance(project(shape))``, ``(V, D)``."""
-        a = self._shape_array(shape, "shape")
-        beta = self.project(a)
-        coef = beta * np.sqrt(self._variance)
-        return self._mean + (coef @ self._basis.T).reshape(a.shape)
+        """The model's closest shape to ``shape``: ``instance(project(shape))``, ``(V, D)``
+        (or ``(M, V, D)`` for several shapes)."""
+        return self.instance(self.project(shape))
 
     def mahalanobis(self, shape: Any) -> float:
         """Mahalanobis distance ``||beta||`` of a ``(V, D)`` shape within the model space."""
-        a = self._shape_array(shape, "shape")
-        if a.ndim != 2:
-            raise ValueError(f"Expected `shape` to have shape {self._mean.shape}, got {a.shape}")
-        return float(np.linalg.norm(self.project(a)))
+        rows, one = self._rows(shape, "shape")
+        if not one:
+            raise ShapeatlasError(
+                f"Expected `shape` to have shape {self._shape}, got {np.shape(shape)}"
+            )
+        return float(np.linalg.norm(self._core.project(rows)[0]))
 
     def sample(
         self, n: int = 1, seed: int | np.random.Generator | None = None
     ) -> NDArray[np.float64]:
-        """Random shapes with ``beta ~ N(0, I)``.
+        """Random shapes with ``beta ~ N(0, I)``, drawn in the Rust core.
 
         Parameters
         ----------
         n : int
             Number of shapes.
         seed : int or numpy Generator, optional
-            Seed for reproducible samples.
+            Seed for reproducible samples: an integer in ``[0, 2**64)`` gives the same shapes
+            as the Rust ``PcaModel::sample(n, seed)``; a ``numpy.random.Generator`` draws that
+            integer from its stream; ``None`` takes fresh entropy.
 
         Returns
         -------
         (n, V, D) float64
+
+        Examples
+        --------
+        >>> import shapeatlas as sa
+        >>> model = sa.ShapeModel.build(sa.synth.femur_population(6, seed=1).vertices)
+        >>> bool((model.sample(2, seed=5) == model.sample(2, seed=5)).all())
+        True
         """
         n = check_positive_int(n, "n")
-        rng = np.random.default_rng(seed)
-        beta = rng.standard_normal((n, self.n_modes))
-        flat = (beta * np.sqrt(self._variance)) @ self._basis.T
-        return self._mean + flat.reshape(n, *self._mean.shape)
+        if seed is None or isinstance(seed, np.random.Generator):
+            rng = seed if seed is not None else np.random.default_rng()
+            s = int(rng.integers(0, 2**63, dtype=np.int64))
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            s = int(seed)
+            if not 0 <= s < 2**64:
+                raise ShapeatlasError(f"Expected `seed` to be in [0, 2**64), got {s}")
+        else:
+            raise TypeError(
+                f"Expected `seed` to be an integer or a numpy Generator, got {type(seed).__name__}"
+            )
+        flat = np.ascontiguousarray(self._core.sample(n, s))
+        return flat.reshape(n, *self._shape)
 
     def truncate(self, k: int) -> ShapeModel:
         """The model restricted to its first ``k`` modes, ``1 <= k <= K``."""
         k = check_positive_int(k, "k")
-        if k > self.n_modes:
-            raise ValueError(f"Expected `k` to be an integer in [1, {self.n_modes}], got {k}")
-        p = self._basis.shape[0]
-        noise = (self._total_variance - float(self._variance[:k].sum())) / (p - k) if p > k else 0.0
-        m = ShapeModel(
-            self._mean,
-            self._basis[:, :k],
-            self._variance[:k],
-            faces=self._faces,
-            total_variance=self._total_variance,
-            noise_variance=max(noise, 0.0),
-            scores=None if self._scores is None else self._scores[:, :k],
-        )
-        m._method = self._method
-        return m
+        return ShapeModel._wrap(self._core.truncate(k), self._shape, self._faces)
 
     # ------------------------------------------------------------------ files
     def save(self, path: Any) -> None:
@@ -431,7 +485,38 @@ class ShapeModel:
     def mesh(self, beta: Any = None) -> Any:
         """The instance for ``beta`` as a ``trimesh.Trimesh`` (needs faces)."""
         if self._faces is None:
-            raise ValueError("This model has no `faces`: build it from meshes to get meshes back")
+            raise ShapeatlasError(
+                "This model has no `faces`: build it from meshes to get meshes back"
+            )
         import trimesh
 
         return trimesh.Trimesh(self.instance(beta), self._faces, process=False)
+
+
+def _rebuild(
+    cls: type[ShapeModel],
+    mean: Any,
+    basis: Any,
+    variance: Any,
+    faces: Any,
+    total_variance: float,
+    noise_variance: float,
+    scores: Any,
+    method: str,
+    extra: dict[str, Any],
+) -> ShapeModel:
+    """Unpickle a model (see ``ShapeModel.__reduce__``)."""
+    model = cls.__new__(cls)
+    ShapeModel.__init__(
+        model,
+        mean,
+        basis,
+        variance,
+        faces=faces,
+        total_variance=total_variance,
+        noise_variance=noise_variance,
+        scores=scores,
+    )
+    for k, v in extra.items():
+        object.__setattr__(model, k, v)
+    return model

@@ -7,6 +7,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._core import ShapeatlasError
+
 __all__ = ["draw_mesh", "plot_modes"]
 
 _VIEWS = {
@@ -100,7 +102,7 @@ def plot_modes(
     import matplotlib.pyplot as plt
 
     if model.faces is None:
-        raise ValueError("Expected a model with `faces` (built from meshes), got faces=None")
+        raise ShapeatlasError("Expected a model with `faces` (built from meshes), got faces=None")
     k = min(n_modes, model.n_modes)
     mean = model.mean
     faces = model.faces

@@ -9,7 +9,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._validation import as_array, as_points, as_vector, check_positive_int, check_real
+from ._checks import as_array, as_points, as_vector, check_positive_int, check_real
+from ._core import ShapeatlasError
 
 __all__ = ["SimilarityTransform", "procrustes", "generalized_procrustes", "GpaResult"]
 
@@ -34,11 +35,11 @@ class SimilarityTransform:
     def __init__(self, rotation: Any, scale: float, translation: Any, rms: float = float("nan")):
         r = as_array(rotation, "rotation")
         if r.ndim != 2 or r.shape[0] != r.shape[1]:
-            raise ValueError(f"Expected `rotation` to have shape (D, D), got {r.shape}")
+            raise ShapeatlasError(f"Expected `rotation` to have shape (D, D), got {r.shape}")
         t = as_vector(translation, "translation", n=r.shape[0])
         s = check_real(scale, "scale")
         if s <= 0:
-            raise ValueError(f"Expected `scale` to be positive, got {s}")
+            raise ShapeatlasError(f"Expected `scale` to be positive, got {s}")
         r.setflags(write=False)
         t.setflags(write=False)
         self._rotation = r
@@ -56,13 +57,13 @@ class SimilarityTransform:
         """From a ``(D+1, D+1)`` homogeneous matrix ``[[s R, t], [0, 1]]``."""
         m = as_array(matrix, "matrix")
         if m.ndim != 2 or m.shape[0] != m.shape[1] or m.shape[0] < 2:
-            raise ValueError(f"Expected `matrix` to have shape (D+1, D+1), got {m.shape}")
+            raise ShapeatlasError(f"Expected `matrix` to have shape (D+1, D+1), got {m.shape}")
         d = m.shape[0] - 1
         sr = m[:d, :d]
         s = abs(np.linalg.det(sr)) ** (1.0 / d)
         r = sr / s
         if not np.allclose(r @ r.T, np.eye(d), atol=1e-8):
-            raise ValueError("Expected `matrix` to be a similarity (s·R with R orthogonal)")
+            raise ShapeatlasError("Expected `matrix` to be a similarity (s·R with R orthogonal)")
         return cls(r, s, m[:d, d])
 
     @property
@@ -209,12 +210,14 @@ def generalized_procrustes(
     data, _ = stack_shapes(shapes)
     n = data.shape[0]
     if n < 2:
-        raise ValueError(f"Expected `shapes` to hold at least 2 shapes, got {n}")
+        raise ShapeatlasError(f"Expected `shapes` to have at least 2 shapes, got {n}")
     if data.shape[1] < 2:
-        raise ValueError(f"Expected `shapes` to have at least 2 points per shape, got {data.shape}")
+        raise ShapeatlasError(
+            f"Expected `shapes` to have at least 2 points per shape, got {data.shape}"
+        )
     tol = check_real(tol, "tol")
     if tol <= 0:
-        raise ValueError(f"Expected `tol` to be positive, got {tol}")
+        raise ShapeatlasError(f"Expected `tol` to be positive, got {tol}")
     max_iter = check_positive_int(max_iter, "max_iter")
     aligned, mean, rots, scales, trans, iters, converged = _core.gpa(
         data, bool(scaling), tol, max_iter

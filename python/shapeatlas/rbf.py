@@ -22,23 +22,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._validation import as_array, as_index_array, as_points, check_positive_int
+from ._checks import as_array, as_index_array, as_points, check_positive_int
+from ._core import ShapeatlasError
+from .spatial import farthest_point_sampling
 
 __all__ = ["RbfWarp", "ThinPlateSpline", "KERNELS", "farthest_point_sampling"]
 
-KERNELS = (
-    "thin_plate_spline",
-    "linear",
-    "cubic",
-    "quintic",
-    "gaussian",
-    "multiquadric",
-    "inverse_multiquadric",
-    "inverse_quadratic",
-    "wendland",
-)
-_SCALE_INVARIANT = {"thin_plate_spline", "linear", "cubic", "quintic"}
-_MIN_DEGREE = {"multiquadric": 0, "linear": 0, "thin_plate_spline": 1, "cubic": 1, "quintic": 2}
+#: The kernels' names (the Rust core's table, in scipy's order, then ``wendland``).
+KERNELS: tuple[str, ...] = tuple(name for name, _, _ in _core.kernels())
+_SCALE_INVARIANT = {name for name, invariant, _ in _core.kernels() if invariant}
+_MIN_DEGREE = {name: int(deg) for name, _, deg in _core.kernels()}
 
 
 class RbfWarp:
@@ -103,20 +96,20 @@ class RbfWarp:
         scalar = tgt_in.ndim == 1
         tgt = tgt_in.reshape(-1, 1) if scalar else tgt_in
         if tgt.ndim != 2 or tgt.shape[0] != n:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `target` to have shape ({n}, {d}) (or ({n}, k) / ({n},)), "
                 f"got {tgt_in.shape}"
             )
         if not isinstance(kernel, str):
             raise TypeError(f"Expected `kernel` to be a string, got {type(kernel).__name__}")
         if kernel not in KERNELS:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `kernel` to be one of {', '.join(map(repr, KERNELS))}, got {kernel!r}"
             )
         if epsilon is None:
             if kernel not in _SCALE_INVARIANT:
                 what = "support radius" if kernel == "wendland" else "shape parameter"
-                raise ValueError(
+                raise ShapeatlasError(
                     f"Expected `epsilon` (the {what}) to be given for the {kernel!r} kernel"
                 )
         else:
@@ -126,12 +119,12 @@ class RbfWarp:
                 raise TypeError(f"Expected `epsilon` to be a number, got {type(epsilon).__name__}")
             epsilon = float(epsilon)
             if not (np.isfinite(epsilon) and epsilon > 0):
-                raise ValueError(f"Expected `epsilon` to be a positive number, got {epsilon}")
+                raise ShapeatlasError(f"Expected `epsilon` to be a positive number, got {epsilon}")
         if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)):
             raise TypeError(f"Expected `degree` to be an integer, got {type(degree).__name__}")
         degree = int(degree)
         if degree < -1:
-            raise ValueError(f"Expected `degree` to be an integer >= -1, got {degree}")
+            raise ShapeatlasError(f"Expected `degree` to be an integer >= -1, got {degree}")
         min_deg = _MIN_DEGREE.get(kernel, -1)
         if degree < min_deg:
             warnings.warn(
@@ -144,11 +137,11 @@ class RbfWarp:
         if sm.ndim == 0:
             sm = sm.reshape(1)
         elif sm.shape != (n,):
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `smoothing` to be a scalar or have shape ({n},), got {sm.shape}"
             )
         if (sm < 0).any():
-            raise ValueError(f"Expected `smoothing` to be non-negative, got {sm.min()}")
+            raise ShapeatlasError(f"Expected `smoothing` to be non-negative, got {sm.min()}")
         if sm.shape == (1,) and sm[0] == 0.0:
             sm = np.zeros(0)
         center_idx = None
@@ -157,16 +150,18 @@ class RbfWarp:
             if isinstance(centers, (int, np.integer)) and not isinstance(centers, bool):
                 n_centers = check_positive_int(centers, "centers")
                 if n_centers > n:
-                    raise ValueError(
+                    raise ShapeatlasError(
                         f"Expected `centers` to be at most the number of source points ({n}), "
                         f"got {n_centers}"
                     )
             else:
                 center_idx = as_index_array(centers, "centers", upper=n)
                 if len(np.unique(center_idx)) != len(center_idx):
-                    raise ValueError("Expected `centers` to hold distinct indices, got repeats")
+                    raise ShapeatlasError(
+                        "Expected `centers` to hold distinct indices, got repeats"
+                    )
             if sm.size > 1:
-                raise ValueError(
+                raise ShapeatlasError(
                     f"Expected `smoothing` to be a scalar when `centers` is given, got {sm.shape}"
                 )
         chunk = 0 if chunk_size is None else check_positive_int(chunk_size, "chunk_size")
@@ -262,17 +257,8 @@ class ThinPlateSpline(RbfWarp):
         d = src.shape[1]
         kernel = {1: "cubic", 2: "thin_plate_spline", 3: "linear"}.get(d)
         if kernel is None:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `source` to have shape (n, D) with D in 1..3 for a thin-plate spline, "
                 f"got {src.shape}; use RbfWarp for other dimensions"
             )
         super().__init__(src, target, kernel=kernel, smoothing=smoothing, degree=1)
-
-
-def farthest_point_sampling(points: Any, k: int) -> NDArray[np.int64]:
-    """Indices of ``k`` well-spread rows of ``points (n, D)`` (greedy farthest-point sampling)."""
-    x = as_points(points, "points")
-    k = check_positive_int(k, "k")
-    if k > x.shape[0]:
-        raise ValueError(f"Expected `k` to be at most the number of points ({x.shape[0]}), got {k}")
-    return _core.farthest_point_sampling(x, k).astype(np.int64)

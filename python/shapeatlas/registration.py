@@ -2,28 +2,91 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._validation import as_array, as_points, check_positive_int, is_mesh_like
+from ._checks import as_array, as_points, check_positive_int, is_mesh_like
+from ._core import ShapeatlasError
 from .mesh import Mesh, as_mesh
 from .procrustes import SimilarityTransform, procrustes
 
-__all__ = ["icp", "nonrigid_icp", "DEFAULT_STIFFNESS"]
+__all__ = ["icp", "nonrigid_icp", "IcpResult", "NonrigidResult", "DEFAULT_STIFFNESS"]
 
-#: Default schedule of :func:`nonrigid_icp`: ``(stiffness, landmark weight, max iterations)``
-#: per level. Stiffness is relative to the template's mean edge length (scale-free).
-DEFAULT_STIFFNESS: tuple[tuple[float, float, int], ...] = (
-    (50.0, 5.0, 6),
-    (20.0, 3.0, 6),
-    (5.0, 1.0, 6),
-    (2.0, 0.5, 6),
-    (0.5, 0.0, 6),
+#: Default schedule of :func:`nonrigid_icp` (the Rust core's): ``(stiffness, landmark weight,
+#: max iterations)`` per level. Stiffness is relative to the template's mean edge length
+#: (scale-free).
+DEFAULT_STIFFNESS: tuple[tuple[float, float, int], ...] = tuple(
+    (float(s), float(w), int(n)) for s, w, n in _core.nonrigid_default_schedule()
 )
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Result of :func:`icp`; unpacks as ``transform, rms = icp(...)``.
+
+    Attributes
+    ----------
+    transform : SimilarityTransform
+        Source → target.
+    rms : float
+        RMS distance of the kept matches after the last iteration.
+    iterations : int
+        Iterations performed.
+    converged : bool
+        Whether the RMS change fell below ``tolerance`` (False: ``max_iterations`` ran out).
+    fitness : float
+        Fraction of the source points matched (kept) in the last iteration.
+    """
+
+    transform: SimilarityTransform
+    rms: float
+    iterations: int
+    converged: bool
+    fitness: float
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter((self.transform, self.rms))
+
+
+@dataclass(frozen=True)
+class NonrigidResult:
+    """Result of :func:`nonrigid_icp`; ``np.asarray(result)`` is ``result.vertices``.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+        The deformed template vertices (the template's faces still apply).
+    iterations : int
+        Iterations performed over all stiffness levels.
+    converged : bool
+        Whether the last level ended by its convergence test rather than its iteration cap.
+    stopped : bool
+        Whether the callback stopped the fit.
+    mean_distance : float
+        Mean distance of the matched template vertices to the target in the last iteration.
+    matched : float
+        Fraction of template vertices with a reliable match in the last iteration.
+    """
+
+    vertices: NDArray[np.float64]
+    iterations: int
+    converged: bool
+    stopped: bool
+    mean_distance: float
+    matched: float
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> NDArray[Any]:
+        return self.vertices if dtype is None else self.vertices.astype(dtype)
+
+
+def _opt_float(x: Any) -> float | None:
+    """``None`` (the core's default) or a float."""
+    return None if x is None else float(x)
 
 
 def icp(
@@ -32,13 +95,13 @@ def icp(
     init: SimilarityTransform | None = None,
     scaling: bool = False,
     point_to_plane: bool = False,
-    max_iterations: int = 50,
+    max_iterations: int | None = None,
     trim: float | None = None,
     *,
-    max_distance: float = np.inf,
-    tolerance: float = 1e-10,
+    max_distance: float | None = None,
+    tolerance: float | None = None,
     target_normals: Any = None,
-) -> tuple[SimilarityTransform, float]:
+) -> IcpResult:
     """Iterative closest point registration of points to a surface or a point cloud.
 
     Parameters
@@ -56,19 +119,30 @@ def icp(
         iterations than point-to-point from a close start; with ``scaling`` it needs a close
         start (far away it can shrink the source), so point-to-point is the safer choice
         there.
-    max_iterations : int
+    max_iterations : int, optional
+        Default: the core's (50).
     trim : float in (0, 1], optional
         Keep only this fraction of the matches (the closest) in each iteration.
-    max_distance : float
-        Ignore matches farther than this.
-    tolerance : float
-        Stop when the RMS changes by less than this fraction.
+    max_distance : float, optional
+        Ignore matches farther than this (default: no limit).
+    tolerance : float, optional
+        Stop when the RMS changes by less than this fraction (default: the core's, 1e-10).
 
     Returns
     -------
-    transform : SimilarityTransform
-        Source → target; its ``rms`` is the final RMS distance of the kept matches.
-    rms : float
+    IcpResult
+        ``transform`` (source → target; its ``rms`` is the final RMS distance of the kept
+        matches), ``rms``, ``iterations``, ``converged``, ``fitness``; unpacks as
+        ``transform, rms``.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> femur = sa.Mesh(*sa.synth.femur_template(5.0))
+    >>> res = sa.icp(femur.vertices + [1.0, -0.5, 0.25], femur)
+    >>> bool(res.converged and res.rms < 1e-6)
+    True
+    >>> transform, rms = res
     """
     src = as_points(source_points, "source_points", dim=3, min_points=3)
     mesh_core = None
@@ -83,26 +157,27 @@ def icp(
     t0 = SimilarityTransform.identity(3) if init is None else init
     if not isinstance(t0, SimilarityTransform) or t0.dim != 3:
         raise TypeError("Expected `init` to be a 3D shapeatlas.SimilarityTransform")
-    max_iterations = check_positive_int(max_iterations, "max_iterations")
+    if max_iterations is not None:
+        max_iterations = check_positive_int(max_iterations, "max_iterations")
     if trim is not None and not (0 < float(trim) <= 1):
-        raise ValueError(f"Expected `trim` to be a fraction in (0, 1], got {trim}")
-    r, s, t, rms, _it, _conv, _fit = _core.icp(
+        raise ShapeatlasError(f"Expected `trim` to be a fraction in (0, 1], got {trim}")
+    r, s, t, rms, iterations, converged, fitness = _core.icp(
         src,
-        mesh_core,
-        tpts,
-        tn,
-        np.ascontiguousarray(t0.rotation),
-        float(t0.scale),
-        np.ascontiguousarray(t0.translation),
-        bool(scaling),
-        bool(point_to_plane),
-        max_iterations,
-        None if trim is None else float(trim),
-        float(max_distance),
-        float(tolerance),
+        target_mesh=mesh_core,
+        target_points=tpts,
+        target_normals=tn,
+        init_rotation=np.ascontiguousarray(t0.rotation),
+        init_scale=float(t0.scale),
+        init_translation=np.ascontiguousarray(t0.translation),
+        scaling=bool(scaling),
+        point_to_plane=bool(point_to_plane),
+        max_iterations=max_iterations,
+        trim=None if trim is None else float(trim),
+        max_distance=_opt_float(max_distance),
+        tolerance=_opt_float(tolerance),
     )
     tr = SimilarityTransform(r, s, t, rms)
-    return tr, float(rms)
+    return IcpResult(tr, float(rms), int(iterations), bool(converged), float(fitness))
 
 
 def _landmark_vertices(template: Mesh, landmarks: Any) -> NDArray[np.uint32]:
@@ -111,7 +186,7 @@ def _landmark_vertices(template: Mesh, landmarks: Any) -> NDArray[np.uint32]:
     a = np.asarray(landmarks)
     if a.ndim == 1 and np.issubdtype(a.dtype, np.integer):
         if a.size and (a.min() < 0 or a.max() >= len(template.vertices)):
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `template_landmarks` to hold vertex indices in [0, "
                 f"{len(template.vertices)}), got {a[(a < 0) | (a >= len(template.vertices))][0]}"
             )
@@ -131,16 +206,16 @@ def nonrigid_icp(
     stiffness: Sequence[tuple[float, float, int]] = DEFAULT_STIFFNESS,
     landmark_weight: float | None = None,
     distance_threshold: float | None = None,
-    normal_threshold: float = 60.0,
+    normal_threshold: float | None = None,
     exclude_boundary: bool = True,
     callback: Callable[[dict[str, Any]], Any] | None = None,
     *,
     align: bool = True,
     symmetric: bool = True,
-    affine_iterations: int = 30,
-    gamma: float = 1.0,
-    tolerance: float = 1e-2,
-) -> NDArray[np.float64]:
+    affine_iterations: int | None = None,
+    gamma: float | None = None,
+    tolerance: float | None = None,
+) -> NonrigidResult:
     """Fit a template mesh to a target surface with per-vertex affine transforms.
 
     The energy of Allen, Curless & Popović (2003) — data term (closest target points), stiffness
@@ -163,8 +238,8 @@ def nonrigid_icp(
         Multiplies the schedule's landmark weights.
     distance_threshold : float, optional
         World units; no limit by default.
-    normal_threshold : float
-        Degrees (>= 180: no normal test).
+    normal_threshold : float, optional
+        Degrees (>= 180: no normal test); default: the core's, 60.
     exclude_boundary : bool
     callback : callable, optional
         Called after each iteration with a dict ``step, iteration, stiffness, mean_distance,
@@ -176,35 +251,38 @@ def nonrigid_icp(
         Also pull each target vertex's closest template vertex towards it (weighted so both
         directions count equally), so that parts of the target far from every template vertex
         get covered.
-    affine_iterations : int
+    affine_iterations : int, optional
         Iterations of a global affine ICP (the limit of infinite stiffness) run before the
-        first level, until it converges (0: none).
-    gamma : float
-        Weight of the translation part in the stiffness term.
-    tolerance : float
+        first level, until it converges (0: none); default: the core's, 30.
+    gamma : float, optional
+        Weight of the translation part in the stiffness term (default: the core's, 1).
+    tolerance : float, optional
         A level ends when the RMS vertex displacement of an iteration is below this fraction
-        of the mean edge length.
+        of the mean edge length (default: the core's, 0.01).
 
     Returns
     -------
-    (V, 3) float64
-        The deformed template vertices (the template's faces still apply).
+    NonrigidResult
+        ``vertices (V, 3)`` (the deformed template; its faces still apply), ``iterations``,
+        ``converged``, ``stopped``, ``mean_distance``, ``matched``.
     """
     tm = as_mesh(template, "template")
     tg = as_mesh(target, "target")
     if len(tm.faces) > 1 and len(np.unique(tm.faces)) == 3 * len(tm.faces):
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `template` to be a connected surface, got {len(tm.faces)} triangles that "
             "share no vertex (a triangle soup, e.g. an STL read without merging: merge the "
             "duplicate vertices first, trimesh's `merge_vertices()`)"
         )
     if (template_landmarks is None) != (target_landmarks is None):
-        raise ValueError("Expected both `template_landmarks` and `target_landmarks`, or neither")
+        raise ShapeatlasError(
+            "Expected both `template_landmarks` and `target_landmarks`, or neither"
+        )
     if template_landmarks is not None:
         lv = _landmark_vertices(tm, template_landmarks)
         lp = as_points(target_landmarks, "target_landmarks", dim=3)
         if lp.shape[0] != lv.shape[0]:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `target_landmarks` to have shape ({lv.shape[0]}, 3) (one per template "
                 f"landmark), got {lp.shape}"
             )
@@ -213,12 +291,12 @@ def nonrigid_icp(
         lp = np.zeros((0, 3))
     steps = as_array(stiffness, "stiffness")
     if steps.ndim != 2 or steps.shape[1] != 3 or steps.shape[0] == 0:
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `stiffness` to be a sequence of (stiffness, landmark weight, max "
             f"iterations), got shape {steps.shape}"
         )
     if (steps < 0).any():
-        raise ValueError("Expected `stiffness` to hold non-negative values")
+        raise ShapeatlasError("Expected `stiffness` to hold non-negative values")
     steps = steps.copy()
     if landmark_weight is not None:
         steps[:, 1] *= float(landmark_weight)
@@ -228,20 +306,24 @@ def nonrigid_icp(
         work = Mesh(t.apply(tm.vertices), tm.faces)
     dist = np.inf if distance_threshold is None else float(distance_threshold)
     if not dist > 0:
-        raise ValueError(f"Expected `distance_threshold` to be positive, got {distance_threshold}")
-    verts, _iters, _stopped = _core.nonrigid_icp(
+        raise ShapeatlasError(
+            f"Expected `distance_threshold` to be positive, got {distance_threshold}"
+        )
+    verts, iterations, stopped, converged, mean_distance, matched = _core.nonrigid_icp(
         work._core,
         tg._core,
-        np.ascontiguousarray(lv, dtype=np.uint32),
-        np.ascontiguousarray(lp),
-        np.ascontiguousarray(steps),
-        float(gamma),
-        dist,
-        float(normal_threshold),
-        bool(exclude_boundary),
-        bool(symmetric),
-        int(affine_iterations),
-        float(tolerance),
-        callback,
+        template_landmarks=np.ascontiguousarray(lv, dtype=np.uint32),
+        target_landmarks=np.ascontiguousarray(lp),
+        stiffness=[(float(a), float(b), int(c)) for a, b, c in steps],
+        gamma=_opt_float(gamma),
+        distance_threshold=dist,
+        normal_threshold=_opt_float(normal_threshold),
+        exclude_boundary=bool(exclude_boundary),
+        symmetric=bool(symmetric),
+        affine_iterations=None if affine_iterations is None else int(affine_iterations),
+        tolerance=_opt_float(tolerance),
+        callback=callback,
     )
-    return verts
+    return NonrigidResult(
+        verts, int(iterations), bool(converged), bool(stopped), float(mean_distance), float(matched)
+    )

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._core import ShapeatlasError
+
 __all__ = [
     "femur_scans",
     "FEMUR_PARAMETERS",
@@ -186,7 +188,7 @@ def femur_sdf(params: Params | None = None) -> Callable[[NDArray[np.float64]], N
 def _full(params: Params) -> Params:
     missing = set(FEMUR_PARAMETERS) - set(params)
     if missing:
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `params` to give {sorted(FEMUR_PARAMETERS)}, missing {sorted(missing)}"
         )
     return {k: float(params[k]) for k in FEMUR_PARAMETERS}
@@ -243,7 +245,9 @@ def femur_template(
         Closed, outward-oriented.
     """
     if not (np.isfinite(resolution) and resolution > 0):
-        raise ValueError(f"Expected `resolution` to be a positive number of mm, got {resolution}")
+        raise ShapeatlasError(
+            f"Expected `resolution` to be a positive number of mm, got {resolution}"
+        )
     p = _mean_params() if params is None else _full(params)
     g = _geometry(p)
     lo, hi = _bounds(g)
@@ -405,7 +409,7 @@ def femur_population(n: int = 20, seed: int | None = 0, resolution: float = 2.0)
     FemurPopulation
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"Expected `n` to be a positive integer, got {n!r}")
+        raise ShapeatlasError(f"Expected `n` to be a positive integer, got {n!r}")
     params = femur_parameters(int(n), seed)
     template = femur_template(resolution)
     verts = np.stack(
@@ -432,7 +436,7 @@ def femur_scans(
     import trimesh
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"Expected `n` to be a positive integer, got {n!r}")
+        raise ShapeatlasError(f"Expected `n` to be a positive integer, got {n!r}")
     params = femur_parameters(int(n), seed)
     rng = np.random.default_rng(None if seed is None else seed + 1)
     meshes = []

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import check_positive_int
+from ._checks import check_positive_int
+from ._core import ShapeatlasError
 from .model import ShapeModel, stack_shapes
 from .procrustes import procrustes
 
@@ -77,7 +78,7 @@ def generalization(
     n = data.shape[0]
     k = check_positive_int(k, "k")
     if n - k < 2:
-        raise ValueError(f"Expected at least {k + 2} shapes to leave {k} out, got {n}")
+        raise ShapeatlasError(f"Expected at least {k + 2} shapes to leave {k} out, got {n}")
     m_max = n - k - 1
     if max_modes is not None:
         m_max = min(m_max, check_positive_int(max_modes, "max_modes"))
@@ -135,7 +136,7 @@ def specificity(
     nearest training shape — low when the model only makes shapes like the training ones."""
     data, _ = stack_shapes(shapes)
     if data.shape[1:] != model.mean.shape:
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `shapes` in correspondence with the model, shape (N, {model.mean.shape[0]}, "
             f"{model.mean.shape[1]}), got {data.shape}"
         )
@@ -240,7 +241,7 @@ def validate(
     if shapes is None:
         shapes = getattr(model, "aligned", None)
         if shapes is None or len(shapes) == 0:
-            raise ValueError(
+            raise ShapeatlasError(
                 "Expected `shapes` (the training shapes) for a model that is not an Atlas"
             )
     data, f = stack_shapes(shapes)

@@ -16,8 +16,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._validation import as_array, as_points, check_positive_int
+from ._checks import as_array, as_points, check_positive_int
+from ._core import ShapeatlasError
 from .mesh import Mesh, as_mesh
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
 
 __all__ = [
     "Volume",
@@ -30,15 +38,10 @@ __all__ = [
 ]
 
 
-def _vec3(x: Any, name: str, positive: bool = False) -> NDArray[np.float64]:
+def _vec3(x: Any, name: str) -> NDArray[np.float64]:
+    """A scalar broadcast to ``(3,)``; anything else as given (the core checks the shape)."""
     a = as_array(x, name)
-    if a.ndim == 0:
-        a = np.full(3, float(a))
-    if a.shape != (3,):
-        raise ValueError(f"Expected `{name}` to have shape (3,), got {a.shape}")
-    if positive and not (a > 0).all():
-        raise ValueError(f"Expected `{name}` to be positive, got {a.tolist()}")
-    return a
+    return np.full(3, float(a)) if a.ndim == 0 else a
 
 
 class Volume:
@@ -57,7 +60,7 @@ class Volume:
         any invertible matrix allowed).
     """
 
-    __slots__ = ("_data", "_spacing", "_origin", "_direction")
+    __slots__ = ("_data", "_grid", "_spacing", "_origin", "_direction")
 
     def __init__(
         self,
@@ -68,37 +71,47 @@ class Volume:
     ) -> None:
         arr = np.asarray(data)
         if arr.ndim != 3:
-            raise ValueError(f"Expected `data` to have shape (nx, ny, nz), got {arr.shape}")
+            raise ShapeatlasError(f"Expected `data` to have shape (nx, ny, nz), got {arr.shape}")
         if 0 in arr.shape:
-            raise ValueError(f"Expected `data` to have no empty axis, got {arr.shape}")
+            raise ShapeatlasError(f"Expected `data` to have no empty axis, got {arr.shape}")
         if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
             raise TypeError(f"Expected `data` to be numeric, got dtype {arr.dtype}")
         arr = arr.view()
         arr.setflags(write=False)
-        self._data = arr
-        self._spacing = _vec3(spacing, "spacing", positive=True)
-        self._origin = _vec3(origin, "origin")
         d = np.eye(3) if direction is None else as_array(direction, "direction")
-        if d.shape != (3, 3):
-            raise ValueError(f"Expected `direction` to have shape (3, 3), got {d.shape}")
-        if abs(np.linalg.det(d)) < 1e-12:
-            raise ValueError(
-                "Expected `direction` to be an invertible 3×3 matrix, got a singular one"
-            )
-        self._direction = d
-        for a in (self._spacing, self._origin, self._direction):
-            a.setflags(write=False)
+        # the grid is made (and checked) once, in the core: positive spacing, finite origin,
+        # invertible direction, no empty axis
+        self._grid = _core.GridCore(
+            list(arr.shape), _vec3(spacing, "spacing"), _vec3(origin, "origin"), d
+        )
+        self._data = arr
+        self._spacing = _frozen(_vec3(spacing, "spacing"))
+        self._origin = _frozen(_vec3(origin, "origin"))
+        self._direction = _frozen(d)
+
+    def __reduce__(self) -> Any:
+        return (Volume, (self._data, self._spacing, self._origin, self._direction))
+
+    def _voxels(self) -> NDArray[Any]:
+        """The data as the core reads it in place: float32/float64 in C or Fortran order are
+        passed as they are (no copy, as nibabel returns a CT); other dtypes or strided views
+        are converted (float32 for integer and bool data up to 16 bits, float64 otherwise)."""
+        a = self._data
+        if a.dtype in (np.float32, np.float64) and (a.flags.c_contiguous or a.flags.f_contiguous):
+            return a
+        small = a.dtype == np.bool_ or (np.issubdtype(a.dtype, np.integer) and a.itemsize <= 2)
+        return np.asarray(a, dtype=np.float32 if small else np.float64, order="K").copy(order="K")
 
     @classmethod
     def from_affine(cls, data: Any, affine: Any) -> Volume:
         """From a ``(4, 4)`` voxel-to-world matrix (as NIfTI's), ``world = A @ [i, j, k, 1]``."""
         a = as_array(affine, "affine")
         if a.shape != (4, 4):
-            raise ValueError(f"Expected `affine` to have shape (4, 4), got {a.shape}")
+            raise ShapeatlasError(f"Expected `affine` to have shape (4, 4), got {a.shape}")
         m = a[:3, :3]
         spacing = np.linalg.norm(m, axis=0)
         if not (spacing > 0).all():
-            raise ValueError("Expected `affine` to have non-zero columns")
+            raise ShapeatlasError("Expected `affine` to have non-zero columns")
         return cls(data, spacing, a[:3, 3], m / spacing)
 
     @classmethod
@@ -160,18 +173,26 @@ class Volume:
         """A volume with the same geometry and other values."""
         arr = np.asarray(data)
         if arr.shape != self._data.shape:
-            raise ValueError(f"Expected `data` to have shape {self._data.shape}, got {arr.shape}")
+            raise ShapeatlasError(
+                f"Expected `data` to have shape {self._data.shape}, got {arr.shape}"
+            )
         return Volume(arr, self._spacing, self._origin, self._direction)
 
     def index_to_world(self, index: Any) -> NDArray[np.float64]:
-        """World positions of continuous indices ``(M, 3)``."""
-        i = as_points(index, "index", dim=3, min_points=0)
-        return i * self._spacing @ self._direction.T + self._origin
+        """World positions of continuous indices ``(M, 3)``.
+
+        Examples
+        --------
+        >>> import shapeatlas as sa
+        >>> vol = sa.Volume(np.zeros((4, 4, 4)), spacing=2.0, origin=(10, 0, 0))
+        >>> vol.index_to_world([[1.0, 0.0, 0.5]]).tolist()
+        [[12.0, 0.0, 1.0]]
+        """
+        return self._grid.index_to_world(as_array(index, "index"))
 
     def world_to_index(self, points: Any) -> NDArray[np.float64]:
         """Continuous indices of world points ``(M, 3)``."""
-        p = as_points(points, "points", dim=3, min_points=0)
-        return np.linalg.solve(self._direction, (p - self._origin).T).T / self._spacing
+        return self._grid.world_to_index(as_array(points, "points"))
 
     def voxel_centres(self) -> NDArray[np.float64]:
         """(nx·ny·nz, 3) world positions of every voxel centre, C-order."""
@@ -183,18 +204,11 @@ class Volume:
         ``fill`` outside the grid, i.e. beyond the outermost voxel centres (as scipy's
         ``map_coordinates(mode="constant")``), for both orders."""
         p = as_points(points, "points", dim=3, min_points=0)
-        if order not in (0, 1):
-            raise ValueError(f"Expected `order` to be 0 (nearest) or 1 (trilinear), got {order}")
-        data = np.ascontiguousarray(self._data, dtype=np.float64)
-        return _core.grid_sample(
-            data,
-            self._spacing,
-            self._origin,
-            np.ascontiguousarray(self._direction),
-            p,
-            int(order),
-            float(fill),
-        )
+        if isinstance(order, bool) or order not in (0, 1):
+            raise ShapeatlasError(
+                f"Expected `order` to be 0 (nearest) or 1 (trilinear), got {order}"
+            )
+        return self._grid.sample(self._voxels(), p, int(order), float(fill))
 
     def __repr__(self) -> str:
         return (
@@ -209,10 +223,10 @@ def _grid_of(like: Volume | None, shape: Any, spacing: Any, origin: Any, directi
             raise TypeError(f"Expected `like` to be a shapeatlas.Volume, got {type(like).__name__}")
         return like
     if shape is None:
-        raise ValueError("Expected either `like` or `shape` (with `spacing` and `origin`)")
+        raise ShapeatlasError("Expected either `like` or `shape` (with `spacing` and `origin`)")
     sh = tuple(check_positive_int(s, "shape") for s in shape)
     if len(sh) != 3:
-        raise ValueError(f"Expected `shape` to have 3 sizes, got {len(sh)}")
+        raise ShapeatlasError(f"Expected `shape` to have 3 sizes, got {len(sh)}")
     return Volume(
         np.zeros(sh, dtype=np.uint8),
         1.0 if spacing is None else spacing,
@@ -251,9 +265,7 @@ def voxelize(
     """
     m = as_mesh(mesh)
     g = _grid_of(like, shape, spacing, origin, direction)
-    occ = _core.voxelize(
-        m._core, list(g.shape), g.spacing, g.origin, np.ascontiguousarray(g.direction)
-    )
+    occ = g._grid.voxelize(m._core)
     return Volume(occ, g.spacing, g.origin, g.direction)
 
 
@@ -333,7 +345,7 @@ def sample_profiles(
     m = as_mesh(mesh)
     n = check_positive_int(n, "n", minimum=2)
     if not (np.isfinite(length) and length > 0):
-        raise ValueError(f"Expected `length` to be a positive number, got {length}")
+        raise ShapeatlasError(f"Expected `length` to be a positive number, got {length}")
     offsets = np.linspace(-0.5 * length, 0.5 * length, n)
     pts = m.vertices[:, None, :] + offsets[None, :, None] * m.vertex_normals[:, None, :]
     prof = volume.sample(pts.reshape(-1, 3), order=order, fill=fill)
@@ -363,7 +375,7 @@ def mesh_from_volume(
     if not isinstance(volume, Volume):
         raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")
     if inside not in ("auto", "above", "below"):
-        raise ValueError(f"Expected `inside` to be 'auto', 'above' or 'below', got {inside!r}")
+        raise ShapeatlasError(f"Expected `inside` to be 'auto', 'above' or 'below', got {inside!r}")
     data = np.asarray(volume.data, dtype=np.float64)
     if inside == "auto":
         border = np.concatenate(
@@ -376,7 +388,7 @@ def mesh_from_volume(
     if inside == "below":
         data = 2.0 * level - data  # mirror about the level: the object is above it
     if not (data.min() < level < data.max()):
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `level` strictly between the volume's minimum and maximum "
             f"({data.min()}, {data.max()}), got {level}"
         )

@@ -18,7 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._validation import as_array, as_points, check_positive_int, check_real
+from ._checks import as_array, as_points, check_positive_int, check_real
+from ._core import ShapeatlasError
 from .mesh import as_mesh
 from .volume import Volume
 
@@ -36,6 +37,12 @@ __all__ = [
 
 #: Linear attenuation of water (per mm) used to turn Hounsfield units into attenuation.
 MU_WATER = 0.02
+
+
+def _frozen(a: Any) -> NDArray[np.float64]:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
 
 
 def _rot_x(a: float) -> NDArray[np.float64]:
@@ -62,37 +69,58 @@ class View:
         Detector pixel size (mm), kept for the record (``to_json``).
     """
 
-    __slots__ = ("_matrix", "_width", "_height", "_source", "_k", "_r", "_t", "_pixel_spacing")
+    __slots__ = ("_core", "_matrix", "_source", "_pixel_spacing")
     _pixel_spacing: tuple[float, ...] | None
 
     def __init__(self, matrix: Any, width: int, height: int, pixel_spacing: Any = None) -> None:
         m = as_array(matrix, "matrix")
-        if m.shape != (3, 4):
-            raise ValueError(f"Expected `matrix` to have shape (3, 4), got {m.shape}")
-        self._width = check_positive_int(width, "width")
-        self._height = check_positive_int(height, "height")
-        mat, src, k, r, t = _core.view_info(m, self._width, self._height)
-        for a in (mat, src, k, r, t):
-            a.setflags(write=False)
-        self._matrix, self._source, self._k, self._r, self._t = mat, src, k, r, t
+        if m.ndim != 2:
+            raise ShapeatlasError(f"Expected `matrix` to have shape (3, 4), got {m.shape}")
+        self._set(
+            _core.ViewCore(
+                m,
+                check_positive_int(width, "width"),
+                check_positive_int(height, "height"),
+            ),
+            pixel_spacing,
+        )
+
+    def _set(self, core: Any, pixel_spacing: Any) -> None:
+        self._core = core
+        self._matrix = _frozen(core.matrix)
+        self._source = _frozen(core.source)
         self._pixel_spacing = (
             None if pixel_spacing is None else tuple(float(x) for x in pixel_spacing)
         )
 
+    def __reduce__(self) -> Any:
+        return (View, (self._matrix, self.width, self.height, self._pixel_spacing))
+
     @classmethod
     def from_intrinsics(cls, K: Any, R: Any, t: Any, width: int, height: int) -> View:  # noqa: N803
-        """``P = K [R | t]`` from intrinsics ``K (3, 3)``, rotation ``R (3, 3)`` and ``t (3,)``."""
-        k = as_array(K, "K")
-        r = as_array(R, "R")
-        tt = as_array(t, "t").reshape(-1)
-        if k.shape != (3, 3) or r.shape != (3, 3) or tt.shape != (3,):
-            raise ValueError(
-                f"Expected `K` (3, 3), `R` (3, 3) and `t` (3,), got {k.shape}, {r.shape}, "
-                f"{tt.shape}"
-            )
-        if not np.allclose(r @ r.T, np.eye(3), atol=1e-8) or np.linalg.det(r) < 0:
-            raise ValueError("Expected `R` to be a rotation matrix (orthonormal, determinant +1)")
-        return cls(k @ np.hstack([r, tt[:, None]]), width, height)
+        """``P = K [R | t]`` from intrinsics ``K (3, 3)``, rotation ``R (3, 3)`` and ``t (3,)``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import shapeatlas as sa
+        >>> K = [[1000.0, 0, 128], [0, 1000.0, 128], [0, 0, 1]]
+        >>> view = sa.View.from_intrinsics(K, np.eye(3), [0, 0, 500.0], 256, 256)
+        >>> view.project([[0.0, 0.0, 0.0]]).tolist()
+        [[128.0, 128.0]]
+        """
+        view = cls.__new__(cls)
+        view._set(
+            _core.ViewCore.from_intrinsics(
+                as_array(K, "K"),
+                as_array(R, "R"),
+                as_array(t, "t").reshape(-1),
+                check_positive_int(width, "width"),
+                check_positive_int(height, "height"),
+            ),
+            None,
+        )
+        return view
 
     @classmethod
     def from_c_arm(
@@ -126,34 +154,36 @@ class View:
         sdd = check_real(source_to_detector, "source_to_detector")
         sid = check_real(source_to_isocenter, "source_to_isocenter")
         if sdd > 0 and sid > 0 and not sdd > sid:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `source_to_detector` ({sdd}) to exceed `source_to_isocenter` ({sid}): "
                 "the detector lies beyond the isocentre"
             )
         if not (sdd > 0 and sid > 0):
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected positive `source_to_detector` and `source_to_isocenter`, got "
                 f"{sdd}, {sid}"
             )
         ps_in = as_array(pixel_spacing, "pixel_spacing")
         if ps_in.size not in (1, 2):
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `pixel_spacing` to be a scalar or (2,) (columns, rows), got shape "
                 f"{ps_in.shape}"
             )
         ps = np.broadcast_to(ps_in.reshape(-1), (2,)).astype(float)
         if not (ps > 0).all():
-            raise ValueError(f"Expected `pixel_spacing` to be positive, got {ps.tolist()}")
+            raise ShapeatlasError(f"Expected `pixel_spacing` to be positive, got {ps.tolist()}")
         size = [
             check_positive_int(int(s) if float(s).is_integer() else s, "detector_size")
             for s in detector_size
         ]
         if len(size) != 2:
-            raise ValueError(f"Expected `detector_size` to be (width, height), got {detector_size}")
+            raise ShapeatlasError(
+                f"Expected `detector_size` to be (width, height), got {detector_size}"
+            )
         w, h = size
         iso = as_array(isocenter, "isocenter")
         if iso.shape != (3,):
-            raise ValueError(f"Expected `isocenter` to have shape (3,), got {iso.shape}")
+            raise ShapeatlasError(f"Expected `isocenter` to have shape (3,), got {iso.shape}")
         q = _rot_z(np.deg2rad(check_real(primary_angle, "primary_angle"))) @ _rot_x(
             np.deg2rad(check_real(secondary_angle, "secondary_angle"))
         )
@@ -174,17 +204,17 @@ class View:
     @property
     def width(self) -> int:
         """Image width (columns)."""
-        return self._width
+        return int(self._core.width)
 
     @property
     def height(self) -> int:
         """Image height (rows)."""
-        return self._height
+        return int(self._core.height)
 
     @property
     def shape(self) -> tuple[int, int]:
         """``(height, width)``, the shape of this view's images."""
-        return (self._height, self._width)
+        return (self.height, self.width)
 
     @property
     def source(self) -> NDArray[np.float64]:
@@ -199,26 +229,27 @@ class View:
     def decompose(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(K, R, t)`` with ``P ∝ K [R | t]``: ``K`` upper triangular, positive diagonal,
         ``K[2, 2] = 1``; ``R`` a rotation."""
-        return self._k.copy(), self._r.copy(), self._t.copy()
+        k, r, t = self._core.decompose()
+        return k, r, t
 
     def project(self, points: Any) -> NDArray[np.float64]:
         """Pixels ``(M, 2)`` (u = column, v = row) of world ``points (M, 3)``; rows of NaN for
         points at or behind the source (see :meth:`depth`)."""
         p = as_points(points, "points", dim=3, min_points=0)
-        uv, w = _core.project(self._matrix, self._width, self._height, p)
+        uv, w = self._core.project(p)
         uv[w <= 0] = np.nan
         return uv
 
     def depth(self, points: Any) -> NDArray[np.float64]:
         """Depth ``(M,)`` of world points along the viewing direction (≤ 0 behind the source)."""
         p = as_points(points, "points", dim=3, min_points=0)
-        return _core.project(self._matrix, self._width, self._height, p)[1]
+        return self._core.project(p)[1]
 
     def rays(self, pixels: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Back-projection rays through ``pixels (M, 2)``: ``(origins (M, 3), unit directions
         (M, 3))``, all origins at the source."""
         px = as_points(pixels, "pixels", dim=2, min_points=0)
-        d = _core.ray_directions(self._matrix, self._width, self._height, px)
+        d = self._core.ray_directions(px)
         return np.tile(self._source, (len(px), 1)), d
 
     def to_json(self, path: Any = None) -> str:
@@ -227,8 +258,8 @@ class View:
         text = json.dumps(
             {
                 "matrix": self._matrix.tolist(),
-                "width": self._width,
-                "height": self._height,
+                "width": self.width,
+                "height": self.height,
                 "pixel_spacing": None if self._pixel_spacing is None else list(self._pixel_spacing),
             },
             indent=2,
@@ -251,10 +282,12 @@ class View:
             d = json.loads(text)
             return cls(d["matrix"], d["width"], d["height"], d.get("pixel_spacing"))
         except (KeyError, json.JSONDecodeError) as exc:
-            raise ValueError(f"Expected a view JSON with matrix, width and height: {exc}") from None
+            raise ShapeatlasError(
+                f"Expected a view JSON with matrix, width and height: {exc}"
+            ) from None
 
     def __repr__(self) -> str:
-        return f"View({self._width}×{self._height}, source={np.round(self._source, 2).tolist()})"
+        return f"View({self.width}×{self.height}, source={np.round(self._source, 2).tolist()})"
 
 
 @dataclass(frozen=True)
@@ -306,7 +339,7 @@ def silhouette(mesh: Any, view: View, outer_only: bool = False) -> list[Contour]
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
     m = as_mesh(mesh)
-    out = _core.silhouette(m._core, view.matrix, view.width, view.height, bool(outer_only))
+    out = _core.silhouette(m._core, view._core, bool(outer_only))
     return [Contour(**c) for c in out]
 
 
@@ -315,7 +348,7 @@ def project_mask(mesh: Any, view: View) -> NDArray[np.bool_]:
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
     m = as_mesh(mesh)
-    return _core.project_mask(m._core, view.matrix, view.width, view.height)
+    return _core.project_mask(m._core, view._core)
 
 
 def drr(
@@ -352,9 +385,9 @@ def drr(
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
     if method not in ("siddon", "trilinear"):
-        raise ValueError(f"Expected `method` to be 'siddon' or 'trilinear', got {method!r}")
+        raise ShapeatlasError(f"Expected `method` to be 'siddon' or 'trilinear', got {method!r}")
     if attenuation not in ("hu", None):
-        raise ValueError(f"Expected `attenuation` to be 'hu' or None, got {attenuation!r}")
+        raise ShapeatlasError(f"Expected `attenuation` to be 'hu' or None, got {attenuation!r}")
     include = None
     if labels is not None:
         if not isinstance(labels, Volume):
@@ -362,29 +395,28 @@ def drr(
                 f"Expected `labels` to be a shapeatlas.Volume, got {type(labels).__name__}"
             )
         if labels.shape != volume.shape:
-            raise ValueError(f"Expected `labels` to have shape {volume.shape}, got {labels.shape}")
+            raise ShapeatlasError(
+                f"Expected `labels` to have shape {volume.shape}, got {labels.shape}"
+            )
         lab = np.asarray(labels.data)
-        include = np.ascontiguousarray(
-            lab != 0 if label_ids is None else np.isin(lab, np.asarray(label_ids))
-        )
+        include = lab != 0 if label_ids is None else np.isin(lab, np.asarray(label_ids))
     elif label_ids is not None:
-        raise ValueError("Expected `labels` (a label Volume) together with `label_ids`")
+        raise ShapeatlasError("Expected `labels` (a label Volume) together with `label_ids`")
     st = float(np.min(volume.spacing)) / 2 if step is None else check_real(step, "step")
     if not st > 0:
-        raise ValueError(f"Expected `step` to be positive, got {st}")
-    data = np.ascontiguousarray(volume.data, dtype=np.float64)
+        raise ShapeatlasError(f"Expected `step` to be positive, got {st}")
+    data = volume._voxels()
+    if include is not None:
+        fortran = data.flags.f_contiguous and not data.flags.c_contiguous
+        include = np.asarray(include, dtype=np.bool_, order="F" if fortran else "C")
     return _core.drr(
         data,
-        volume.spacing,
-        volume.origin,
-        np.ascontiguousarray(volume.direction),
-        include,
-        view.matrix,
-        view.width,
-        view.height,
-        method,
-        st,
-        None if attenuation is None else check_real(mu_water, "mu_water"),
+        volume._grid,
+        view._core,
+        include=include,
+        method=method,
+        step=st,
+        mu_water=None if attenuation is None else check_real(mu_water, "mu_water"),
     )
 
 
@@ -392,7 +424,7 @@ def _pair(a: Any, b: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     x = as_array(a, "a", finite=False)
     y = as_array(b, "b", finite=False)
     if x.shape != y.shape:
-        raise ValueError(f"Expected `b` to have shape {x.shape} (as `a`), got {y.shape}")
+        raise ShapeatlasError(f"Expected `b` to have shape {x.shape} (as `a`), got {y.shape}")
     return x, y
 
 
@@ -408,7 +440,7 @@ def gradient_correlation(a: Any, b: Any) -> float:
     horizontal and vertical gradients."""
     x, y = _pair(a, b)
     if x.ndim != 2:
-        raise ValueError(f"Expected `a` to be a 2D image, got shape {x.shape}")
+        raise ShapeatlasError(f"Expected `a` to be a 2D image, got shape {x.shape}")
     return float(_core.gradient_correlation(x, y))
 
 

@@ -3,17 +3,51 @@
 use faer::MatRef;
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadonlyArray3, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-/// Maps a core error to `ValueError` with the core's message.
-pub fn to_py_err(e: shapeatlas::Error) -> PyErr {
-    PyValueError::new_err(e.to_string())
+pyo3::create_exception!(
+    shapeatlas,
+    ShapeatlasError,
+    PyValueError,
+    "Bad input or an ill-posed problem; the message names the argument, what was expected and \
+     what came. A subclass of ValueError."
+);
+pyo3::create_exception!(
+    shapeatlas,
+    NumericalError,
+    ShapeatlasError,
+    "A singular or ill-conditioned system, or a decomposition that did not converge."
+);
+
+/// A `ShapeatlasError` with `msg`.
+pub fn err(msg: impl Into<String>) -> PyErr {
+    ShapeatlasError::new_err(msg.into())
 }
 
-/// Runs `f` without the GIL; a panic becomes a `RuntimeError` instead of crossing into Python.
+/// Maps a core error to the package's exception: `NumericalError` for singular or
+/// non-converging numerics, `ShapeatlasError` (a `ValueError`) for everything else.
+pub fn to_py_err(e: shapeatlas::Error) -> PyErr {
+    match e {
+        shapeatlas::Error::SingularSystem { .. } | shapeatlas::Error::Numerical { .. } => {
+            NumericalError::new_err(e.to_string())
+        }
+        _ => ShapeatlasError::new_err(e.to_string()),
+    }
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<String>()
+        .cloned()
+        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// Runs `f` without the GIL; a core error becomes the package's exception and a panic a
+/// `ShapeatlasError` saying it is an internal error, instead of crossing into Python.
 pub fn detached<T: Send, F: Send + FnOnce() -> shapeatlas::Result<T>>(
     py: Python<'_>,
     f: F,
@@ -22,35 +56,33 @@ pub fn detached<T: Send, F: Send + FnOnce() -> shapeatlas::Result<T>>(
     match r {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(to_py_err(e)),
-        Err(p) => {
-            let msg = p
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_else(|| "unknown panic".into());
-            Err(PyRuntimeError::new_err(format!(
-                "internal error in shapeatlas (please report it): {msg}"
-            )))
-        }
+        Err(p) => Err(err(format!(
+            "internal error in shapeatlas (please report it): {}",
+            panic_message(p.as_ref())
+        ))),
     }
 }
 
-/// A C-contiguous 2D array as a slice, or a `ValueError` naming the argument.
-pub fn slice2<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [f64]> {
-    a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!(
-            "Expected `{name}` to be a C-contiguous float64 array"
-        ))
-    })
+/// A C-contiguous 2D array as a slice, or an error naming the argument (a Fortran-ordered
+/// array is refused: its buffer is not row-major).
+pub fn slice2<'a, T: numpy::Element>(
+    a: &'a PyReadonlyArray2<'_, T>,
+    name: &str,
+) -> PyResult<&'a [T]> {
+    if !a.is_c_contiguous() {
+        return Err(err(format!("Expected `{name}` to be a C-contiguous array")));
+    }
+    a.as_slice()
+        .map_err(|_| err(format!("Expected `{name}` to be a C-contiguous array")))
 }
 
 /// A C-contiguous 3D array as a slice.
 pub fn slice3<'a>(a: &'a PyReadonlyArray3<'_, f64>, name: &str) -> PyResult<&'a [f64]> {
-    a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!(
-            "Expected `{name}` to be a C-contiguous float64 array"
-        ))
-    })
+    if !a.is_c_contiguous() {
+        return Err(err(format!("Expected `{name}` to be a C-contiguous array")));
+    }
+    a.as_slice()
+        .map_err(|_| err(format!("Expected `{name}` to be a C-contiguous array")))
 }
 
 /// A contiguous 1D array as a slice.
@@ -59,7 +91,125 @@ pub fn slice1<'a, T: numpy::Element>(
     name: &str,
 ) -> PyResult<&'a [T]> {
     a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("Expected `{name}` to be a contiguous array")))
+        .map_err(|_| err(format!("Expected `{name}` to be a contiguous array")))
+}
+
+/// A 1D array of exactly `N` values.
+pub fn fixed1<const N: usize>(a: &PyReadonlyArray1<'_, f64>, name: &str) -> PyResult<[f64; N]> {
+    let s = slice1(a, name)?;
+    s.try_into().map_err(|_| {
+        err(format!(
+            "Expected `{name}` to have shape ({N},), got ({},)",
+            s.len()
+        ))
+    })
+}
+
+/// A `(R, C)` array as nested fixed-size rows.
+pub fn fixed2<const R: usize, const C: usize>(
+    a: &PyReadonlyArray2<'_, f64>,
+    name: &str,
+) -> PyResult<[[f64; C]; R]> {
+    let sh = a.shape();
+    if sh != [R, C] {
+        return Err(err(format!(
+            "Expected `{name}` to have shape ({R}, {C}), got ({}, {})",
+            sh[0], sh[1]
+        )));
+    }
+    let s = slice2(a, name)?;
+    Ok(std::array::from_fn(|i| {
+        std::array::from_fn(|j| s[i * C + j])
+    }))
+}
+
+/// `(n, D)` finite points as fixed-size rows, checking the column count.
+pub fn points<const D: usize>(
+    a: &PyReadonlyArray2<'_, f64>,
+    name: &str,
+) -> PyResult<Vec<[f64; D]>> {
+    let sh = a.shape();
+    if sh[1] != D {
+        return Err(err(format!(
+            "Expected `{name}` to have shape (n, {D}), got ({}, {})",
+            sh[0], sh[1]
+        )));
+    }
+    let s = slice2(a, name)?;
+    if let Some(i) = s.iter().position(|v| !v.is_finite()) {
+        return Err(err(format!(
+            "Expected `{name}` to contain only finite values, got a non-finite value in row {}",
+            i / D
+        )));
+    }
+    Ok(s.chunks_exact(D)
+        .map(|c| std::array::from_fn(|j| c[j]))
+        .collect())
+}
+
+/// A 3D float32 or float64 numpy array, C or Fortran order, borrowed for the core without a
+/// copy.
+pub enum VolumeData<'py> {
+    F32(PyReadonlyArray3<'py, f32>),
+    F64(PyReadonlyArray3<'py, f64>),
+}
+
+impl<'py> VolumeData<'py> {
+    /// Borrows `obj` (a float32/float64 array of 3 dimensions, C- or F-contiguous).
+    pub fn extract(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Self> {
+        if let Ok(a) = obj.extract::<PyReadonlyArray3<'py, f32>>() {
+            return Ok(Self::F32(a));
+        }
+        if let Ok(a) = obj.extract::<PyReadonlyArray3<'py, f64>>() {
+            return Ok(Self::F64(a));
+        }
+        Err(err(format!(
+            "Expected `{name}` to be a 3D float32 or float64 array"
+        )))
+    }
+
+    /// The core's view of the values.
+    pub fn voxels(&self, name: &'static str) -> PyResult<shapeatlas::volume::Voxels<'_>> {
+        use shapeatlas::volume::{Order, VoxelSlice, Voxels};
+        fn order_of<T: numpy::Element>(a: &PyReadonlyArray3<'_, T>, name: &str) -> PyResult<Order> {
+            if a.is_c_contiguous() {
+                Ok(Order::C)
+            } else if a.is_fortran_contiguous() {
+                Ok(Order::F)
+            } else {
+                Err(err(format!(
+                    "Expected `{name}` to be a C- or Fortran-contiguous array"
+                )))
+            }
+        }
+        let (values, shape, order) = match self {
+            Self::F32(a) => (
+                VoxelSlice::F32(
+                    a.as_slice()
+                        .map_err(|_| err(format!("Expected `{name}` to be contiguous")))?,
+                ),
+                a.shape(),
+                order_of(a, name)?,
+            ),
+            Self::F64(a) => (
+                VoxelSlice::F64(
+                    a.as_slice()
+                        .map_err(|_| err(format!("Expected `{name}` to be contiguous")))?,
+                ),
+                a.shape(),
+                order_of(a, name)?,
+            ),
+        };
+        Voxels::new(name, values, [shape[0], shape[1], shape[2]], order).map_err(to_py_err)
+    }
+
+    /// Whether the buffer is Fortran-ordered (and not also C-ordered).
+    pub fn is_fortran(&self) -> bool {
+        match self {
+            Self::F32(a) => !a.is_c_contiguous() && a.is_fortran_contiguous(),
+            Self::F64(a) => !a.is_c_contiguous() && a.is_fortran_contiguous(),
+        }
+    }
 }
 
 /// A row-major `(n, d)` view of a slice.
@@ -93,8 +243,11 @@ pub fn vec2_to_py(
     n: usize,
     d: usize,
 ) -> PyResult<Bound<'_, PyArray2<f64>>> {
-    let a = Array2::from_shape_vec((n, d), v)
-        .map_err(|e| PyRuntimeError::new_err(format!("internal shape error: {e}")))?;
+    let a = Array2::from_shape_vec((n, d), v).map_err(|e| {
+        err(format!(
+            "internal error in shapeatlas (please report it): {e}"
+        ))
+    })?;
     Ok(a.into_pyarray(py))
 }
 
@@ -104,8 +257,11 @@ pub fn vec3_to_py(
     v: Vec<f64>,
     shape: (usize, usize, usize),
 ) -> PyResult<Bound<'_, PyArray3<f64>>> {
-    let a = Array3::from_shape_vec(shape, v)
-        .map_err(|e| PyRuntimeError::new_err(format!("internal shape error: {e}")))?;
+    let a = Array3::from_shape_vec(shape, v).map_err(|e| {
+        err(format!(
+            "internal error in shapeatlas (please report it): {e}"
+        ))
+    })?;
     Ok(a.into_pyarray(py))
 }
 

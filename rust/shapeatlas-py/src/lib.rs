@@ -1,9 +1,11 @@
 //! PyO3 bindings of the shapeatlas core, exposed as `shapeatlas._core`.
 //!
-//! This crate only converts arrays, releases the GIL around the numeric work, and maps the
-//! core's typed errors to Python exceptions. Validation of shapes and dtypes happens in the
-//! Python package (one place, at the boundary); the core re-checks everything and its errors
-//! arrive as `ValueError`s naming the argument.
+//! This crate only converts arrays, releases the GIL around the numeric work (every call goes
+//! through `conv::detached`, which also turns a panic into an exception), and maps the core's
+//! typed errors to the package's exceptions: `ShapeatlasError` (a `ValueError`) and its
+//! subclass `NumericalError` for singular or non-converging numerics. The Python package
+//! converts arguments (dtype, contiguity, mesh-likes); the core validates them and its messages
+//! name the argument.
 
 // Binding signatures return tuples of numpy arrays; naming each tuple type adds nothing.
 #![allow(clippy::type_complexity)]
@@ -16,18 +18,25 @@ mod pca;
 mod procrustes;
 mod rbf;
 mod registration;
+mod spatial;
 mod volume;
 mod xray;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add(
+        "ShapeatlasError",
+        m.py().get_type::<conv::ShapeatlasError>(),
+    )?;
+    m.add("NumericalError", m.py().get_type::<conv::NumericalError>())?;
     pca::register(m)?;
     procrustes::register(m)?;
     rbf::register(m)?;
     mesh::register(m)?;
     volume::register(m)?;
     registration::register(m)?;
+    spatial::register(m)?;
     xray::register(m)?;
     Ok(())
 }

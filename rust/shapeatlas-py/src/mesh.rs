@@ -2,7 +2,6 @@
 
 use crate::conv::{detached, slice2, vec1_to_py, vec2_to_py, view};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use shapeatlas::mesh::TriMesh;
 
@@ -14,7 +13,7 @@ pub struct MeshCore {
 
 fn faces_of(faces: &PyReadonlyArray2<'_, u32>) -> PyResult<Vec<[u32; 3]>> {
     if faces.shape()[1] != 3 {
-        return Err(PyValueError::new_err(format!(
+        return Err(crate::conv::err(format!(
             "Expected `faces` to have shape (F, 3), got ({}, {})",
             faces.shape()[0],
             faces.shape()[1]
@@ -22,7 +21,7 @@ fn faces_of(faces: &PyReadonlyArray2<'_, u32>) -> PyResult<Vec<[u32; 3]>> {
     }
     let s = faces
         .as_slice()
-        .map_err(|_| PyValueError::new_err("Expected `faces` to be a C-contiguous uint32 array"))?;
+        .map_err(|_| crate::conv::err("Expected `faces` to be a C-contiguous uint32 array"))?;
     Ok(s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
@@ -188,7 +187,7 @@ impl MeshCore {
             .flat_map(|x| [i64::from(x[0]), i64::from(x[1])])
             .collect();
         let a = numpy::ndarray::Array2::from_shape_vec((e.len(), 2), v)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            .map_err(|e| crate::conv::err(e.to_string()))?;
         Ok(numpy::IntoPyArray::into_pyarray(a, py))
     }
 
@@ -226,7 +225,7 @@ impl MeshCore {
         let f: Vec<i64> = m.faces().iter().flat_map(|x| x.map(i64::from)).collect();
         let nf = m.faces().len();
         let fa = numpy::ndarray::Array2::from_shape_vec((nf, 3), f)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            .map_err(|e| crate::conv::err(e.to_string()))?;
         Ok((
             p3_to_py(py, m.vertices().to_vec())?,
             numpy::IntoPyArray::into_pyarray(fa, py),

@@ -1,62 +1,200 @@
-//! Bindings of `shapeatlas::pca`.
+//! Bindings of `shapeatlas::pca`: the model object, owned by Rust, created once.
 
-use crate::conv::{detached, mat_to_py, slice2, vec1_to_py, vec2_to_py, view};
-use numpy::PyReadonlyArray2;
-use numpy::PyUntypedArrayMethods;
-use pyo3::exceptions::PyValueError;
+use crate::conv::{detached, err, mat_to_py, slice2, vec1_to_py, vec2_to_py, view};
+use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use shapeatlas::pca::{PcaMethod, PcaModel, PcaOptions};
 
-/// Fits a PCA model to `data (N, p)`; returns a dict with `mean (p,)`, `basis (p, K)`,
-/// `variance (K,)`, `scores (N, K)`, `total_variance`, `noise_variance`, `method`.
-#[pyfunction]
-#[pyo3(signature = (data, n_modes=None, variance_kept=None, method="auto"))]
-fn pca_fit<'py>(
-    py: Python<'py>,
-    data: PyReadonlyArray2<'py, f64>,
-    n_modes: Option<usize>,
-    variance_kept: Option<f64>,
-    method: &str,
-) -> PyResult<Bound<'py, PyDict>> {
-    let method_e = match method {
-        "auto" => PcaMethod::Auto,
-        "svd" => PcaMethod::Svd,
-        "gram" => PcaMethod::Gram,
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "Invalid value for `method`: expected one of 'auto', 'svd', 'gram', got '{other}'"
-            )))
-        }
-    };
-    let (n, p) = (data.shape()[0], data.shape()[1]);
-    let s = slice2(&data, "data")?;
-    let opts = PcaOptions {
-        n_modes,
-        variance_kept,
-        method: method_e,
-    };
-    let used = match method_e {
-        PcaMethod::Auto if p >= 4 * n => "gram",
-        PcaMethod::Auto => "svd",
-        PcaMethod::Svd => "svd",
-        PcaMethod::Gram => "gram",
-    };
-    let model = detached(py, || PcaModel::fit(view(s, n, p), &opts))?;
-    let d = PyDict::new(py);
-    d.set_item("scores", mat_to_py(py, model.scores()))?;
-    d.set_item("total_variance", model.total_variance())?;
-    d.set_item("noise_variance", model.noise_variance())?;
-    d.set_item("method", used)?;
-    let k = model.n_modes();
-    let (mean, basis, variance) = model.into_parts();
-    d.set_item("mean", vec1_to_py(py, mean))?;
-    d.set_item("basis", vec2_to_py(py, basis, p, k)?)?;
-    d.set_item("variance", vec1_to_py(py, variance))?;
-    Ok(d)
+/// A PCA shape model (`shapeatlas::PcaModel`); `shapeatlas.ShapeModel` wraps it.
+#[pyclass(name = "PcaModel", module = "shapeatlas._core", frozen)]
+pub struct PyPcaModel {
+    pub inner: PcaModel,
+    method: &'static str,
+}
+
+fn method_of(method: &str) -> PyResult<PcaMethod> {
+    match method {
+        "auto" => Ok(PcaMethod::Auto),
+        "svd" => Ok(PcaMethod::Svd),
+        "gram" => Ok(PcaMethod::Gram),
+        other => Err(err(format!(
+            "Expected `method` to be one of 'auto', 'svd', 'gram', got '{other}'"
+        ))),
+    }
+}
+
+#[pymethods]
+impl PyPcaModel {
+    /// Fits the model of the rows of `data (N, p)`.
+    #[staticmethod]
+    #[pyo3(signature = (data, *, n_modes=None, variance_kept=None, method="auto"))]
+    fn fit(
+        py: Python<'_>,
+        data: PyReadonlyArray2<'_, f64>,
+        n_modes: Option<usize>,
+        variance_kept: Option<f64>,
+        method: &str,
+    ) -> PyResult<Self> {
+        let method_e = method_of(method)?;
+        let (n, p) = (data.shape()[0], data.shape()[1]);
+        let s = slice2(&data, "shapes")?;
+        let opts = PcaOptions {
+            n_modes,
+            variance_kept,
+            method: method_e,
+        };
+        let inner = detached(py, || PcaModel::fit(view(s, n, p), &opts))?;
+        let used = match method_e {
+            PcaMethod::Auto if p >= 4 * n => "gram",
+            PcaMethod::Auto => "svd",
+            PcaMethod::Svd => "svd",
+            PcaMethod::Gram => "gram",
+        };
+        Ok(Self {
+            inner,
+            method: used,
+        })
+    }
+
+    /// A model from its parts: `mean (p,)`, `basis (p, K)`, `variance (K,)`, optional
+    /// `scores (N, K)`.
+    #[staticmethod]
+    #[pyo3(signature = (mean, basis, variance, *, total_variance=None, noise_variance=0.0, scores=None))]
+    fn from_parts(
+        py: Python<'_>,
+        mean: PyReadonlyArray1<'_, f64>,
+        basis: PyReadonlyArray2<'_, f64>,
+        variance: PyReadonlyArray1<'_, f64>,
+        total_variance: Option<f64>,
+        noise_variance: f64,
+        scores: Option<PyReadonlyArray2<'_, f64>>,
+    ) -> PyResult<Self> {
+        let mean = crate::conv::slice1(&mean, "mean")?.to_vec();
+        let var = crate::conv::slice1(&variance, "variance")?.to_vec();
+        let (p, k) = (basis.shape()[0], basis.shape()[1]);
+        let b = slice2(&basis, "basis")?;
+        let total = total_variance.unwrap_or_else(|| var.iter().sum());
+        let sc = match &scores {
+            Some(a) => Some((slice2(a, "scores")?, a.shape()[0], a.shape()[1])),
+            None => None,
+        };
+        let inner = detached(py, || {
+            let m = PcaModel::from_parts(mean, view(b, p, k), var, total, noise_variance)?;
+            match sc {
+                Some((s, n, c)) => m.with_scores(view(s, n, c)),
+                None => Ok(m),
+            }
+        })?;
+        Ok(Self {
+            inner,
+            method: "given",
+        })
+    }
+
+    /// `(p,)` mean.
+    #[getter]
+    fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vec1_to_py(py, self.inner.mean().to_vec())
+    }
+
+    /// `(p, K)` orthonormal modes.
+    #[getter]
+    fn basis<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let b = self.inner.basis();
+        let v: Vec<f64> = (0..b.nrows())
+            .flat_map(|i| (0..b.ncols()).map(move |j| b[(i, j)]))
+            .collect();
+        vec2_to_py(py, v, b.nrows(), b.ncols())
+    }
+
+    /// `(K,)` variances, decreasing.
+    #[getter]
+    fn variance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vec1_to_py(py, self.inner.variance().to_vec())
+    }
+
+    /// `(N, K)` standardized coefficients of the training shapes (`(0, K)` when unknown).
+    #[getter]
+    fn scores<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        mat_to_py(py, self.inner.scores())
+    }
+
+    /// Total variance of the training population.
+    #[getter]
+    fn total_variance(&self) -> f64 {
+        self.inner.total_variance()
+    }
+
+    /// Isotropic noise variance.
+    #[getter]
+    fn noise_variance(&self) -> f64 {
+        self.inner.noise_variance()
+    }
+
+    /// `"svd"`, `"gram"` or `"given"`.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.method
+    }
+
+    /// Number of modes `K`.
+    #[getter]
+    fn n_modes(&self) -> usize {
+        self.inner.n_modes()
+    }
+
+    /// Length `p` of a shape vector.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+
+    /// Standardized coefficients `(M, K)` of the rows of `shapes (M, p)`.
+    fn project<'py>(
+        &self,
+        py: Python<'py>,
+        shapes: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (m, p) = (shapes.shape()[0], shapes.shape()[1]);
+        let s = slice2(&shapes, "shape")?;
+        let r = detached(py, || self.inner.project_rows(view(s, m, p)))?;
+        Ok(mat_to_py(py, r.as_ref()))
+    }
+
+    /// Shapes `(M, p)` of the rows of standardized coefficients `beta (M, k)`, `k <= K`.
+    fn instance<'py>(
+        &self,
+        py: Python<'py>,
+        beta: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (m, k) = (beta.shape()[0], beta.shape()[1]);
+        let b = slice2(&beta, "beta")?;
+        let r = detached(py, || self.inner.instance_rows(view(b, m, k)))?;
+        Ok(mat_to_py(py, r.as_ref()))
+    }
+
+    /// `n` random shapes `(n, p)` with `beta ~ N(0, I)`, reproducible for `seed`.
+    fn sample<'py>(
+        &self,
+        py: Python<'py>,
+        n: usize,
+        seed: u64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let r = detached(py, || self.inner.sample(n, seed))?;
+        Ok(mat_to_py(py, r.as_ref()))
+    }
+
+    /// The model restricted to its first `k` modes.
+    fn truncate(&self, py: Python<'_>, k: usize) -> PyResult<Self> {
+        let inner = detached(py, || self.inner.truncate(k))?;
+        Ok(Self {
+            inner,
+            method: self.method,
+        })
+    }
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(pca_fit, m)?)?;
+    m.add_class::<PyPcaModel>()?;
     Ok(())
 }

@@ -66,7 +66,9 @@ impl RbfCore {
         {
             let mut rw = out.readwrite();
             let o = rw.as_slice_mut().map_err(|_| {
-                pyo3::exceptions::PyRuntimeError::new_err("internal error: output not contiguous")
+                crate::conv::err(
+                    "internal error in shapeatlas (please report it): output not contiguous",
+                )
             })?;
             let inner = &self.inner;
             detached(py, || inner.evaluate_into(x, o))?;
@@ -151,23 +153,17 @@ impl RbfCore {
     }
 }
 
-/// Farthest-point sampling of `k` rows of `points (n, D)`.
+/// The core's kernels: `(name, scale_invariant, min_degree)` for each.
 #[pyfunction]
-fn farthest_point_sampling<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    k: usize,
-) -> PyResult<Bound<'py, PyArray1<u64>>> {
-    let d = points.shape()[1];
-    let x = slice2(&points, "points")?;
-    let idx = detached(py, || {
-        Ok(shapeatlas::spatial::farthest_point_sampling(x, d, k))
-    })?;
-    Ok(vec1_to_py(py, idx.into_iter().map(|i| i as u64).collect()))
+fn kernels() -> Vec<(&'static str, bool, i32)> {
+    shapeatlas::rbf::Kernel::ALL
+        .iter()
+        .map(|k| (k.name(), k.is_scale_invariant(), k.min_degree()))
+        .collect()
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(kernels, m)?)?;
     m.add_class::<RbfCore>()?;
-    m.add_function(wrap_pyfunction!(farthest_point_sampling, m)?)?;
     Ok(())
 }

@@ -3,7 +3,6 @@
 use crate::conv::{detached, slice1, slice2, vec1_to_py, vec2_to_py, view};
 use crate::mesh::MeshCore;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use shapeatlas::nalgebra::{DMatrix, DVector};
@@ -24,10 +23,11 @@ type IcpOut<'py> = (
     f64,
 );
 
-/// ICP of `source (n, 3)` onto a mesh or onto `target_points (m, 3)`; returns
+/// ICP of `source (n, 3)` onto a mesh or onto `target_points (m, 3)`; the options are the
+/// core's `IcpOptions` fields, by keyword, with the core's defaults. Returns
 /// `(rotation, scale, translation, rms, iterations, converged, fitness)`.
 #[pyfunction]
-#[pyo3(signature = (source, target_mesh, target_points, target_normals, init_rotation, init_scale, init_translation, scaling, point_to_plane, max_iterations, trim, max_distance, tolerance))]
+#[pyo3(signature = (source, *, target_mesh=None, target_points=None, target_normals=None, init_rotation=None, init_scale=1.0, init_translation=None, scaling=None, point_to_plane=None, max_iterations=None, trim=None, max_distance=None, tolerance=None))]
 #[allow(clippy::too_many_arguments)]
 fn icp<'py>(
     py: Python<'py>,
@@ -35,54 +35,46 @@ fn icp<'py>(
     target_mesh: Option<PyRef<'py, MeshCore>>,
     target_points: Option<PyReadonlyArray2<'py, f64>>,
     target_normals: Option<PyReadonlyArray2<'py, f64>>,
-    init_rotation: PyReadonlyArray2<'py, f64>,
+    init_rotation: Option<PyReadonlyArray2<'py, f64>>,
     init_scale: f64,
-    init_translation: PyReadonlyArray1<'py, f64>,
-    scaling: bool,
-    point_to_plane: bool,
-    max_iterations: usize,
+    init_translation: Option<PyReadonlyArray1<'py, f64>>,
+    scaling: Option<bool>,
+    point_to_plane: Option<bool>,
+    max_iterations: Option<usize>,
     trim: Option<f64>,
-    max_distance: f64,
-    tolerance: f64,
+    max_distance: Option<f64>,
+    tolerance: Option<f64>,
 ) -> PyResult<IcpOut<'py>> {
     let (n, d) = (source.shape()[0], source.shape()[1]);
     let s = slice2(&source, "source_points")?;
-    let r = slice2(&init_rotation, "init")?;
-    let t = slice1(&init_translation, "init")?;
-    if r.len() != 9 || t.len() != 3 {
-        return Err(PyValueError::new_err(
-            "Expected `init` to be a 3D similarity",
-        ));
-    }
-    let init = Similarity {
-        rotation: DMatrix::from_row_slice(3, 3, r),
-        scale: init_scale,
-        translation: DVector::from_column_slice(t),
+    let r = match &init_rotation {
+        Some(a) => crate::conv::fixed2::<3, 3>(a, "init")?,
+        None => [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
     };
+    let t = match &init_translation {
+        Some(a) => crate::conv::fixed1::<3>(a, "init")?,
+        None => [0.0; 3],
+    };
+    let init = Similarity {
+        rotation: DMatrix::from_fn(3, 3, |i, j| r[i][j]),
+        scale: init_scale,
+        translation: DVector::from_column_slice(&t),
+    };
+    let dflt = IcpOptions::default();
     let opts = IcpOptions {
-        scaling,
-        point_to_plane,
-        max_iterations,
-        trim,
-        max_distance,
-        tolerance,
+        scaling: scaling.unwrap_or(dflt.scaling),
+        point_to_plane: point_to_plane.unwrap_or(dflt.point_to_plane),
+        max_iterations: max_iterations.unwrap_or(dflt.max_iterations),
+        trim: trim.or(dflt.trim),
+        max_distance: max_distance.unwrap_or(dflt.max_distance),
+        tolerance: tolerance.unwrap_or(dflt.tolerance),
     };
     let tp: Option<Vec<[f64; 3]>> = match &target_points {
-        Some(a) => Some(
-            slice2(a, "target")?
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect(),
-        ),
+        Some(a) => Some(crate::conv::points::<3>(a, "target")?),
         None => None,
     };
     let tn: Option<Vec<[f64; 3]>> = match &target_normals {
-        Some(a) => Some(
-            slice2(a, "target_normals")?
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect(),
-        ),
+        Some(a) => Some(crate::conv::points::<3>(a, "target_normals")?),
         None => None,
     };
     let mesh = target_mesh.as_ref().map(|m| &m.inner);
@@ -120,62 +112,80 @@ fn icp<'py>(
     ))
 }
 
-/// Non-rigid ICP; returns `(vertices (V, 3), iterations, stopped)`.
+type NonrigidOut<'py> = (Bound<'py, PyArray2<f64>>, usize, bool, bool, f64, f64);
+
+/// The core's default stiffness schedule: `(stiffness, landmark weight, max iterations)` per
+/// level.
 #[pyfunction]
-#[pyo3(signature = (template, target, landmark_vertices, landmark_points, steps, gamma, distance_threshold, normal_threshold, exclude_boundary, symmetric, affine_iterations, tolerance, callback=None))]
+fn nonrigid_default_schedule() -> Vec<(f64, f64, usize)> {
+    NonrigidOptions::default_steps()
+        .iter()
+        .map(|s| (s.stiffness, s.landmark_weight, s.max_iterations))
+        .collect()
+}
+
+/// Non-rigid ICP of `template` onto `target`; the options are the core's `NonrigidOptions`
+/// fields, by keyword, with the core's defaults (`stiffness`: a sequence of
+/// `(stiffness, landmark weight, max iterations)`). Returns
+/// `(vertices (V, 3), iterations, stopped, converged, mean_distance, matched)`.
+#[pyfunction]
+#[pyo3(signature = (template, target, *, template_landmarks=None, target_landmarks=None, stiffness=None, gamma=None, distance_threshold=None, normal_threshold=None, exclude_boundary=None, symmetric=None, affine_iterations=None, tolerance=None, callback=None))]
 #[allow(clippy::too_many_arguments)]
 fn nonrigid_icp<'py>(
     py: Python<'py>,
     template: PyRef<'py, MeshCore>,
     target: PyRef<'py, MeshCore>,
-    landmark_vertices: PyReadonlyArray1<'py, u32>,
-    landmark_points: PyReadonlyArray2<'py, f64>,
-    steps: PyReadonlyArray2<'py, f64>,
-    gamma: f64,
-    distance_threshold: f64,
-    normal_threshold: f64,
-    exclude_boundary: bool,
-    symmetric: bool,
-    affine_iterations: usize,
-    tolerance: f64,
+    template_landmarks: Option<PyReadonlyArray1<'py, u32>>,
+    target_landmarks: Option<PyReadonlyArray2<'py, f64>>,
+    stiffness: Option<Vec<(f64, f64, usize)>>,
+    gamma: Option<f64>,
+    distance_threshold: Option<f64>,
+    normal_threshold: Option<f64>,
+    exclude_boundary: Option<bool>,
+    symmetric: Option<bool>,
+    affine_iterations: Option<usize>,
+    tolerance: Option<f64>,
     callback: Option<Py<PyAny>>,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, usize, bool)> {
-    let lv = slice1(&landmark_vertices, "template_landmarks")?;
-    let lp = slice2(&landmark_points, "target_landmarks")?;
-    if lp.len() != 3 * lv.len() {
-        return Err(PyValueError::new_err(format!(
-            "Expected `target_landmarks` to have shape ({}, 3), got {} values",
+) -> PyResult<NonrigidOut<'py>> {
+    let lv: &[u32] = match &template_landmarks {
+        Some(a) => slice1(a, "template_landmarks")?,
+        None => &[],
+    };
+    let lp: Vec<[f64; 3]> = match &target_landmarks {
+        Some(a) => crate::conv::points::<3>(a, "target_landmarks")?,
+        None => Vec::new(),
+    };
+    if lp.len() != lv.len() {
+        return Err(crate::conv::err(format!(
+            "Expected `target_landmarks` to have shape ({}, 3) (one per template landmark), got \
+             ({}, 3)",
             lv.len(),
             lp.len()
         )));
     }
-    let landmarks: Vec<(u32, [f64; 3])> = lv
-        .iter()
-        .zip(lp.chunks_exact(3))
-        .map(|(&v, p)| (v, [p[0], p[1], p[2]]))
-        .collect();
-    let st = slice2(&steps, "stiffness")?;
-    if steps.shape()[1] != 3 {
-        return Err(PyValueError::new_err(
-            "Expected `steps` to have shape (S, 3)",
-        ));
-    }
+    let landmarks: Vec<(u32, [f64; 3])> = lv.iter().copied().zip(lp).collect();
+    let dflt = NonrigidOptions::default();
     let opts = NonrigidOptions {
-        steps: st
-            .chunks_exact(3)
-            .map(|s| StiffnessStep {
-                stiffness: s[0],
-                landmark_weight: s[1],
-                max_iterations: s[2] as usize,
-            })
-            .collect(),
-        gamma,
-        distance_threshold,
-        normal_threshold,
-        exclude_boundary,
-        symmetric,
-        affine_iterations,
-        tolerance,
+        steps: match stiffness {
+            Some(v) => v
+                .into_iter()
+                .map(
+                    |(stiffness, landmark_weight, max_iterations)| StiffnessStep {
+                        stiffness,
+                        landmark_weight,
+                        max_iterations,
+                    },
+                )
+                .collect(),
+            None => dflt.steps,
+        },
+        gamma: gamma.unwrap_or(dflt.gamma),
+        distance_threshold: distance_threshold.unwrap_or(dflt.distance_threshold),
+        normal_threshold: normal_threshold.unwrap_or(dflt.normal_threshold),
+        exclude_boundary: exclude_boundary.unwrap_or(dflt.exclude_boundary),
+        symmetric: symmetric.unwrap_or(dflt.symmetric),
+        affine_iterations: affine_iterations.unwrap_or(dflt.affine_iterations),
+        tolerance: tolerance.unwrap_or(dflt.tolerance),
     };
     let (tm, tg) = (&template.inner, &target.inner);
     let mut cb_error: Option<PyErr> = None;
@@ -217,11 +227,15 @@ fn nonrigid_icp<'py>(
         vec2_to_py(py, res.vertices.into_iter().flatten().collect(), n, 3)?,
         res.iterations,
         res.stopped,
+        res.converged,
+        res.mean_distance,
+        res.matched,
     ))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(icp, m)?)?;
     m.add_function(wrap_pyfunction!(nonrigid_icp, m)?)?;
+    m.add_function(wrap_pyfunction!(nonrigid_default_schedule, m)?)?;
     Ok(())
 }

@@ -42,7 +42,7 @@ pub enum Error {
         got: usize,
     },
     /// A scalar or option has a value outside its domain.
-    #[error("Invalid value for `{name}`: expected {expected}, got {got}")]
+    #[error("Expected `{name}` to be {expected}, got {got}")]
     InvalidArgument {
         /// Name of the argument.
         name: &'static str,
@@ -75,6 +75,16 @@ pub enum Error {
         /// Why the system is singular, in words.
         reason: String,
     },
+    /// A result too large to allocate (a grid, an image or a sample count far too large).
+    #[error("Expected `{name}` to give a result that fits in memory, got a request for {count} values of {bytes_each} bytes")]
+    TooLarge {
+        /// Name of the argument that sets the size.
+        name: &'static str,
+        /// Number of elements requested.
+        count: String,
+        /// Size of one element.
+        bytes_each: usize,
+    },
     /// A decomposition failed to converge or produced non-finite values.
     #[error("Numerical failure in {what}: {detail}")]
     Numerical {
@@ -87,6 +97,45 @@ pub enum Error {
 
 /// Result type of the crate.
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// A vector of `n` copies of `value`, or [`Error::TooLarge`] naming `name` when it cannot be
+/// allocated (instead of the process aborting).
+pub(crate) fn try_vec<T: Clone>(name: &'static str, n: usize, value: T) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| Error::TooLarge {
+        name,
+        count: n.to_string(),
+        bytes_each: std::mem::size_of::<T>(),
+    })?;
+    v.resize(n, value);
+    Ok(v)
+}
+
+/// `a · b` elements, or [`Error::TooLarge`] naming `name` when the count overflows.
+pub(crate) fn checked_count(name: &'static str, a: usize, b: usize) -> Result<usize> {
+    a.checked_mul(b).ok_or_else(|| Error::TooLarge {
+        name,
+        count: format!("{a} × {b}"),
+        bytes_each: 8,
+    })
+}
+
+/// Checks that `count` values of `bytes_each` bytes can be allocated (probing the
+/// allocator), for buffers allocated by other crates (faer matrices).
+pub(crate) fn check_alloc(name: &'static str, count: usize, bytes_each: usize) -> Result<()> {
+    let err = || Error::TooLarge {
+        name,
+        count: count.to_string(),
+        bytes_each,
+    };
+    let bytes = count.checked_mul(bytes_each).ok_or_else(err)?;
+    if bytes > isize::MAX as usize {
+        return Err(err());
+    }
+    let mut probe: Vec<u8> = Vec::new();
+    probe.try_reserve_exact(bytes).map_err(|_| err())?;
+    Ok(())
+}
 
 /// Checks that every value of a row-major `(rows, cols)` buffer is finite.
 pub(crate) fn check_finite_rows(name: &'static str, data: &[f64], cols: usize) -> Result<()> {

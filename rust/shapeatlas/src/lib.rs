@@ -44,6 +44,7 @@ pub mod rbf;
 pub mod registration;
 pub(crate) mod sparse_llt;
 pub mod spatial;
+pub(crate) mod vec3;
 pub mod volume;
 pub mod xray;
 

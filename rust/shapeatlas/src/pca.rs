@@ -241,6 +241,30 @@ impl PcaModel {
         }
         crate::error::check_finite_rows("mean", &mean, 1)?;
         check_finite_mat("basis", basis)?;
+        for (name, v) in [
+            ("total_variance", total_variance),
+            ("noise_variance", noise_variance),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(Error::InvalidArgument {
+                    name,
+                    expected: "a finite non-negative number".into(),
+                    got: format!("{v}"),
+                });
+            }
+        }
+        // orthonormal modes: unit columns to 1e-3 (float32 files pass; a basis scaled by the
+        // standard deviations, or zeros, do not); an O(p K) check, full orthogonality is O(p K²)
+        for c in 0..basis.ncols() {
+            let n2: f64 = (0..p).map(|i| basis[(i, c)] * basis[(i, c)]).sum();
+            if !((n2 - 1.0).abs() <= 1e-3) {
+                return Err(Error::InvalidArgument {
+                    name: "basis",
+                    expected: "orthonormal columns (unit length)".into(),
+                    got: format!("column {c} of squared norm {n2:.6e}"),
+                });
+            }
+        }
         if let Some(i) = variance.iter().position(|v| !(*v > 0.0 && v.is_finite())) {
             return Err(Error::InvalidArgument {
                 name: "variance",
@@ -379,6 +403,90 @@ impl PcaModel {
         Ok(x)
     }
 
+    /// The model with the standardized coefficients of its training shapes, `scores (N, K)`
+    /// (e.g. read back from a file with the rest of the model).
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if `scores` does not have `K` columns, [`Error::NonFinite`].
+    pub fn with_scores(mut self, scores: MatRef<'_, f64>) -> Result<Self> {
+        if scores.ncols() != self.n_modes() {
+            return Err(Error::Shape {
+                name: "scores",
+                expected: format!("(N, {})", self.n_modes()),
+                got: shape_str(&[scores.nrows(), scores.ncols()]),
+            });
+        }
+        check_finite_mat("scores", scores)?;
+        self.n_samples = scores.nrows();
+        self.scores = scores.to_owned();
+        Ok(self)
+    }
+
+    /// Standardized coefficients of every row of `shapes (M, p)`: `(M, K)`, the batch form of
+    /// [`project`](Self::project) (one matrix product).
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if `shapes` does not have `p` columns, [`Error::NonFinite`].
+    pub fn project_rows(&self, shapes: MatRef<'_, f64>) -> Result<Mat<f64>> {
+        if shapes.ncols() != self.dim() {
+            return Err(Error::Shape {
+                name: "shape",
+                expected: format!("(M, {})", self.dim()),
+                got: shape_str(&[shapes.nrows(), shapes.ncols()]),
+            });
+        }
+        check_finite_mat("shape", shapes)?;
+        let (m, k) = (shapes.nrows(), self.n_modes());
+        let centred = Mat::from_fn(m, self.dim(), |i, j| shapes[(i, j)] - self.mean[j]);
+        let mut beta = Mat::<f64>::zeros(m, k);
+        faer::linalg::matmul::matmul(
+            beta.as_mut(),
+            Accum::Replace,
+            centred.as_ref(),
+            self.basis(),
+            1.0,
+            Par::rayon(0),
+        );
+        for c in 0..k {
+            let s = 1.0 / self.variance[c].sqrt();
+            for i in 0..m {
+                beta[(i, c)] *= s;
+            }
+        }
+        Ok(beta)
+    }
+
+    /// The shapes `(M, p)` of every row of standardized coefficients `beta (M, k)`, `k ≤ K`
+    /// (missing trailing coefficients are zero): the batch form of
+    /// [`instance`](Self::instance).
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if `beta` has more than `K` columns, [`Error::NonFinite`].
+    pub fn instance_rows(&self, beta: MatRef<'_, f64>) -> Result<Mat<f64>> {
+        let (m, k) = beta.shape();
+        if k > self.n_modes() {
+            return Err(Error::Shape {
+                name: "beta",
+                expected: format!("(k,) with k <= {}", self.n_modes()),
+                got: shape_str(&[k]),
+            });
+        }
+        check_finite_mat("beta", beta)?;
+        let coef = Mat::from_fn(k, m, |c, i| beta[(i, c)] * self.variance[c].sqrt());
+        let mut out = Mat::from_fn(m, self.dim(), |_, j| self.mean[j]);
+        if k > 0 {
+            faer::linalg::matmul::matmul(
+                out.as_mut(),
+                Accum::Add,
+                coef.transpose(),
+                self.basis().subcols(0, k).transpose(),
+                1.0,
+                Par::rayon(0),
+            );
+        }
+        Ok(out)
+    }
+
     /// The closest shape of the model to `shape`: `instance(project(shape))`.
     ///
     /// # Errors
@@ -436,7 +544,20 @@ impl PcaModel {
     }
 
     /// `n` random shapes with `β ~ N(0, I)`, `(n, p)`, reproducible for a given `seed`.
-    pub fn sample(&self, n: usize, seed: u64) -> Mat<f64> {
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for `n = 0`, [`Error::TooLarge`] when `n × p` values cannot
+    /// be allocated.
+    pub fn sample(&self, n: usize, seed: u64) -> Result<Mat<f64>> {
+        if n == 0 {
+            return Err(Error::InvalidArgument {
+                name: "n",
+                expected: "a positive integer".into(),
+                got: "0".into(),
+            });
+        }
+        crate::error::check_alloc("n", crate::error::checked_count("n", n, self.dim())?, 8)?;
+        crate::error::check_alloc("n", crate::error::checked_count("n", n, self.n_modes())?, 8)?;
         let mut rng = Rng::new(seed);
         let k = self.n_modes();
         let mut coef = Mat::<f64>::zeros(k, n);
@@ -460,7 +581,7 @@ impl PcaModel {
             1.0,
             Par::rayon(0),
         );
-        out
+        Ok(out)
     }
 }
 
@@ -763,7 +884,7 @@ mod tests {
     fn samples_have_model_variance() {
         let x = population(8, 10, 2);
         let m = PcaModel::fit(x.as_ref(), &PcaOptions::default()).unwrap();
-        let s = m.sample(4000, 42);
+        let s = m.sample(4000, 42).unwrap();
         let mut var0 = 0.0;
         for i in 0..4000 {
             let shape: Vec<f64> = (0..m.dim()).map(|j| s[(i, j)]).collect();
@@ -772,6 +893,6 @@ mod tests {
         }
         var0 /= 4000.0;
         assert!((var0 - 1.0).abs() < 0.1, "{var0}");
-        assert_eq!(s, m.sample(4000, 42));
+        assert_eq!(s, m.sample(4000, 42).unwrap());
     }
 }

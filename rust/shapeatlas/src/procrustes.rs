@@ -364,7 +364,14 @@ pub fn generalized_procrustes(
             got: v,
         });
     }
-    if options.tol.is_nan() || options.tol <= 0.0 {
+    if options.max_iter == 0 {
+        return Err(Error::InvalidArgument {
+            name: "max_iter",
+            expected: "a positive integer".into(),
+            got: "0".into(),
+        });
+    }
+    if !(options.tol > 0.0 && options.tol.is_finite()) {
         return Err(Error::InvalidArgument {
             name: "tol",
             expected: "a positive number".into(),

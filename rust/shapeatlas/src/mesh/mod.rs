@@ -28,29 +28,8 @@ use faer::MatRef;
 use parry3d_f64::math::Point;
 use parry3d_f64::shape::TriMesh as ParryTriMesh;
 
-/// A 3D point.
-pub type P3 = [f64; 3];
-
-#[inline]
-pub(crate) fn sub(a: P3, b: P3) -> P3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-#[inline]
-pub(crate) fn cross(a: P3, b: P3) -> P3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-#[inline]
-pub(crate) fn dot(a: P3, b: P3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline]
-pub(crate) fn norm(a: P3) -> f64 {
-    dot(a, a).sqrt()
-}
+pub use crate::vec3::P3;
+pub(crate) use crate::vec3::{cross, dot, norm, sub};
 
 /// An immutable triangle mesh with its BVH and topology.
 #[derive(Clone)]

@@ -309,7 +309,7 @@ impl Rbf {
                                 got: m.to_string(),
                             });
                         }
-                        crate::spatial::farthest_point_sampling(&src, dim, *m)
+                        crate::spatial::farthest_point_sampling(&src, dim, *m)?
                     }
                     Centers::All => unreachable!(),
                 };

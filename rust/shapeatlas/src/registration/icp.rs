@@ -101,12 +101,119 @@ fn estimate_normals(tree: &KdTree) -> Vec<P3> {
         .collect()
 }
 
+fn invalid(name: &'static str, expected: &str, got: String) -> Error {
+    Error::InvalidArgument {
+        name,
+        expected: expected.into(),
+        got,
+    }
+}
+
+/// The options' domains: `trim` in (0, 1], at least one iteration, a finite non-negative
+/// tolerance, a positive `max_distance`.
+fn check_options(options: &IcpOptions) -> Result<()> {
+    if let Some(t) = options.trim {
+        if !(t > 0.0 && t <= 1.0) {
+            return Err(invalid("trim", "a fraction in (0, 1]", format!("{t}")));
+        }
+    }
+    if options.max_iterations == 0 {
+        return Err(invalid("max_iterations", "a positive integer", "0".into()));
+    }
+    if !(options.tolerance >= 0.0 && options.tolerance.is_finite()) {
+        return Err(invalid(
+            "tolerance",
+            "a finite non-negative fraction",
+            format!("{}", options.tolerance),
+        ));
+    }
+    if !(options.max_distance > 0.0) {
+        return Err(invalid(
+            "max_distance",
+            "a positive distance (or infinity)",
+            format!("{}", options.max_distance),
+        ));
+    }
+    Ok(())
+}
+
+/// The initial transform: a finite 3D rotation (orthonormal to 1e-6, determinant +1), a
+/// positive finite scale, a finite translation.
+fn check_init(t: &Similarity) -> Result<()> {
+    let r = &t.rotation;
+    if r.nrows() != 3 || r.ncols() != 3 || t.translation.len() != 3 {
+        return Err(invalid(
+            "init",
+            "a 3D similarity",
+            format!("a {}D one", t.translation.len()),
+        ));
+    }
+    if !(r.iter().all(|v| v.is_finite()) && t.translation.iter().all(|v| v.is_finite())) {
+        return Err(invalid(
+            "init",
+            "a finite transform",
+            "non-finite entries".into(),
+        ));
+    }
+    if !(t.scale > 0.0 && t.scale.is_finite()) {
+        return Err(invalid(
+            "init",
+            "a positive finite scale",
+            format!("{}", t.scale),
+        ));
+    }
+    let off = (r.transpose() * r - DMatrix::<f64>::identity(3, 3))
+        .abs()
+        .max();
+    if !(off <= 1e-6) || !(r.determinant() > 0.0) {
+        return Err(invalid(
+            "init",
+            "a rotation (orthonormal, determinant +1)",
+            format!("|RᵀR − I| = {off:.3e}, determinant {:.6}", r.determinant()),
+        ));
+    }
+    Ok(())
+}
+
+/// A point-cloud target: finite points, and normals (if given) one per point, finite.
+fn check_target(target: &IcpTarget<'_>) -> Result<()> {
+    if let IcpTarget::Points(tree, normals) = target {
+        if let Some(i) = tree
+            .points()
+            .iter()
+            .position(|p| !p.iter().all(|v| v.is_finite()))
+        {
+            return Err(Error::NonFinite {
+                name: "target",
+                row: i,
+            });
+        }
+        if let Some(n) = normals {
+            if n.len() != tree.points().len() {
+                return Err(Error::Shape {
+                    name: "target_normals",
+                    expected: format!("({}, 3)", tree.points().len()),
+                    got: format!("({}, 3)", n.len()),
+                });
+            }
+            if let Some(i) = n.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+                return Err(Error::NonFinite {
+                    name: "target_normals",
+                    row: i,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Registers `source (n, 3)` to `target`, starting from `init` (identity if `None`).
 ///
 /// # Errors
 /// [`Error::Shape`], [`Error::NonFinite`], [`Error::TooFew`] (fewer than 3 points, or fewer
 /// than 3 matches left after `max_distance` / trimming), [`Error::InvalidArgument`] for `trim`
-/// outside `(0, 1]` or an empty target.
+/// outside `(0, 1]`, `max_iterations = 0`, a negative or non-finite `tolerance`, an `init`
+/// that is not a finite rotation with a positive scale, or an empty target.
 pub fn icp(
     source: MatRef<'_, f64>,
     target: IcpTarget<'_>,
@@ -128,15 +235,11 @@ pub fn icp(
             got: src.len(),
         });
     }
-    if let Some(t) = options.trim {
-        if !(t > 0.0 && t <= 1.0) {
-            return Err(Error::InvalidArgument {
-                name: "trim",
-                expected: "a fraction in (0, 1]".into(),
-                got: format!("{t}"),
-            });
-        }
+    check_options(options)?;
+    if let Some(t) = init {
+        check_init(t)?;
     }
+    check_target(&target)?;
     let estimated;
     let target = match target {
         IcpTarget::Points(tree, None) if options.point_to_plane => {
@@ -161,13 +264,6 @@ pub fn icp(
         }
         t => t,
     };
-    if !(options.max_distance > 0.0) {
-        return Err(Error::InvalidArgument {
-            name: "max_distance",
-            expected: "a positive distance (or infinity)".into(),
-            got: format!("{}", options.max_distance),
-        });
-    }
     // the source's RMS radius: the scale of "exact" for the convergence test
     let mut centre = [0.0; 3];
     for p in &src {

@@ -75,6 +75,55 @@ impl NonrigidOptions {
     }
 }
 
+impl NonrigidOptions {
+    /// The options' domains: a non-empty schedule of finite non-negative stiffness and
+    /// landmark weights, finite non-negative `gamma` and `tolerance`, a positive
+    /// `distance_threshold` (or infinity), a `normal_threshold` in degrees that is not NaN.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] naming the first option out of its domain.
+    pub fn check(&self) -> Result<()> {
+        let bad = |name: &'static str, expected: &str, got: String| Error::InvalidArgument {
+            name,
+            expected: expected.into(),
+            got,
+        };
+        if self.steps.is_empty() {
+            return Err(bad(
+                "stiffness",
+                "at least one stiffness level",
+                "an empty schedule".into(),
+            ));
+        }
+        for (i, s) in self.steps.iter().enumerate() {
+            let ok = |v: f64| v >= 0.0 && v.is_finite();
+            if !(ok(s.stiffness) && ok(s.landmark_weight)) {
+                return Err(bad(
+                    "stiffness",
+                    "levels of finite non-negative (stiffness, landmark weight)",
+                    format!("level {i} = ({}, {})", s.stiffness, s.landmark_weight),
+                ));
+            }
+        }
+        for (name, v) in [("gamma", self.gamma), ("tolerance", self.tolerance)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(bad(name, "a finite non-negative number", format!("{v}")));
+            }
+        }
+        if !(self.distance_threshold > 0.0) {
+            return Err(bad(
+                "distance_threshold",
+                "a positive distance (or infinity)",
+                format!("{}", self.distance_threshold),
+            ));
+        }
+        if self.normal_threshold.is_nan() {
+            return Err(bad("normal_threshold", "an angle in degrees", "NaN".into()));
+        }
+        Ok(())
+    }
+}
+
 impl Default for NonrigidOptions {
     fn default() -> Self {
         Self {
@@ -116,6 +165,14 @@ pub struct NonrigidResult {
     pub iterations: usize,
     /// Whether the callback stopped the fit early.
     pub stopped: bool,
+    /// Whether the last stiffness level ended by its convergence test (the template stopped
+    /// moving or the fit stopped improving) rather than by its iteration cap.
+    pub converged: bool,
+    /// Mean distance of the matched template vertices to the target in the last iteration
+    /// (world units; NaN if no iteration ran).
+    pub mean_distance: f64,
+    /// Fraction of template vertices with a reliable match in the last iteration.
+    pub matched: f64,
 }
 
 /// Per target face: which of its three edges `(k, k+1)` lie on the boundary.
@@ -155,13 +212,7 @@ pub fn nonrigid_icp(
     callback: &mut dyn FnMut(&NonrigidProgress) -> bool,
 ) -> Result<NonrigidResult> {
     let n = template.vertices().len();
-    if options.steps.is_empty() {
-        return Err(Error::InvalidArgument {
-            name: "stiffness",
-            expected: "at least one stiffness level".into(),
-            got: "an empty schedule".into(),
-        });
-    }
+    options.check()?;
     if let Some((v, _)) = landmarks.iter().find(|(v, _)| *v as usize >= n) {
         return Err(Error::InvalidArgument {
             name: "template_landmarks",
@@ -287,6 +338,8 @@ pub fn nonrigid_icp(
     let g2 = [1.0, 1.0, 1.0, options.gamma * options.gamma];
     let mut iterations = 0;
     let mut stopped = false;
+    let mut converged = false;
+    let mut last_progress: Option<NonrigidProgress> = None;
     // Affine initialization: the limit of infinite stiffness, one 4 × 4 system per
     // iteration, run to convergence before the first level (cheap, and the first levels then
     // start from the right pose and size).
@@ -477,6 +530,8 @@ pub fn nonrigid_icp(
                 matched: n_w as f64 / n as f64,
                 shift,
             };
+            last_progress = Some(progress);
+            converged = false;
             if !callback(&progress) {
                 stopped = true;
                 break 'levels;
@@ -485,15 +540,29 @@ pub fn nonrigid_icp(
             let settled = (last_mean - mean_distance).abs() <= 0.01 * mean_distance.abs();
             last_mean = mean_distance;
             if shift < options.tolerance || (it > 0 && settled) {
+                converged = true;
                 break;
             }
         }
     }
-    let vertices = deform(&x).into_iter().map(world).collect();
+    let vertices: Vec<P3> = deform(&x).into_iter().map(world).collect();
+    let (mean_distance, matched) = match last_progress {
+        Some(p) => (p.mean_distance, p.matched),
+        // no level iterated (a schedule of zero-iteration levels): the distances of the
+        // template as it stands
+        None => {
+            let m = target.closest_points_of(&vertices);
+            let d: f64 = m.distances.iter().sum::<f64>() / n.max(1) as f64;
+            (d, 1.0)
+        }
+    };
     Ok(NonrigidResult {
         vertices,
         iterations,
         stopped,
+        converged,
+        mean_distance,
+        matched,
     })
 }
 

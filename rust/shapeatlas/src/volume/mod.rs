@@ -7,15 +7,19 @@
 //!
 //! - `sample.rs`: trilinear / nearest-neighbour sampling at world points;
 //! - `voxelize.rs`: exact inside/outside of every voxel centre by scanline parity along grid
-//!   columns.
+//!   columns;
+//! - `voxels.rs`: voxel values read in place, `f32` or `f64`, C or Fortran order.
 
 mod sample;
 mod voxelize;
+mod voxels;
 
 pub use sample::Interpolation;
+pub use voxels::{Order, VoxelSlice, Voxels};
 
 use crate::error::{Error, Result};
 use crate::mesh::P3;
+use crate::vec3::{det3, inv3};
 
 /// The geometry of an image grid.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,26 +30,6 @@ pub struct Grid {
     direction: [[f64; 3]; 3],
     /// `(direction · diag(spacing))⁻¹`
     inverse: [[f64; 3]; 3],
-}
-
-fn det3(m: &[[f64; 3]; 3]) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-}
-
-fn inv3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
-    let d = det3(m);
-    if d == 0.0 || !d.is_finite() {
-        return None;
-    }
-    let c =
-        |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
-    Some([
-        [c(1, 1, 2, 2) / d, -c(0, 1, 2, 2) / d, c(0, 1, 1, 2) / d],
-        [-c(1, 0, 2, 2) / d, c(0, 0, 2, 2) / d, -c(0, 0, 1, 2) / d],
-        [c(1, 0, 2, 1) / d, -c(0, 0, 2, 1) / d, c(0, 0, 1, 1) / d],
-    ])
 }
 
 impl Grid {
@@ -60,6 +44,17 @@ impl Grid {
         origin: P3,
         direction: [[f64; 3]; 3],
     ) -> Result<Self> {
+        if shape
+            .iter()
+            .try_fold(1usize, |acc, &n| acc.checked_mul(n))
+            .is_none_or(|n| n > isize::MAX as usize)
+        {
+            return Err(Error::TooLarge {
+                name: "shape",
+                count: format!("{} × {} × {}", shape[0], shape[1], shape[2]),
+                bytes_each: 1,
+            });
+        }
         if shape.contains(&0) {
             return Err(Error::InvalidArgument {
                 name: "shape",
@@ -70,7 +65,7 @@ impl Grid {
         if !spacing.iter().all(|s| s.is_finite() && *s > 0.0) {
             return Err(Error::InvalidArgument {
                 name: "spacing",
-                expected: "three positive finite values".into(),
+                expected: "positive (three finite values > 0)".into(),
                 got: format!("{spacing:?}"),
             });
         }

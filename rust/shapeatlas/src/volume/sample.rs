@@ -1,6 +1,6 @@
 //! Sampling a volume at world points.
 
-use super::Grid;
+use super::{Grid, Voxels};
 use crate::error::{Error, Result};
 use crate::mesh::P3;
 use rayon::prelude::*;
@@ -15,28 +15,28 @@ pub enum Interpolation {
 }
 
 impl Grid {
-    /// Values of `data` (C-order, this grid's shape) at world `points`; `fill` outside the
+    /// Values of `data` (this grid's shape, any [`Voxels`] layout) at world `points`; `fill` outside the
     /// grid, i.e. beyond the outermost voxel centres (`[0, n − 1]` in index space, as scipy's
     /// `map_coordinates(mode="constant")`), for both interpolation orders.
     ///
     /// # Errors
-    /// [`Error::Shape`] if `data` does not have one value per voxel.
+    /// [`Error::Shape`] if `data` does not have this grid's shape.
     pub fn sample(
         &self,
-        data: &[f64],
+        data: Voxels<'_>,
         points: &[P3],
         order: Interpolation,
         fill: f64,
     ) -> Result<Vec<f64>> {
-        if data.len() != self.len() {
+        if data.shape() != self.shape {
             return Err(Error::Shape {
                 name: "data",
                 expected: format!("{:?}", self.shape),
-                got: format!("{} values", data.len()),
+                got: format!("{:?}", data.shape()),
             });
         }
         let [nx, ny, nz] = self.shape;
-        let at = |i: usize, j: usize, k: usize| data[(i * ny + j) * nz + k];
+        let at = |i: usize, j: usize, k: usize| data.get(i, j, k);
         Ok(points
             .par_iter()
             .with_min_len(1024)
@@ -105,21 +105,22 @@ mod tests {
         let d = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
         let g = Grid::new([5, 6, 7], [0.5, 2.0, 1.0], [1.0, 2.0, 3.0], d).unwrap();
         let f = |p: P3| 2.0 * p[0] - p[1] + 0.5 * p[2] + 3.0;
-        let data: Vec<f64> = g.voxel_centres().into_iter().map(f).collect();
+        let values: Vec<f64> = g.voxel_centres().into_iter().map(f).collect();
+        let data = Voxels::c_f64("data", &values, g.shape()).unwrap();
         let pts = vec![
             g.index_to_world([1.3, 2.7, 5.5]),
             g.index_to_world([4.0, 5.0, 6.0]),
             g.index_to_world([0.0, 0.0, 0.0]),
         ];
         let v = g
-            .sample(&data, &pts, Interpolation::Linear, f64::NAN)
+            .sample(data, &pts, Interpolation::Linear, f64::NAN)
             .unwrap();
         for (p, x) in pts.iter().zip(&v) {
             assert!((f(*p) - x).abs() < 1e-10);
         }
         let out = g
             .sample(
-                &data,
+                data,
                 &[g.index_to_world([-0.1, 0.0, 0.0])],
                 Interpolation::Linear,
                 -7.0,
@@ -128,7 +129,7 @@ mod tests {
         assert_eq!(out, vec![-7.0]);
         let near = g
             .sample(
-                &data,
+                data,
                 &[g.index_to_world([1.4, 2.6, 5.5])],
                 Interpolation::Nearest,
                 0.0,

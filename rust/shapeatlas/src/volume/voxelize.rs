@@ -15,7 +15,8 @@ impl Grid {
     /// Inside (`true`) / outside of every voxel centre, C-order.
     ///
     /// # Errors
-    /// [`Error::InvalidArgument`] naming `mesh` if it is not closed and consistently oriented.
+    /// [`Error::InvalidArgument`] naming `mesh` if it is not closed and consistently oriented,
+    /// [`Error::TooLarge`] for a grid whose mask cannot be allocated.
     pub fn voxelize(&self, mesh: &TriMesh) -> Result<Vec<bool>> {
         if !mesh.is_watertight() {
             let t = mesh.topology();
@@ -34,6 +35,17 @@ impl Grid {
             });
         }
         let [nx, ny, nz] = self.shape;
+        // the output and the column table first: a grid too large fails here, cleanly
+        let mut out = crate::error::try_vec("shape", self.len(), false)?;
+        let n_cols = nx * ny;
+        if n_cols > u32::MAX as usize {
+            return Err(Error::TooLarge {
+                name: "shape",
+                count: format!("{nx} × {ny} columns"),
+                bytes_each: 4,
+            });
+        }
+        let mut start = crate::error::try_vec("shape", n_cols + 1, 0usize)?;
         let verts: Vec<[f64; 3]> = mesh
             .vertices()
             .iter()
@@ -66,15 +78,12 @@ impl Grid {
             .collect();
         crossings.par_sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
         // column starts
-        let n_cols = nx * ny;
-        let mut start = vec![0usize; n_cols + 1];
         for &(c, _) in &crossings {
             start[c as usize + 1] += 1;
         }
         for c in 0..n_cols {
             start[c + 1] += start[c];
         }
-        let mut out = vec![false; self.len()];
         out.par_chunks_mut(nz).enumerate().for_each(|(c, col)| {
             let zs = &crossings[start[c]..start[c + 1]];
             if zs.is_empty() {

@@ -5,7 +5,7 @@
 use super::View;
 use crate::error::{Error, Result};
 use crate::mesh::P3;
-use crate::volume::Grid;
+use crate::volume::{Grid, Voxels};
 use rayon::prelude::*;
 
 /// Linear attenuation of water assumed by [`Attenuation::Hounsfield`], per mm (≈ 60–70 keV).
@@ -48,33 +48,44 @@ fn mu(a: Attenuation, v: f64) -> f64 {
     }
 }
 
-/// The DRR of `data` (C-order on `grid`) in `view`: `(height, width)` row-major line
-/// integrals (value × world length). `include`: optional per-voxel mask (only those voxels
-/// contribute, e.g. one bone's labels).
+/// The DRR of `data` (on `grid`, `f32` or `f64`, C or Fortran order, read in place) in
+/// `view`: `(height, width)` row-major line integrals (value × world length). `include`:
+/// optional per-voxel mask in the same memory layout as `data` (only those voxels contribute,
+/// e.g. one bone's labels).
 ///
 /// # Errors
 /// [`Error::Shape`] when `data` or `include` do not match the grid,
 /// [`Error::InvalidArgument`] for a non-positive trilinear step.
 pub fn drr(
     grid: &Grid,
-    data: &[f64],
+    data: Voxels<'_>,
     include: Option<&[bool]>,
     view: &View,
     options: &DrrOptions,
 ) -> Result<Vec<f32>> {
-    if data.len() != grid.len() {
+    if data.shape() != grid.shape() {
         return Err(Error::Shape {
             name: "volume",
             expected: format!("{:?}", grid.shape()),
-            got: format!("{} values", data.len()),
+            got: format!("{:?}", data.shape()),
         });
     }
+    let values = data.values();
     if let Some(m) = include {
-        if m.len() != grid.len() {
+        if m.len() != values.len() {
             return Err(Error::Shape {
                 name: "labels",
                 expected: format!("{:?}", grid.shape()),
                 got: format!("{} values", m.len()),
+            });
+        }
+    }
+    if let Attenuation::Hounsfield(w) = options.attenuation {
+        if !(w > 0.0 && w.is_finite()) {
+            return Err(Error::InvalidArgument {
+                name: "mu_water",
+                expected: "a positive finite attenuation of water (per mm)".into(),
+                got: format!("{w}"),
             });
         }
     }
@@ -87,31 +98,32 @@ pub fn drr(
             });
         }
     }
-    // attenuation per voxel, once
-    let att: Vec<f32> = data
-        .par_iter()
-        .enumerate()
-        .map(|(i, &v)| {
+    // attenuation per voxel, once, in the data's own memory order
+    let att: Vec<f32> = (0..values.len())
+        .into_par_iter()
+        .with_min_len(4096)
+        .map(|i| {
             if include.is_some_and(|m| !m[i]) {
                 0.0
             } else {
-                mu(options.attenuation, v) as f32
+                mu(options.attenuation, values.at(i)) as f32
             }
         })
         .collect();
+    let strides = data.strides();
     let (w, h) = (view.width(), view.height());
     let s = view.source();
     let s_idx = grid.world_to_index(s);
-    let mut out = vec![0.0f32; w * h];
+    let mut out = crate::error::try_vec("width", w * h, 0.0f32)?;
     out.par_chunks_mut(w).enumerate().for_each(|(i, row)| {
         for (j, px) in row.iter_mut().enumerate() {
             let d = view.ray_direction([j as f64, i as f64]);
             let e = grid.world_to_index([s[0] + d[0], s[1] + d[1], s[2] + d[2]]);
             let d_idx = [e[0] - s_idx[0], e[1] - s_idx[1], e[2] - s_idx[2]];
             *px = match options.method {
-                DrrMethod::Siddon => siddon(grid.shape(), &att, s_idx, d_idx) as f32,
+                DrrMethod::Siddon => siddon(grid.shape(), strides, &att, s_idx, d_idx) as f32,
                 DrrMethod::Trilinear { step } => {
-                    march(grid.shape(), &att, s_idx, d_idx, step) as f32
+                    march(grid.shape(), strides, &att, s_idx, d_idx, step) as f32
                 }
             };
         }
@@ -140,7 +152,7 @@ fn clip(s: P3, d: P3, lo: P3, hi: P3) -> Option<(f64, f64)> {
 
 /// Exact line integral through voxel-constant data (voxel `(i, j, k)` spans `± 0.5` around
 /// its index).
-fn siddon(shape: [usize; 3], att: &[f32], s: P3, d: P3) -> f64 {
+fn siddon(shape: [usize; 3], strides: [usize; 3], att: &[f32], s: P3, d: P3) -> f64 {
     let n = shape;
     let hi = [n[0] as f64 - 0.5, n[1] as f64 - 0.5, n[2] as f64 - 0.5];
     let Some((t0, t1)) = clip(s, d, [-0.5; 3], hi) else {
@@ -165,7 +177,7 @@ fn siddon(shape: [usize; 3], att: &[f32], s: P3, d: P3) -> f64 {
             t_delta[a] = -1.0 / d[a];
         }
     }
-    let (ny, nz) = (n[1] as i64, n[2] as i64);
+    let st = strides.map(|x| x as i64);
     let mut t = t0;
     let mut sum = 0.0f64;
     loop {
@@ -177,7 +189,7 @@ fn siddon(shape: [usize; 3], att: &[f32], s: P3, d: P3) -> f64 {
             2
         };
         let t_end = t_next[a].min(t1);
-        let v = att[((idx[0] * ny + idx[1]) * nz + idx[2]) as usize];
+        let v = att[(idx[0] * st[0] + idx[1] * st[1] + idx[2] * st[2]) as usize];
         sum += v as f64 * (t_end - t);
         if t_next[a] >= t1 {
             break;
@@ -193,13 +205,14 @@ fn siddon(shape: [usize; 3], att: &[f32], s: P3, d: P3) -> f64 {
 }
 
 /// Trilinear samples every `step` (world) between the outer voxel centres.
-fn march(shape: [usize; 3], att: &[f32], s: P3, d: P3, step: f64) -> f64 {
+fn march(shape: [usize; 3], strides: [usize; 3], att: &[f32], s: P3, d: P3, step: f64) -> f64 {
     let n = shape;
     let hi = [(n[0] - 1) as f64, (n[1] - 1) as f64, (n[2] - 1) as f64];
     let Some((t0, t1)) = clip(s, d, [0.0; 3], hi) else {
         return 0.0;
     };
-    let at = |i: usize, j: usize, k: usize| att[(i * n[1] + j) * n[2] + k] as f64;
+    let at =
+        |i: usize, j: usize, k: usize| att[i * strides[0] + j * strides[1] + k * strides[2]] as f64;
     let count = ((t1 - t0) / step).floor() as usize + 1;
     let mut sum = 0.0;
     for m in 0..count {
@@ -248,7 +261,8 @@ mod tests {
             [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
         )
         .unwrap();
-        let data = vec![2.0; g.len()];
+        let values = vec![2.0; g.len()];
+        let data = Voxels::c_f64("volume", &values, g.shape()).unwrap();
         let k = [[500.0, 0.0, 31.5], [0.0, 500.0, 31.5], [0.0, 0.0, 1.0]];
         let r = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
         // source at (9.5, 14.5, -200) looking along +z
@@ -256,7 +270,7 @@ mod tests {
         let view = View::from_intrinsics(k, r, t, 64, 64).unwrap();
         let img = drr(
             &g,
-            &data,
+            data,
             None,
             &view,
             &DrrOptions {
@@ -278,6 +292,71 @@ mod tests {
                 "{i},{j}: {got} vs {}",
                 2.0 * len
             );
+        }
+    }
+    #[test]
+    fn fortran_f32_volume_gives_the_c_f64_image() {
+        // the same random volume, C-ordered f64 and Fortran-ordered f32 (as nibabel gives
+        // it): identical DRRs (the attenuation is f32 either way)
+        let shape = [13, 17, 11];
+        let g = Grid::new(
+            shape,
+            [1.5, 1.0, 2.0],
+            [-9.0, -8.0, -11.0],
+            [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        )
+        .unwrap();
+        let mut rng = crate::random::Rng::new(3);
+        let n = g.len();
+        let c: Vec<f64> = (0..n)
+            .map(|_| (rng.uniform() * 2000.0 - 1000.0) as f32 as f64)
+            .collect();
+        let mut f = vec![0.0f32; n];
+        let (nx, ny, nz) = (shape[0], shape[1], shape[2]);
+        for i in 0..nx {
+            for j in 0..ny {
+                for k in 0..nz {
+                    f[i + nx * (j + ny * k)] = c[(i * ny + j) * nz + k] as f32;
+                }
+            }
+        }
+        let k = [[300.0, 0.0, 15.5], [0.0, 300.0, 15.5], [0.0, 0.0, 1.0]];
+        let r = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
+        let view = View::from_intrinsics(k, r, [0.0, 0.0, 200.0], 32, 32).unwrap();
+        let mask_c: Vec<bool> = c.iter().map(|v| *v > 0.0).collect();
+        let mut mask_f = vec![false; n];
+        for i in 0..nx {
+            for j in 0..ny {
+                for k in 0..nz {
+                    mask_f[i + nx * (j + ny * k)] = mask_c[(i * ny + j) * nz + k];
+                }
+            }
+        }
+        for method in [DrrMethod::Siddon, DrrMethod::Trilinear { step: 0.7 }] {
+            let opts = DrrOptions {
+                method,
+                attenuation: Attenuation::Hounsfield(MU_WATER),
+            };
+            let a = drr(
+                &g,
+                Voxels::c_f64("volume", &c, shape).unwrap(),
+                Some(&mask_c),
+                &view,
+                &opts,
+            )
+            .unwrap();
+            let fv = Voxels::new(
+                "volume",
+                crate::volume::VoxelSlice::F32(&f),
+                shape,
+                crate::volume::Order::F,
+            )
+            .unwrap();
+            let b = drr(&g, fv, Some(&mask_f), &view, &opts).unwrap();
+            assert!(a.iter().any(|v| *v > 0.0));
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() <= 1e-5 * x.abs().max(1.0), "{x} vs {y}");
+            }
         }
     }
 }

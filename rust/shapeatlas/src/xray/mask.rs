@@ -8,7 +8,10 @@ use rayon::prelude::*;
 /// `(height, width)` row-major mask of the pixels whose centres fall inside the projection of
 /// some triangle (top-left rule on shared edges). Triangles with a vertex behind the source
 /// are skipped.
-pub fn project_mask(mesh: &TriMesh, view: &View) -> Vec<bool> {
+///
+/// # Errors
+/// [`crate::Error::TooLarge`] when the image cannot be allocated.
+pub fn project_mask(mesh: &TriMesh, view: &View) -> crate::Result<Vec<bool>> {
     let (w, h) = (view.width(), view.height());
     let proj: Vec<([f64; 2], f64)> = mesh
         .vertices()
@@ -45,9 +48,9 @@ pub fn project_mask(mesh: &TriMesh, view: &View) -> Vec<bool> {
             out
         })
         .collect();
-    let mut mask = vec![false; w * h];
+    let mut mask = crate::error::try_vec("width", w * h, false)?;
     for p in pixels {
         mask[p] = true;
     }
-    mask
+    Ok(mask)
 }

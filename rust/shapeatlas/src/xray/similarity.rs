@@ -135,7 +135,11 @@ pub fn mutual_information(a: &[f64], b: &[f64], bins: usize, mask: Option<&[bool
             0
         }
     };
-    let mut joint = vec![0.0f64; bins * bins];
+    let mut joint = crate::error::try_vec(
+        "bins",
+        crate::error::checked_count("bins", bins, bins)?,
+        0.0f64,
+    )?;
     let mut n = 0.0;
     for i in 0..a.len() {
         if sel(i) && a[i].is_finite() && b[i].is_finite() {

@@ -4,6 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::mesh::P3;
+use crate::vec3::{det3, inv3, mat_vec};
 
 /// A calibrated view (an X-ray shot or a camera).
 #[derive(Debug, Clone, PartialEq)]
@@ -14,34 +15,6 @@ pub struct View {
     /// `P[:, :3]⁻¹`
     m_inv: [[f64; 3]; 3],
     source: P3,
-}
-
-fn det3(m: &[[f64; 3]; 3]) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-}
-
-fn inv3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
-    let d = det3(m);
-    if d == 0.0 || !d.is_finite() {
-        return None;
-    }
-    let c =
-        |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
-    Some([
-        [c(1, 1, 2, 2) / d, -c(0, 1, 2, 2) / d, c(0, 1, 1, 2) / d],
-        [-c(1, 0, 2, 2) / d, c(0, 0, 2, 2) / d, -c(0, 0, 1, 2) / d],
-        [c(1, 0, 2, 1) / d, -c(0, 0, 2, 1) / d, c(0, 0, 1, 1) / d],
-    ])
-}
-
-fn mat_vec(m: &[[f64; 3]; 3], v: P3) -> P3 {
-    [
-        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
-        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
-        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
-    ]
 }
 
 impl View {
@@ -66,6 +39,16 @@ impl View {
                 name: "width",
                 expected: "a positive image width and height".into(),
                 got: format!("{width} × {height}"),
+            });
+        }
+        if width
+            .checked_mul(height)
+            .is_none_or(|n| n > isize::MAX as usize / 8)
+        {
+            return Err(Error::TooLarge {
+                name: "width",
+                count: format!("{width} × {height} pixels"),
+                bytes_each: 4,
             });
         }
         let mut p = p;
@@ -111,7 +94,8 @@ impl View {
     /// `P = K [R | t]` from intrinsics `K` (upper triangular), rotation `R` and translation `t`.
     ///
     /// # Errors
-    /// As [`new`](Self::new).
+    /// [`Error::InvalidArgument`] naming `R` when `r` is not a rotation (orthonormal to 1e-8,
+    /// determinant +1); otherwise as [`new`](Self::new).
     pub fn from_intrinsics(
         k: [[f64; 3]; 3],
         r: [[f64; 3]; 3],
@@ -119,6 +103,21 @@ impl View {
         width: usize,
         height: usize,
     ) -> Result<Self> {
+        let mut off = 0.0f64;
+        for i in 0..3 {
+            for j in 0..3 {
+                let dot: f64 = (0..3).map(|l| r[i][l] * r[j][l]).sum();
+                let want = if i == j { 1.0 } else { 0.0 };
+                off = off.max((dot - want).abs());
+            }
+        }
+        if !(off <= 1e-8) || !(det3(&r) > 0.0) {
+            return Err(Error::InvalidArgument {
+                name: "R",
+                expected: "a rotation matrix (orthonormal, determinant +1)".into(),
+                got: format!("|R Rᵀ − I| = {off:.3e}, determinant {:.6}", det3(&r)),
+            });
+        }
         let mut p = [[0.0; 4]; 3];
         for i in 0..3 {
             for j in 0..4 {

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_points, check_positive_int, is_mesh_like
+from ._checks import as_points, check_positive_int, is_mesh_like
+from ._core import ShapeatlasError
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import generalized_procrustes, procrustes
@@ -93,7 +94,7 @@ def _match_landmark_names(
     if sorted(template_names) != sorted(names) or len(set(names)) != len(names):
         missing = sorted(set(template_names) - set(names))
         extra = sorted(set(names) - set(template_names))
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected the landmarks of {where} to be named as the template's "
             f"({', '.join(template_names)}), got {', '.join(names)}"
             + (f"; missing {', '.join(missing)}" if missing else "")
@@ -125,7 +126,7 @@ def register_template(
         lv = None
         lp = None
         if (template_landmarks is None) != (target_landmarks is None):
-            raise ValueError(
+            raise ShapeatlasError(
                 "Expected both `template_landmarks` and `target_landmarks`, or neither"
             )
         if template_landmarks is not None and target_landmarks is not None:
@@ -138,7 +139,7 @@ def register_template(
                 lv = _landmark_vertices(tmpl, tl).astype(np.int64)
             lp = as_points(target_landmarks, "landmarks", dim=3)
             if len(lp) != len(lv):
-                raise ValueError(
+                raise ShapeatlasError(
                     f"Expected {len(lv)} landmarks for {name!r} (as many as the template's), "
                     f"got {len(lp)}"
                 )
@@ -166,7 +167,7 @@ def register_template(
             None if lv is None else lp,
             align=False,
             **opts,
-        )
+        ).vertices
         fm = Mesh(fitted, tf)
         d1 = tgt.closest_points(fitted).distance
         d2 = fm.closest_points(gv).distance
@@ -256,6 +257,9 @@ class Atlas(ShapeModel):
         self.report = list(report)
         self.landmark_vertices = None if lv is None else np.asarray(lv, dtype=np.int64)
 
+    def _extra_state(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in Atlas.__slots__}
+
     def __repr__(self) -> str:
         return "Atlas" + super().__repr__()[len("ShapeModel") :] + f", {len(self.names)} shapes"
 
@@ -300,7 +304,7 @@ class Atlas(ShapeModel):
                 else []
             )
         except (ValueError, TypeError) as exc:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Cannot load an atlas from {str(path)!r}: its names / registration report are "
                 f"damaged ({type(exc).__name__}: {exc})"
             ) from None
@@ -406,13 +410,13 @@ def build_atlas(
         raise TypeError("Expected `meshes` to be a sequence of meshes or paths")
     meshes = list(meshes)
     if len(meshes) < 2:
-        raise ValueError(f"Expected `meshes` to hold at least 2 meshes, got {len(meshes)}")
+        raise ShapeatlasError(f"Expected `meshes` to have at least 2 meshes, got {len(meshes)}")
     if (
         isinstance(iterations, bool)
         or not isinstance(iterations, (int, np.integer))
         or iterations < 0
     ):
-        raise ValueError(f"Expected `iterations` to be an integer >= 0, got {iterations!r}")
+        raise ShapeatlasError(f"Expected `iterations` to be an integer >= 0, got {iterations!r}")
     # every argument is checked before any registration: a typo must not cost a cohort's fits
     if n_modes is not None:
         n_modes = check_positive_int(n_modes, "n_modes")
@@ -425,22 +429,24 @@ def build_atlas(
         names = _default_names(meshes)
     names = [str(n) for n in names]
     if len(names) != len(meshes):
-        raise ValueError(f"Expected `names` to have {len(meshes)} entries, got {len(names)}")
+        raise ShapeatlasError(f"Expected `names` to have {len(meshes)} entries, got {len(names)}")
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise ValueError(f"Expected distinct `names`, got {', '.join(_strs(dup))} more than once")
+        raise ShapeatlasError(
+            f"Expected distinct `names`, got {', '.join(_strs(dup))} more than once"
+        )
     if landmarks is not None and len(landmarks) != len(meshes):
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `landmarks` to hold one set per mesh ({len(meshes)}), got {len(landmarks)}"
         )
     if (template_landmarks is None) != (landmarks is None):
-        raise ValueError("Expected both `template_landmarks` and `landmarks`, or neither")
+        raise ShapeatlasError("Expected both `template_landmarks` and `landmarks`, or neither")
 
     # the template and its landmarks: errors here concern every shape, so they raise
     try:
         tv, tf = _load_mesh(template, "template")
     except ValueError as exc:
-        raise ValueError(f"Invalid `template`: {exc}") from None
+        raise ShapeatlasError(f"Invalid `template`: {exc}") from None
     template_mesh = Mesh(tv, tf)
     lv: NDArray[np.int64] | None = None
     tnames: list[str] | None = None
@@ -448,7 +454,7 @@ def build_atlas(
         try:
             tnames, tl = _load_landmarks(template_landmarks, "template_landmarks")
         except (ValueError, TypeError, OSError) as exc:
-            raise ValueError(f"Invalid `template_landmarks`: {exc}") from None
+            raise ShapeatlasError(f"Invalid `template_landmarks`: {exc}") from None
         lv = _template_landmark_vertices(template_mesh, tl)
 
     # read every shape up front: unreadable files are reported by name, the rest go on
@@ -467,9 +473,9 @@ def build_atlas(
                 where = repr(str(landmarks[i])) if isinstance(landmarks[i], (str, Path)) else nm
                 lnames, pts = _load_landmarks(landmarks[i], f"landmarks[{i}]")
                 if np.asarray(pts).ndim != 2:
-                    raise ValueError(f"Expected the landmarks of {nm!r} to be (L, 3) points")
+                    raise ShapeatlasError(f"Expected the landmarks of {nm!r} to be (L, 3) points")
                 if len(pts) != len(lv):
-                    raise ValueError(
+                    raise ShapeatlasError(
                         f"Expected {len(lv)} landmarks for {nm!r} (as many as the template's), "
                         f"got {len(pts)} in {where}"
                     )
@@ -479,7 +485,7 @@ def build_atlas(
                 report[i] = RegistrationReport(name=nm, ok=False, error=str(exc))
     ok_idx = [i for i in range(n) if loaded[i] is not None]
     if not ok_idx:
-        raise ValueError(
+        raise ShapeatlasError(
             "No mesh could be read: " + "; ".join(f"{r.name}: {r.error}" for r in report if r)
         )
     _check_sizes([loaded[i] for i in ok_idx], [names[i] for i in ok_idx], tv)  # type: ignore[misc]
@@ -494,14 +500,14 @@ def build_atlas(
     if iterations == 0:
         sizes = sorted({loaded[i][0].shape[0] for i in ok_idx})  # type: ignore[index]
         if len(sizes) != 1:
-            raise ValueError(
+            raise ShapeatlasError(
                 "Expected meshes with the same number of vertices for `iterations=0` (already "
                 "in correspondence), got " + ", ".join(_strs(sizes))
             )
         faces = loaded[ok_idx[0]][1]  # type: ignore[index]
         for i in ok_idx:
             if not np.array_equal(loaded[i][1], faces):  # type: ignore[index]
-                raise ValueError(
+                raise ShapeatlasError(
                     f"Expected meshes with the same faces for `iterations=0`, but {names[i]!r} "
                     f"has other faces than {names[ok_idx[0]]!r}"
                 )
@@ -539,7 +545,7 @@ def build_atlas(
                     results.append(r)
                     _progress(len(results), len(jobs), label, progress)
                 if len(results) != len(jobs):
-                    raise ValueError(
+                    raise ShapeatlasError(
                         f"Expected `map` to return one result per shape ({len(jobs)}), got "
                         f"{len(results)}"
                     )
@@ -559,7 +565,7 @@ def build_atlas(
                 good = [i for i in ok_idx if fits[i] is not None]
                 if len(good) < 2:
                     errs = "; ".join(f"{r.name}: {r.error}" for r in report if r and not r.ok)
-                    raise ValueError(f"Fewer than 2 meshes registered ({len(good)}): {errs}")
+                    raise ShapeatlasError(f"Fewer than 2 meshes registered ({len(good)}): {errs}")
                 if it + 1 < iterations:
                     # bootstrapping: the mean, in the first shape's pose, is the next template
                     stack = np.stack([fits[i] for i in good])  # type: ignore[misc]
@@ -576,16 +582,7 @@ def build_atlas(
     kept = [names[i] for i in kept_idx]
     gpa = generalized_procrustes(registered, scaling=scaling)
     model = ShapeModel.build(gpa.aligned, n_modes=n_modes)
-    atlas = Atlas(
-        model.mean,
-        model.basis,
-        model.variance,
-        faces=faces,
-        total_variance=model.total_variance,
-        noise_variance=model.noise_variance,
-        scores=model.scores,
-    )
-    atlas._method = model.method
+    atlas: Atlas = Atlas._wrap(model._core, model.mean.shape, faces)
     full_report = [
         r if r is not None else RegistrationReport(name=nm, ok=False, error="not registered")
         for r, nm in zip(report, names, strict=True)
@@ -642,7 +639,7 @@ def _check_nonrigid_options(options: dict[str, Any] | None) -> None:
     bad = [k for k in options if k not in params or k in reserved]
     if bad:
         allowed = sorted(k for k in params if k not in reserved)
-        raise ValueError(
+        raise ShapeatlasError(
             f"Unknown `nonrigid_options` {', '.join(map(repr, bad))}: expected keyword "
             f"arguments of nonrigid_icp ({', '.join(allowed)})"
         )
@@ -654,14 +651,14 @@ def _template_landmark_vertices(template: Mesh, tl: Any) -> NDArray[np.int64]:
 
     lv = _landmark_vertices(template, tl).astype(np.int64)
     if len(lv) < 3:
-        raise ValueError(f"Expected at least 3 `template_landmarks`, got {len(lv)}")
+        raise ShapeatlasError(f"Expected at least 3 `template_landmarks`, got {len(lv)}")
     a = np.asarray(tl)
     if a.ndim == 2:
         diag = float(np.linalg.norm(template.vertices.max(axis=0) - template.vertices.min(axis=0)))
         d = np.linalg.norm(template.vertices[lv] - a, axis=1)
         far = np.flatnonzero(d > 0.1 * diag)
         if far.size:
-            raise ValueError(
+            raise ShapeatlasError(
                 f"Expected `template_landmarks` on the template's surface, but landmarks "
                 f"{far.tolist()} are {d[far].max():.3g} from it (the template is {diag:.3g} "
                 f"across): another frame or other units?"
@@ -669,7 +666,7 @@ def _template_landmark_vertices(template: Mesh, tl: Any) -> NDArray[np.int64]:
     u, counts = np.unique(lv, return_counts=True)
     if (counts > 1).any():
         which = [int(i) for i, v in enumerate(lv) if v in set(u[counts > 1].tolist())]
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `template_landmarks` on distinct template vertices, but landmarks "
             f"{which} fall on the same vertex (too close together for this tessellation)"
         )

@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._core import ShapeatlasError
+
 __all__ = ["as_array", "as_points", "as_vector", "as_index_array", "is_mesh_like", "fmt_shape"]
 
 
@@ -60,7 +62,7 @@ def as_array(x: Any, name: str, *, finite: bool = True) -> NDArray[np.float64]:
     if finite and out.size and not np.isfinite(out).all():
         bad = np.argwhere(~np.isfinite(out))[0]
         where = f"row {bad[0]}" if out.ndim >= 1 else "the value"
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `{name}` to contain only finite values, got a non-finite value at {where}"
         )
     return out
@@ -96,11 +98,13 @@ def as_points(
     wrong_cols = dim is not None and arr.ndim == 2 and arr.shape[1] != dim
     wrong_rows = n is not None and arr.ndim == 2 and arr.shape[0] != n
     if arr.ndim != 2 or wrong_cols or wrong_rows:
-        raise ValueError(f"Expected `{name}` to have shape {expected}, got {tuple(arr.shape)}")
+        raise ShapeatlasError(f"Expected `{name}` to have shape {expected}, got {tuple(arr.shape)}")
     if arr.shape[1] == 0:
-        raise ValueError(f"Expected `{name}` to have shape (n, D) with D >= 1, got {arr.shape}")
+        raise ShapeatlasError(
+            f"Expected `{name}` to have shape (n, D) with D >= 1, got {arr.shape}"
+        )
     if arr.shape[0] < min_points:
-        raise ValueError(
+        raise ShapeatlasError(
             f"Expected `{name}` to have at least {min_points} points, got {arr.shape[0]}"
         )
     return arr
@@ -110,7 +114,7 @@ def as_vector(x: Any, name: str, *, n: int | None = None) -> NDArray[np.float64]
     """Convert ``x`` to a 1D float64 array of length ``n`` (any length if ``None``)."""
     arr = as_array(x, name)
     if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
-        raise ValueError(f"Expected `{name}` to have shape {fmt_shape([n])}, got {arr.shape}")
+        raise ShapeatlasError(f"Expected `{name}` to have shape {fmt_shape([n])}, got {arr.shape}")
     return arr
 
 
@@ -118,16 +122,16 @@ def as_index_array(x: Any, name: str, *, upper: int) -> NDArray[np.uint64]:
     """Convert ``x`` to a 1D array of indices in ``[0, upper)``."""
     arr = np.asarray(x)
     if arr.size == 0:
-        raise ValueError(f"Expected `{name}` to hold at least one index, got none")
+        raise ShapeatlasError(f"Expected `{name}` to have at least one index, got none")
     if arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.integer):
         raise TypeError(
             f"Expected `{name}` to be an array of integer indices, got dtype {arr.dtype}"
         )
     if arr.ndim != 1:
-        raise ValueError(f"Expected `{name}` to have shape (m,), got {arr.shape}")
+        raise ShapeatlasError(f"Expected `{name}` to have shape (m,), got {arr.shape}")
     if arr.size and (arr.min() < 0 or arr.max() >= upper):
         bad = arr[(arr < 0) | (arr >= upper)][0]
-        raise ValueError(f"Expected `{name}` to hold indices in [0, {upper}), got {bad}")
+        raise ShapeatlasError(f"Expected `{name}` to hold indices in [0, {upper}), got {bad}")
     return np.ascontiguousarray(arr, dtype=np.uint64)
 
 
@@ -136,7 +140,7 @@ def check_positive_int(x: Any, name: str, *, minimum: int = 1) -> int:
     if isinstance(x, bool) or not isinstance(x, (int, np.integer)):
         raise TypeError(f"Expected `{name}` to be an integer, got {type(x).__name__}")
     if x < minimum:
-        raise ValueError(f"Expected `{name}` to be an integer >= {minimum}, got {x}")
+        raise ShapeatlasError(f"Expected `{name}` to be an integer >= {minimum}, got {x}")
     return int(x)
 
 
@@ -146,5 +150,5 @@ def check_real(x: Any, name: str) -> float:
         raise TypeError(f"Expected `{name}` to be a real number, got {type(x).__name__}")
     v = float(x)
     if not np.isfinite(v):
-        raise ValueError(f"Expected `{name}` to be a finite number, got {v}")
+        raise ShapeatlasError(f"Expected `{name}` to be a finite number, got {v}")
     return v
