@@ -36,6 +36,19 @@ def main() -> None:
 
     theirs, (_, s, vt) = best_of(numpy_pca, 1)
     report("PCA, 200 shapes x 30,000 vertices", ours, theirs, "numpy.linalg.svd", ">= 10x")
+
+    def numpy_gram():
+        # the seed's formula, the way a numpy user writes it: X Xᵀ, eigh, U = Xᵀ W Σ⁻¹
+        xc = x - x.mean(axis=0)
+        w, v = np.linalg.eigh(xc @ xc.T)
+        keep = w > w[-1] * 1e-12
+        w, v = w[keep][::-1], v[:, keep][:, ::-1]
+        return xc.T @ (v / np.sqrt(w)), w / (len(x) - 1)
+
+    t_gram, (_, var_gram) = best_of(numpy_gram, 3)
+    report("PCA, 200 shapes x 30,000 vertices", ours, t_gram, "numpy Gram trick (X Xᵀ + eigh)", ">= 3x")
+    t_basis, _ = best_of(lambda: model.basis, 1)  # first access copies the basis out of Rust
+    print(f"  + first access of model.basis (copy to numpy): {t_basis * 1e3:.1f} ms")
     var = s**2 / (200 - 1)
     k = model.n_modes
     print(

@@ -487,3 +487,32 @@ def test_ncc_of_a_drr_with_itself_and_a_shifted_view(ct_drr):
     assert sa.mutual_information(img, shifted) == pytest.approx(
         mutual_information_ref(img, shifted, 32), abs=1e-10
     )
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("method", ["siddon", "trilinear"])
+def test_volume_read_in_place_in_any_order(dtype, method):
+    """A Fortran-ordered volume (as nibabel returns NIfTI data) and a float32 one render
+    exactly the image of the C-ordered float64 copy, labels included; ``sample`` too."""
+    rng = np.random.default_rng(5)
+    c = np.ascontiguousarray(rng.uniform(-1000, 1500, (23, 19, 17)).astype(dtype))
+    f = np.asfortranarray(c)
+    assert f.flags.f_contiguous and not f.flags.c_contiguous
+    geo = {"spacing": (1.2, 0.9, 1.5), "origin": (-14.0, -9.0, -12.0)}
+    vc, vf = sa.Volume(c.astype(np.float64), **geo), sa.Volume(f, **geo)
+    labels_c = sa.Volume((c > 300).astype(np.int16), **geo)
+    labels_f = sa.Volume(np.asfortranarray(labels_c.data), **geo)
+    view = sa.View.from_c_arm(600, 400, 0.6, (48, 40), primary_angle=25, isocenter=(0, 0, 0))
+    a = sa.drr(vc, view, method=method)
+    b = sa.drr(vf, view, method=method)
+    assert a.max() > 0
+    np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-6 * a.max())
+    la = sa.drr(vc, view, method=method, labels=labels_c)
+    lb = sa.drr(vf, view, method=method, labels=labels_f)
+    lc = sa.drr(vf, view, method=method, labels=labels_c)  # labels in the other order
+    assert 0 < la.max() < a.max()
+    np.testing.assert_allclose(lb, la, rtol=1e-6, atol=1e-6 * la.max())
+    np.testing.assert_allclose(lc, la, rtol=1e-6, atol=1e-6 * la.max())
+    pts = vc.index_to_world(rng.uniform(0, 16, (200, 3)))
+    np.testing.assert_allclose(vf.sample(pts), vc.sample(pts), rtol=1e-12)
+    np.testing.assert_allclose(vf.sample(pts, order=0), vc.sample(pts, order=0), rtol=1e-12)

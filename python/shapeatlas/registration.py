@@ -139,9 +139,9 @@ def icp(
     --------
     >>> import shapeatlas as sa
     >>> femur = sa.Mesh(*sa.synth.femur_template(5.0))
-    >>> res = sa.icp(femur.vertices + [1.0, -0.5, 0.25], femur)
-    >>> bool(res.converged and res.rms < 1e-6)
-    True
+    >>> res = sa.icp(femur.vertices + [1.0, -0.5, 0.25], femur, point_to_plane=True)
+    >>> bool(res.converged and res.rms < 1e-9), res.iterations, res.fitness
+    (True, 2, 1.0)
     >>> transform, rms = res
     """
     src = as_points(source_points, "source_points", dim=3, min_points=3)

@@ -5,7 +5,7 @@
 use super::View;
 use crate::error::{Error, Result};
 use crate::mesh::P3;
-use crate::volume::{Grid, Voxels};
+use crate::volume::{Grid, VoxelSlice, Voxels};
 use rayon::prelude::*;
 
 /// Linear attenuation of water assumed by [`Attenuation::Hounsfield`], per mm (≈ 60–70 keV).
@@ -98,29 +98,54 @@ pub fn drr(
             });
         }
     }
-    // attenuation per voxel, once, in the data's own memory order
-    let att: Vec<f32> = (0..values.len())
-        .into_par_iter()
-        .with_min_len(4096)
-        .map(|i| {
-            if include.is_some_and(|m| !m[i]) {
-                0.0
-            } else {
-                mu(options.attenuation, values.at(i)) as f32
-            }
-        })
-        .collect();
+    // attenuation read on the fly along each ray, in the data's own type and memory order
+    // (no per-call copy of the volume)
     let strides = data.strides();
-    let (w, h) = (view.width(), view.height());
+    let mut out = crate::error::try_vec("width", view.width() * view.height(), 0.0f32)?;
+    let a = options.attenuation;
+    let m = options.method;
+    match (values, include) {
+        (VoxelSlice::F32(v), None) => {
+            render(grid, view, m, strides, &mut out, |i| mu(a, f64::from(v[i])))
+        }
+        (VoxelSlice::F32(v), Some(inc)) => render(grid, view, m, strides, &mut out, |i| {
+            if inc[i] {
+                mu(a, f64::from(v[i]))
+            } else {
+                0.0
+            }
+        }),
+        (VoxelSlice::F64(v), None) => render(grid, view, m, strides, &mut out, |i| mu(a, v[i])),
+        (VoxelSlice::F64(v), Some(inc)) => render(grid, view, m, strides, &mut out, |i| {
+            if inc[i] {
+                mu(a, v[i])
+            } else {
+                0.0
+            }
+        }),
+    }
+    Ok(out)
+}
+
+/// One ray per pixel of `view`, rows in parallel; `att(offset)` is the attenuation of the
+/// voxel at buffer offset `offset`.
+fn render<F: Fn(usize) -> f64 + Sync>(
+    grid: &Grid,
+    view: &View,
+    method: DrrMethod,
+    strides: [usize; 3],
+    out: &mut [f32],
+    att: F,
+) {
+    let w = view.width();
     let s = view.source();
     let s_idx = grid.world_to_index(s);
-    let mut out = crate::error::try_vec("width", w * h, 0.0f32)?;
     out.par_chunks_mut(w).enumerate().for_each(|(i, row)| {
         for (j, px) in row.iter_mut().enumerate() {
             let d = view.ray_direction([j as f64, i as f64]);
             let e = grid.world_to_index([s[0] + d[0], s[1] + d[1], s[2] + d[2]]);
             let d_idx = [e[0] - s_idx[0], e[1] - s_idx[1], e[2] - s_idx[2]];
-            *px = match options.method {
+            *px = match method {
                 DrrMethod::Siddon => siddon(grid.shape(), strides, &att, s_idx, d_idx) as f32,
                 DrrMethod::Trilinear { step } => {
                     march(grid.shape(), strides, &att, s_idx, d_idx, step) as f32
@@ -128,7 +153,6 @@ pub fn drr(
             };
         }
     });
-    Ok(out)
 }
 
 /// Parameter range `[t0, t1]` (world distance from the source, `t ≥ 0`) inside the box
@@ -152,7 +176,13 @@ fn clip(s: P3, d: P3, lo: P3, hi: P3) -> Option<(f64, f64)> {
 
 /// Exact line integral through voxel-constant data (voxel `(i, j, k)` spans `± 0.5` around
 /// its index).
-fn siddon(shape: [usize; 3], strides: [usize; 3], att: &[f32], s: P3, d: P3) -> f64 {
+fn siddon<F: Fn(usize) -> f64>(
+    shape: [usize; 3],
+    strides: [usize; 3],
+    att: &F,
+    s: P3,
+    d: P3,
+) -> f64 {
     let n = shape;
     let hi = [n[0] as f64 - 0.5, n[1] as f64 - 0.5, n[2] as f64 - 0.5];
     let Some((t0, t1)) = clip(s, d, [-0.5; 3], hi) else {
@@ -189,8 +219,8 @@ fn siddon(shape: [usize; 3], strides: [usize; 3], att: &[f32], s: P3, d: P3) -> 
             2
         };
         let t_end = t_next[a].min(t1);
-        let v = att[(idx[0] * st[0] + idx[1] * st[1] + idx[2] * st[2]) as usize];
-        sum += v as f64 * (t_end - t);
+        let v = att((idx[0] * st[0] + idx[1] * st[1] + idx[2] * st[2]) as usize);
+        sum += v * (t_end - t);
         if t_next[a] >= t1 {
             break;
         }
@@ -205,14 +235,20 @@ fn siddon(shape: [usize; 3], strides: [usize; 3], att: &[f32], s: P3, d: P3) -> 
 }
 
 /// Trilinear samples every `step` (world) between the outer voxel centres.
-fn march(shape: [usize; 3], strides: [usize; 3], att: &[f32], s: P3, d: P3, step: f64) -> f64 {
+fn march<F: Fn(usize) -> f64>(
+    shape: [usize; 3],
+    strides: [usize; 3],
+    att: &F,
+    s: P3,
+    d: P3,
+    step: f64,
+) -> f64 {
     let n = shape;
     let hi = [(n[0] - 1) as f64, (n[1] - 1) as f64, (n[2] - 1) as f64];
     let Some((t0, t1)) = clip(s, d, [0.0; 3], hi) else {
         return 0.0;
     };
-    let at =
-        |i: usize, j: usize, k: usize| att[i * strides[0] + j * strides[1] + k * strides[2]] as f64;
+    let at = |i: usize, j: usize, k: usize| att(i * strides[0] + j * strides[1] + k * strides[2]);
     let count = ((t1 - t0) / step).floor() as usize + 1;
     let mut sum = 0.0;
     for m in 0..count {
