@@ -29,8 +29,8 @@ from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
 from .rbf import KERNELS, RbfWarp, ThinPlateSpline
-from .spatial import farthest_point_sampling
 from .registration import IcpResult, NonrigidResult, icp, nonrigid_icp
+from .spatial import farthest_point_sampling
 from .volume import (
     Volume,
     mesh_from_volume,
