@@ -406,6 +406,58 @@ def build_atlas(
     -------
     Atlas
     """
+    meshes, names = _check_arguments(
+        meshes, iterations, n_modes, map, nonrigid_options, names, template_landmarks, landmarks
+    )
+    if n_modes is not None:
+        n_modes = check_positive_int(n_modes, "n_modes")
+    tv, tf, lv, tnames = _load_template(template, template_landmarks)
+    shapes = _load_shapes(meshes, names, landmarks, lv, tnames)
+    readable = [s for s in shapes if s.mesh is not None]
+    if not readable:
+        raise ShapeatlasError(
+            "No mesh could be read: "
+            + "; ".join(f"{s.name}: {s.report.error}" for s in shapes if s.report)
+        )
+    _check_sizes([s.mesh for s in readable if s.mesh], [s.name for s in readable], tv)
+    if lv is not None:
+        _check_landmarks_on_meshes(
+            [s.mesh for s in readable if s.mesh],
+            [s.landmarks for s in readable],
+            [s.name for s in readable],
+        )
+    if iterations == 0:
+        faces = _take_as_corresponding(readable)
+    else:
+        faces = tf
+        _register_rounds(
+            readable, (tv, tf), lv, iterations, map, nonrigid_options, progress, scaling
+        )
+    return _assemble(shapes, faces, lv, n_modes, scaling)
+
+
+@dataclass
+class _Shape:
+    """One training shape on its way through :func:`build_atlas`."""
+
+    name: str
+    mesh: tuple[NDArray[np.float64], NDArray[np.int64]] | None = None
+    landmarks: Any = None
+    fit: NDArray[np.float64] | None = None
+    report: RegistrationReport | None = None
+
+
+def _check_arguments(
+    meshes: Any,
+    iterations: Any,
+    n_modes: Any,
+    map: Any,  # noqa: A002
+    nonrigid_options: dict[str, Any] | None,
+    names: Sequence[str] | None,
+    template_landmarks: Any,
+    landmarks: Sequence[Any] | None,
+) -> tuple[list[Any], list[str]]:
+    """Every argument, before any registration (a typo must not cost a cohort's fits)."""
     if isinstance(meshes, (str, Path)) or is_mesh_like(meshes):
         raise TypeError("Expected `meshes` to be a sequence of meshes or paths")
     meshes = list(meshes)
@@ -417,17 +469,14 @@ def build_atlas(
         or iterations < 0
     ):
         raise ShapeatlasError(f"Expected `iterations` to be an integer >= 0, got {iterations!r}")
-    # every argument is checked before any registration: a typo must not cost a cohort's fits
     if n_modes is not None:
-        n_modes = check_positive_int(n_modes, "n_modes")
+        check_positive_int(n_modes, "n_modes")
     if map is not None and not callable(map):
         raise TypeError(
             f"Expected `map` to be callable (an executor's map), got {type(map).__name__}"
         )
     _check_nonrigid_options(nonrigid_options)
-    if names is None:
-        names = _default_names(meshes)
-    names = [str(n) for n in names]
+    names = [str(n) for n in (_default_names(meshes) if names is None else names)]
     if len(names) != len(meshes):
         raise ShapeatlasError(f"Expected `names` to have {len(meshes)} entries, got {len(names)}")
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -441,160 +490,212 @@ def build_atlas(
         )
     if (template_landmarks is None) != (landmarks is None):
         raise ShapeatlasError("Expected both `template_landmarks` and `landmarks`, or neither")
+    return meshes, names
 
-    # the template and its landmarks: errors here concern every shape, so they raise
+
+def _load_template(
+    template: Any, template_landmarks: Any
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64] | None, list[str] | None]:
+    """The template and its landmarks: errors here concern every shape, so they raise."""
     try:
         tv, tf = _load_mesh(template, "template")
     except ValueError as exc:
         raise ShapeatlasError(f"Invalid `template`: {exc}") from None
-    template_mesh = Mesh(tv, tf)
-    lv: NDArray[np.int64] | None = None
-    tnames: list[str] | None = None
-    if template_landmarks is not None:
-        try:
-            tnames, tl = _load_landmarks(template_landmarks, "template_landmarks")
-        except (ValueError, TypeError, OSError) as exc:
-            raise ShapeatlasError(f"Invalid `template_landmarks`: {exc}") from None
-        lv = _template_landmark_vertices(template_mesh, tl)
+    if template_landmarks is None:
+        return tv, tf, None, None
+    try:
+        tnames, tl = _load_landmarks(template_landmarks, "template_landmarks")
+    except (ValueError, TypeError, OSError) as exc:
+        raise ShapeatlasError(f"Invalid `template_landmarks`: {exc}") from None
+    return tv, tf, _template_landmark_vertices(Mesh(tv, tf), tl), tnames
 
-    # read every shape up front: unreadable files are reported by name, the rest go on
-    n = len(meshes)
-    loaded: list[tuple[NDArray[np.float64], NDArray[np.int64]] | None] = [None] * n
-    report: list[RegistrationReport | None] = [None] * n
-    lms: list[Any] = [None] * n
-    for i, (m, nm) in enumerate(zip(meshes, names, strict=True)):
+
+def _load_shapes(
+    meshes: list[Any],
+    names: list[str],
+    landmarks: Sequence[Any] | None,
+    lv: NDArray[np.int64] | None,
+    tnames: list[str] | None,
+) -> list[_Shape]:
+    """Every shape read up front: unreadable files are reported by name, the rest go on."""
+    shapes = [_Shape(nm) for nm in names]
+    for i, (m, shape) in enumerate(zip(meshes, shapes, strict=True)):
+        nm = shape.name
         try:
-            loaded[i] = _load_mesh(m, nm)
+            shape.mesh = _load_mesh(m, nm)
         except (ValueError, TypeError, OSError) as exc:
-            report[i] = RegistrationReport(name=nm, ok=False, error=str(exc))
+            shape.report = RegistrationReport(name=nm, ok=False, error=str(exc))
             continue
-        if landmarks is not None and lv is not None:
-            try:
-                where = repr(str(landmarks[i])) if isinstance(landmarks[i], (str, Path)) else nm
-                lnames, pts = _load_landmarks(landmarks[i], f"landmarks[{i}]")
-                if np.asarray(pts).ndim != 2:
-                    raise ShapeatlasError(f"Expected the landmarks of {nm!r} to be (L, 3) points")
-                if len(pts) != len(lv):
-                    raise ShapeatlasError(
-                        f"Expected {len(lv)} landmarks for {nm!r} (as many as the template's), "
-                        f"got {len(pts)} in {where}"
-                    )
-                lms[i] = _match_landmark_names(tnames, lnames, pts, where)
-            except (ValueError, TypeError, OSError) as exc:
-                loaded[i] = None
-                report[i] = RegistrationReport(name=nm, ok=False, error=str(exc))
-    ok_idx = [i for i in range(n) if loaded[i] is not None]
-    if not ok_idx:
-        raise ShapeatlasError(
-            "No mesh could be read: " + "; ".join(f"{r.name}: {r.error}" for r in report if r)
-        )
-    _check_sizes([loaded[i] for i in ok_idx], [names[i] for i in ok_idx], tv)  # type: ignore[misc]
-    if lv is not None:
-        _check_landmarks_on_meshes(
-            [loaded[i] for i in ok_idx],  # type: ignore[misc]
-            [lms[i] for i in ok_idx],
-            [names[i] for i in ok_idx],
-        )
-
-    fits: list[NDArray[np.float64] | None] = [None] * n
-    if iterations == 0:
-        sizes = sorted({loaded[i][0].shape[0] for i in ok_idx})  # type: ignore[index]
-        if len(sizes) != 1:
-            raise ShapeatlasError(
-                "Expected meshes with the same number of vertices for `iterations=0` (already "
-                "in correspondence), got " + ", ".join(_strs(sizes))
-            )
-        faces = loaded[ok_idx[0]][1]  # type: ignore[index]
-        for i in ok_idx:
-            if not np.array_equal(loaded[i][1], faces):  # type: ignore[index]
-                raise ShapeatlasError(
-                    f"Expected meshes with the same faces for `iterations=0`, but {names[i]!r} "
-                    f"has other faces than {names[ok_idx[0]]!r}"
-                )
-            fits[i] = loaded[i][0]  # type: ignore[index]
-            report[i] = RegistrationReport(
-                name=names[i], ok=True, mean_distance=0.0, reverse_distance=0.0, hausdorff=0.0
-            )
-    else:
-        template_v, faces = tv, tf
-        mapper = map
-        pool = None
-        if mapper is None:
-            mapper, pool = _default_map(len(ok_idx))
-        notes: list[str] = []
+        if landmarks is None or lv is None:
+            continue
         try:
-            for it in range(iterations):
-                label = f"registering (iteration {it + 1}/{iterations})"
-                jobs = [
-                    (
-                        (template_v, faces),
-                        loaded[i],
-                        lv,
-                        lms[i] if lv is not None else None,
-                        names[i],
-                        nonrigid_options,
-                        it,
-                    )
-                    for i in ok_idx
-                ]
-                results: list[tuple[NDArray[np.float64] | None, RegistrationReport]] = []
-                _progress(0, len(jobs), label, progress)
-                for r in mapper(_register_job, jobs):
-                    if hasattr(r, "result") and callable(r.result):
-                        r = r.result()  # a client's map returning futures (Dask)
-                    results.append(r)
-                    _progress(len(results), len(jobs), label, progress)
-                if len(results) != len(jobs):
-                    raise ShapeatlasError(
-                        f"Expected `map` to return one result per shape ({len(jobs)}), got "
-                        f"{len(results)}"
-                    )
-                for i, (v, rep) in zip(ok_idx, results, strict=True):
-                    if v is not None:
-                        fits[i], report[i] = v, rep
-                    elif fits[i] is not None and report[i] is not None:
-                        # a shape that fitted in an earlier round keeps that fit: nothing lost
-                        why = (rep.error or "").splitlines()[0] if rep.error else "?"
-                        before = report[i].iteration + 1  # type: ignore[union-attr]
-                        notes.append(
-                            f"{names[i]} failed in round {it + 1} ({why}); its round {before} "
-                            "fit is kept"
-                        )
-                    else:
-                        report[i] = rep
-                good = [i for i in ok_idx if fits[i] is not None]
-                if len(good) < 2:
-                    errs = "; ".join(f"{r.name}: {r.error}" for r in report if r and not r.ok)
-                    raise ShapeatlasError(f"Fewer than 2 meshes registered ({len(good)}): {errs}")
-                if it + 1 < iterations:
-                    # bootstrapping: the mean, in the first shape's pose, is the next template
-                    stack = np.stack([fits[i] for i in good])  # type: ignore[misc]
-                    gpa = generalized_procrustes(stack, scaling=scaling)
-                    back = procrustes(gpa.mean, stack[0], scaling=True)
-                    template_v = back.apply(gpa.mean)
-        finally:
-            if pool is not None:
-                pool.shutdown(wait=True, cancel_futures=True)
-        for note in notes:
-            warnings.warn(note, UserWarning, stacklevel=2)
-    kept_idx = [i for i in range(n) if fits[i] is not None]
-    registered = np.stack([fits[i] for i in kept_idx])  # type: ignore[misc]
-    kept = [names[i] for i in kept_idx]
+            where = repr(str(landmarks[i])) if isinstance(landmarks[i], (str, Path)) else nm
+            lnames, pts = _load_landmarks(landmarks[i], f"landmarks[{i}]")
+            if np.asarray(pts).ndim != 2:
+                raise ShapeatlasError(f"Expected the landmarks of {nm!r} to be (L, 3) points")
+            if len(pts) != len(lv):
+                raise ShapeatlasError(
+                    f"Expected {len(lv)} landmarks for {nm!r} (as many as the template's), "
+                    f"got {len(pts)} in {where}"
+                )
+            shape.landmarks = _match_landmark_names(tnames, lnames, pts, where)
+        except (ValueError, TypeError, OSError) as exc:
+            shape.mesh = None
+            shape.report = RegistrationReport(name=nm, ok=False, error=str(exc))
+    return shapes
+
+
+def _take_as_corresponding(shapes: list[_Shape]) -> NDArray[np.int64]:
+    """``iterations=0``: the meshes are already in correspondence (same vertices and faces);
+    each is its own fit. Returns the shared faces."""
+    meshes = [s.mesh for s in shapes if s.mesh is not None]
+    sizes = sorted({v.shape[0] for v, _ in meshes})
+    if len(sizes) != 1:
+        raise ShapeatlasError(
+            "Expected meshes with the same number of vertices for `iterations=0` (already "
+            "in correspondence), got " + ", ".join(_strs(sizes))
+        )
+    faces = meshes[0][1]
+    for shape, (v, f) in zip(shapes, meshes, strict=True):
+        if not np.array_equal(f, faces):
+            raise ShapeatlasError(
+                f"Expected meshes with the same faces for `iterations=0`, but {shape.name!r} "
+                f"has other faces than {shapes[0].name!r}"
+            )
+        shape.fit = v
+        shape.report = RegistrationReport(
+            name=shape.name, ok=True, mean_distance=0.0, reverse_distance=0.0, hausdorff=0.0
+        )
+    return faces
+
+
+def _register_rounds(
+    shapes: list[_Shape],
+    template: tuple[NDArray[np.float64], NDArray[np.int64]],
+    lv: NDArray[np.int64] | None,
+    iterations: int,
+    map: Callable[..., Iterable[Any]] | None,  # noqa: A002
+    nonrigid_options: dict[str, Any] | None,
+    progress: bool,
+    scaling: bool,
+) -> None:
+    """Register the template to every shape, ``iterations`` rounds, the mean of each round
+    becoming the next round's template (bootstrapping). Fills ``fit`` and ``report``."""
+    mapper, pool = (map, None) if map is not None else _default_map(len(shapes))
+    notes: list[str] = []
+    template_v, faces = template
+    try:
+        for it in range(iterations):
+            _register_round(
+                shapes,
+                (template_v, faces),
+                lv,
+                it,
+                iterations,
+                mapper,
+                nonrigid_options,
+                progress,
+                notes,
+            )
+            good = [s.fit for s in shapes if s.fit is not None]
+            if len(good) < 2:
+                errs = "; ".join(
+                    f"{s.name}: {s.report.error}" for s in shapes if s.report and not s.report.ok
+                )
+                raise ShapeatlasError(f"Fewer than 2 meshes registered ({len(good)}): {errs}")
+            if it + 1 < iterations:
+                template_v = _bootstrap_template(np.stack(good), scaling)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    for note in notes:
+        warnings.warn(note, UserWarning, stacklevel=3)
+
+
+def _register_round(
+    shapes: list[_Shape],
+    template: tuple[NDArray[np.float64], NDArray[np.int64]],
+    lv: NDArray[np.int64] | None,
+    it: int,
+    iterations: int,
+    mapper: Callable[..., Iterable[Any]],
+    nonrigid_options: dict[str, Any] | None,
+    progress: bool,
+    notes: list[str],
+) -> None:
+    """One round: every shape's registration through ``mapper``; a shape that fails keeps
+    an earlier round's fit (with a note) or is reported."""
+    label = f"registering (iteration {it + 1}/{iterations})"
+    jobs = [
+        (
+            template,
+            s.mesh,
+            lv,
+            s.landmarks if lv is not None else None,
+            s.name,
+            nonrigid_options,
+            it,
+        )
+        for s in shapes
+    ]
+    results: list[tuple[NDArray[np.float64] | None, RegistrationReport]] = []
+    _progress(0, len(jobs), label, progress)
+    for r in mapper(_register_job, jobs):
+        if hasattr(r, "result") and callable(r.result):
+            r = r.result()  # a client's map returning futures (Dask)
+        results.append(r)
+        _progress(len(results), len(jobs), label, progress)
+    if len(results) != len(jobs):
+        raise ShapeatlasError(
+            f"Expected `map` to return one result per shape ({len(jobs)}), got {len(results)}"
+        )
+    for shape, (v, rep) in zip(shapes, results, strict=True):
+        if v is not None:
+            shape.fit, shape.report = v, rep
+        elif shape.fit is not None and shape.report is not None:
+            # a shape that fitted in an earlier round keeps that fit: nothing lost
+            why = (rep.error or "").splitlines()[0] if rep.error else "?"
+            notes.append(
+                f"{shape.name} failed in round {it + 1} ({why}); its round "
+                f"{shape.report.iteration + 1} fit is kept"
+            )
+        else:
+            shape.report = rep
+
+
+def _bootstrap_template(fits: NDArray[np.float64], scaling: bool) -> NDArray[np.float64]:
+    """The next round's template: the Procrustes mean, in the first shape's pose."""
+    gpa = generalized_procrustes(fits, scaling=scaling)
+    return procrustes(gpa.mean, fits[0], scaling=True).apply(gpa.mean)
+
+
+def _assemble(
+    shapes: list[_Shape],
+    faces: NDArray[np.int64],
+    lv: NDArray[np.int64] | None,
+    n_modes: int | None,
+    scaling: bool,
+) -> Atlas:
+    """GPA and PCA of the fits; the atlas with every shape's report (failures warned)."""
+    kept = [s for s in shapes if s.fit is not None]
+    registered = np.stack([s.fit for s in kept if s.fit is not None])
     gpa = generalized_procrustes(registered, scaling=scaling)
     model = ShapeModel.build(gpa.aligned, n_modes=n_modes)
     atlas: Atlas = Atlas._wrap(model._core, model.mean.shape, faces)
     full_report = [
-        r if r is not None else RegistrationReport(name=nm, ok=False, error="not registered")
-        for r, nm in zip(report, names, strict=True)
+        s.report
+        if s.report is not None
+        else RegistrationReport(name=s.name, ok=False, error="not registered")
+        for s in shapes
     ]
-    atlas._attach(registered, gpa.aligned, kept, full_report, lv)
+    atlas._attach(registered, gpa.aligned, [s.name for s in kept], full_report, lv)
     failed = atlas.failures
     if failed:
         warnings.warn(
-            f"{len(failed)} of {len(names)} meshes failed to register and were left out: "
+            f"{len(failed)} of {len(shapes)} meshes failed to register and were left out: "
             + "; ".join(f"{r.name} ({r.error.splitlines()[0] if r.error else ''})" for r in failed),
             UserWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
     return atlas
 
