@@ -1664,7 +1664,93 @@ MESH_NOARG = (
     "loop_subdivide",
 )
 
+
+def _rotation() -> np.ndarray:
+    c, s = math.cos(0.4), math.sin(0.4)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@cache
+def _similarity() -> Any:
+    return _core.SimilarityCore(_rotation(), 1.5, np.array([1.0, -2.0, 0.5]))
+
+
+def _base_similarity_new() -> dict[str, Any]:
+    return {"rotation": _rotation(), "scale": 1.5, "translation": np.array([1.0, -2.0, 0.5])}
+
+
+def _check_similarity_core(t: Any, a: dict[str, Any]) -> None:
+    _arr(t.rotation, (3, 3), "rotation")
+    _arr(t.translation, (3,), "translation")
+    _arr(t.matrix, (4, 4), "matrix")
+    assert t.scale > 0
+
+
+def _similarity_fp(t: Any) -> Any:
+    return (t.matrix,)
+
+
+def _recipes_similarity_new() -> dict[str, Recipe]:
+    square = {
+        "2x2": lambda a: np.ascontiguousarray(a[:2, :2]),
+        "3x4": lambda a: np.ascontiguousarray(np.c_[a, np.zeros(3)]),
+        "1d": lambda a: np.ascontiguousarray(a).ravel(),
+        "not_orthogonal": lambda a: 2.0 * a,
+        "zeros": np.zeros_like,
+    }
+    r = _array_recipes("rotation", 2, square)
+    r["rotation_reflection"] = Recipe(_mod("rotation", lambda a: a @ np.diag([1.0, 1.0, -1.0])), OK)
+    r.update(_float_recipes("scale", zero=RAISE, negative=RAISE))
+    r.update(_vec3_recipes("translation"))
+    return r
+
+
+def _recipes_similarity_from_matrix() -> dict[str, Recipe]:
+    wrong = {
+        "3x4": lambda a: np.ascontiguousarray(a[:3]),
+        "1x1": lambda a: np.ones((1, 1)),
+        "1d": lambda a: np.ascontiguousarray(a).ravel(),
+        "not_a_similarity": lambda a: np.diag([1.0, 2.0, 3.0, 1.0]),
+        "zeros": np.zeros_like,
+    }
+    return _array_recipes("matrix", 2, wrong)
+
+
+def _check_apply(out: Any, a: dict[str, Any]) -> None:
+    _arr(out, (_rows(a, "points", 3), 3), "points")
+
+
 SPECS: dict[str, Spec] = {
+    # SimilarityCore
+    "SimilarityCore": Spec(
+        _base_similarity_new, _check_similarity_core, _recipes_similarity_new(), _similarity_fp
+    ),
+    "SimilarityCore.from_matrix": Spec(
+        lambda: {"matrix": _similarity().matrix},
+        _check_similarity_core,
+        _recipes_similarity_from_matrix(),
+        _similarity_fp,
+    ),
+    "SimilarityCore.apply": Spec(
+        lambda: {"self": _similarity(), "points": _femur()[0][:5].copy()},
+        _check_apply,
+        _points_recipes("points", empty=OK),
+    ),
+    "SimilarityCore.inverse": Spec(
+        lambda: {"self": _similarity()}, _check_similarity_core, _extra_arg(), _similarity_fp
+    ),
+    "SimilarityCore.compose": Spec(
+        lambda: {"self": _similarity(), "other": _similarity()},
+        _check_similarity_core,
+        {
+            "other_none": Recipe(_val("other", None), RAISE),
+            "other_ndarray": Recipe(_set("other", lambda: np.eye(4)), RAISE),
+            "other_2d": Recipe(
+                _set("other", lambda: _core.SimilarityCore(np.eye(2), 1.0, np.zeros(2))), RAISE
+            ),
+        },
+        _similarity_fp,
+    ),
     # module functions
     "procrustes_fit": Spec(_base_procrustes, _check_procrustes, _recipes_procrustes()),
     "gpa": Spec(_base_gpa, _check_gpa, _recipes_gpa()),
@@ -1794,6 +1880,7 @@ INSTANCES: dict[str, Callable[[], Any]] = {
     "MeshCore": _mesh,
     "PcaModel": _pca,
     "RbfCore": _rbf,
+    "SimilarityCore": _similarity,
     "ViewCore": _femur_view,
 }
 

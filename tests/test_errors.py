@@ -99,7 +99,8 @@ def test_model_from_parts_checks_consistency():
     ):
         sa.ShapeModel(np.zeros((10, 3)), np.eye(30)[:, :2], np.array([1.0, -1.0]))
     with pytest.raises(
-        ValueError, match=r"Expected `basis` to be orthonormal columns \(unit length\), got column 0"
+        ValueError,
+        match=r"Expected `basis` to be orthonormal columns \(unit length\), got column 0",
     ):
         sa.ShapeModel(np.zeros((10, 3)), np.zeros((30, 2)), np.ones(2))
     with pytest.raises(ValueError, match=r"Expected `total_variance` to be a finite non-negative"):
@@ -170,8 +171,14 @@ def test_similarity_transform_checks():
     t = sa.procrustes(PTS3, PTS3 * 2)
     with pytest.raises(ValueError, match=r"Expected `points` to have shape \(n, 3\), got \(4, 2\)"):
         t.apply(np.zeros((4, 2)))
-    with pytest.raises(ValueError, match=r"Expected `scale` to be positive, got -1.0"):
+    with pytest.raises(ValueError, match=r"Expected `scale` to be positive, got -1"):
         sa.SimilarityTransform(np.eye(3), -1.0, np.zeros(3))
+    with pytest.raises(ValueError, match=r"Expected `rotation` to be an orthogonal matrix"):
+        sa.SimilarityTransform(np.eye(3) * 1.1, 1.0, np.zeros(3))
+    with pytest.raises(
+        ValueError, match=r"Expected `rotation` to have shape \(3, 3\), got \(2, 2\)"
+    ):
+        sa.SimilarityTransform(np.eye(2), 1.0, np.zeros(3))
     with pytest.raises(ValueError, match=r"Expected `matrix` to be a similarity"):
         sa.SimilarityTransform.from_matrix(np.diag([1.0, 2.0, 3.0, 1.0]))
 
@@ -306,7 +313,8 @@ def test_tps_dimension_and_wendland_dimension():
 
 def test_farthest_point_sampling_checks():
     with pytest.raises(
-        ValueError, match=r"Expected `k` to be an integer in \[1, 20\] \(at most the number of points\), got 21"
+        ValueError,
+        match=r"Expected `k` to be an integer in \[1, 20\] \(at most the number of points\), got 21",
     ):
         sa.farthest_point_sampling(PTS3, 21)
 

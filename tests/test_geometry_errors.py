@@ -55,9 +55,8 @@ def test_inconsistent_orientation_contains_exact():
 
 
 def test_inconsistent_orientation_voxelize_message():
-    """BUG demonstration (message): voxelize rejects a closed mesh with one flipped face but
-    says "got a mesh with 0 boundary edges" without naming the actual problem (contains(exact=True)
-    says "inconsistent face orientation")."""
+    """``voxelize`` rejects a closed mesh with one flipped face, and its message names the
+    problem (inconsistent orientation), not only the boundary-edge count."""
     flipped = F.copy()
     flipped[0] = flipped[0, ::-1]
     with pytest.raises(ValueError, match=r"`mesh`") as info:
@@ -214,15 +213,15 @@ def test_zero_ray_direction(method):
 
 
 def test_ray_max_distance_nan():
-    """BUG demonstration: ``max_distance=nan`` is silently accepted and turns every ray into a
-    miss, where any other non-finite input is rejected with a message naming the argument."""
+    """``max_distance=nan`` is rejected with a message naming the argument (it would turn every
+    ray into a miss)."""
     with pytest.raises(ValueError, match=r"`max_distance`"):
         MESH.ray_cast(np.zeros((2, 3)), np.ones((2, 3)), max_distance=np.nan)
 
 
 def test_subdivide_iterations():
-    """BUG demonstration: ``subdivide`` does not validate ``iterations``: -1 silently returns the
-    mesh unchanged and 1.5 subdivides once, where the rest of the API raises (``check_positive_int``)."""
+    """``subdivide`` validates ``iterations``: 0 is the mesh itself, -1 is a ValueError and 1.5
+    a TypeError, both naming the argument."""
     assert MESH.subdivide(0).faces.shape == MESH.faces.shape
     with pytest.raises(ValueError, match=r"`iterations`"):
         MESH.subdivide(-1)
@@ -564,8 +563,7 @@ def test_icp_errors(args, kwargs, exc, match):
 
 
 def test_icp_negative_max_distance():
-    """BUG demonstration: ``max_distance=-1`` is accepted and behaves like no limit at all
-    (the same fit as ``inf``), while ``max_distance=0`` or ``1e-9`` correctly finds no match.
-    A negative distance should be rejected with a message naming ``max_distance``."""
+    """A negative ``max_distance`` is rejected with a message naming it (it must not behave
+    like no limit at all)."""
     with pytest.raises(ValueError, match=r"`max_distance`"):
         sa.icp(A.vertices + 0.05, B, max_distance=-1.0)

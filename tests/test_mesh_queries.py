@@ -329,10 +329,9 @@ def test_contains_exact_on_vertical_ties():
 
 
 def test_voxelize_agrees_with_contains_on_surface_points():
-    """BUG demonstration: ``voxelize``'s docstring says a voxel centre is inside iff
-    ``Mesh.contains`` says so. For voxel centres lying exactly on the surface (here the faces
-    of a box at half-integer coordinates, on a 0.5 grid) the two use opposite tie-breaking:
-    contains counts points on the bottom faces as inside, voxelize those on the top faces."""
+    """A voxel centre is inside iff ``Mesh.contains`` says so, also for centres lying exactly
+    on the surface (the faces of a box at half-integer coordinates, on a 0.5 grid): both use
+    the same tie-breaking rule."""
     box = sa.Mesh.from_trimesh(trimesh.creation.box(extents=(5.0, 3.0, 7.0)))
     vox = sa.voxelize(box, shape=(17, 13, 21), spacing=0.5, origin=(-4.0, -3.0, -5.0))
     pts = vox.voxel_centres()

@@ -152,10 +152,9 @@ def test_sample_linear_field_exact():
 
 
 def test_sample_at_own_voxel_centres():
-    """BUG demonstration: sampling a volume with a rotated direction at its own voxel centres
-    should give back its data; with ``order=1`` every voxel on the border of the grid comes
-    back as ``fill`` (NaN) instead, because world → index rounding puts the outer centres a
-    few ulps "beyond the outer voxel centres"."""
+    """Sampling a volume with a rotated direction at its own voxel centres gives back its data
+    with both orders, border voxels included (the world → index rounding may put the outer
+    centres a few ulps beyond the grid: they must not come back as ``fill``)."""
     vol = _oblique_volume()
     np.testing.assert_array_equal(
         vol.sample(vol.voxel_centres(), order=0).reshape(vol.shape), vol.data
@@ -206,9 +205,8 @@ def test_sample_fill_outside_trilinear():
 
 
 def test_sample_fill_outside_nearest():
-    """BUG demonstration: the docstring of ``Volume.sample`` says ``fill`` applies outside the
-    grid, *beyond the outer voxel centres* (as scipy's ``mode="constant"``), but with
-    ``order=0`` points up to half a voxel beyond them get the edge voxel's value."""
+    """``fill`` applies beyond the outer voxel centres for ``order=0`` too, as scipy's
+    ``map_coordinates(mode="constant")`` (not half a voxel further)."""
     data = np.random.default_rng(6).normal(size=(4, 5, 6))
     vol = sa.Volume(data)
     outside = np.array([[-0.4, 1, 1], [3.4, 1, 1], [1, -0.3, 1], [1, 1, 5.45]])
@@ -374,11 +372,9 @@ def test_mesh_from_volume_sphere_left_handed():
 
 
 def test_mesh_from_signed_distance_volume_round_trip():
-    """BUG demonstration: ``mesh_from_volume`` is documented as "the ``level`` isosurface of a
-    volume", but it treats values above ``level`` as the object and pads the volume to close
-    that region. For the package's own ``signed_distance_volume`` (negative inside) the 0-level
-    result is the grid's bounding box plus an inward sphere (volume ≈ box − ball), not the
-    sphere."""
+    """The 0-level isosurface of the package's own ``signed_distance_volume`` (negative inside)
+    is the sphere, not the grid's bounding box minus a ball: ``mesh_from_volume`` finds which
+    side of the level is the object."""
     r = 6.0
     sphere = _sphere(r, np.zeros(3))
     sdv = sa.signed_distance_volume(sphere, shape=(20, 20, 20), spacing=0.8, origin=(-7.6,) * 3)

@@ -1,6 +1,6 @@
 """Atlas construction: a template registered to every training shape, the corresponded shapes
 aligned (generalized Procrustes) and analysed (PCA), and the mean becoming the template of the
-next iteration (bootstrapping, Chintalapani et al. 2007; seed 000's atlas construction).
+next iteration (bootstrapping, Chintalapani et al. 2007).
 
 Per shape: similarity alignment from landmarks (ICP when there are none) → a thin-plate spline
 from the landmarks as the initial deformation → :func:`~shapeatlas.nonrigid_icp`. Shapes

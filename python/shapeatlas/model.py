@@ -4,7 +4,7 @@ A population of ``N`` shapes with ``V`` points in ``D`` dimensions is flattened 
 ``(N, V·D)`` data matrix, point-interleaved (index ``v·D + d``, as Statismo stores it). The
 model is the mean, an orthonormal basis ``(V·D, K)`` and the variances ``(K,)`` =
 ``σ²/(N−1)``. A shape is ``mean + basis @ (sqrt(variance) * beta)`` for standardized
-coefficients ``beta`` (seed 002's ``S(Q)``).
+coefficients ``beta`` (the ``S(Q)`` of Dong et al.'s femur reconstruction).
 """
 
 from __future__ import annotations

@@ -30,22 +30,33 @@ class SimilarityTransform:
         Root-mean-square residual of the fit that produced it (NaN if none).
     """
 
-    __slots__ = ("_rotation", "_scale", "_translation", "_rms")
+    __slots__ = ("_core", "_rotation", "_translation", "_rms")
 
     def __init__(self, rotation: Any, scale: float, translation: Any, rms: float = float("nan")):
         r = as_array(rotation, "rotation")
-        if r.ndim != 2 or r.shape[0] != r.shape[1]:
+        if r.ndim != 2:
             raise ShapeatlasError(f"Expected `rotation` to have shape (D, D), got {r.shape}")
-        t = as_vector(translation, "translation", n=r.shape[0])
-        s = check_real(scale, "scale")
-        if s <= 0:
-            raise ShapeatlasError(f"Expected `scale` to be positive, got {s}")
-        r.setflags(write=False)
-        t.setflags(write=False)
-        self._rotation = r
-        self._scale = s
-        self._translation = t
+        self._set(
+            _core.SimilarityCore(
+                r, check_real(scale, "scale"), as_array(translation, "translation").reshape(-1)
+            ),
+            rms,
+        )
+
+    def _set(self, core: Any, rms: float) -> None:
+        self._core = core
+        self._rotation = _frozen(core.rotation)
+        self._translation = _frozen(core.translation)
         self._rms = float(rms)
+
+    @classmethod
+    def _wrap(cls, core: Any, rms: float = float("nan")) -> SimilarityTransform:
+        t = cls.__new__(cls)
+        t._set(core, rms)
+        return t
+
+    def __reduce__(self) -> Any:
+        return (SimilarityTransform, (self._rotation, self.scale, self._translation, self._rms))
 
     @classmethod
     def identity(cls, dim: int = 3) -> SimilarityTransform:
@@ -54,17 +65,20 @@ class SimilarityTransform:
 
     @classmethod
     def from_matrix(cls, matrix: Any) -> SimilarityTransform:
-        """From a ``(D+1, D+1)`` homogeneous matrix ``[[s R, t], [0, 1]]``."""
+        """From a ``(D+1, D+1)`` homogeneous matrix ``[[s R, t], [0, 1]]``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import shapeatlas as sa
+        >>> t = sa.SimilarityTransform.from_matrix(np.diag([2.0, 2.0, 2.0, 1.0]))
+        >>> t.scale, t.apply([[1.0, 0.0, 0.0]]).tolist()
+        (2.0, [[2.0, 0.0, 0.0]])
+        """
         m = as_array(matrix, "matrix")
-        if m.ndim != 2 or m.shape[0] != m.shape[1] or m.shape[0] < 2:
+        if m.ndim != 2:
             raise ShapeatlasError(f"Expected `matrix` to have shape (D+1, D+1), got {m.shape}")
-        d = m.shape[0] - 1
-        sr = m[:d, :d]
-        s = abs(np.linalg.det(sr)) ** (1.0 / d)
-        r = sr / s
-        if not np.allclose(r @ r.T, np.eye(d), atol=1e-8):
-            raise ShapeatlasError("Expected `matrix` to be a similarity (s·R with R orthogonal)")
-        return cls(r, s, m[:d, d])
+        return cls._wrap(_core.SimilarityCore.from_matrix(m))
 
     @property
     def rotation(self) -> NDArray[np.float64]:
@@ -74,7 +88,7 @@ class SimilarityTransform:
     @property
     def scale(self) -> float:
         """Isotropic scale."""
-        return self._scale
+        return float(self._core.scale)
 
     @property
     def translation(self) -> NDArray[np.float64]:
@@ -94,39 +108,36 @@ class SimilarityTransform:
     @property
     def matrix(self) -> NDArray[np.float64]:
         """(D+1, D+1) homogeneous matrix ``[[s R, t], [0, 1]]``."""
-        d = self.dim
-        m = np.eye(d + 1)
-        m[:d, :d] = self._scale * self._rotation
-        m[:d, d] = self._translation
-        return m
+        return self._core.matrix
 
     def apply(self, points: Any) -> NDArray[np.float64]:
         """Transform ``points`` (n, D); returns (n, D). A mesh gives its vertices."""
         p = as_points(points, "points", dim=self.dim, min_points=0)
-        return p @ (self._scale * self._rotation).T + self._translation
+        return np.ascontiguousarray(self._core.apply(p))
 
     __call__ = apply
 
     def inverse(self) -> SimilarityTransform:
         """The inverse transform ``x = R.T @ (y - t) / s``."""
-        rt = self._rotation.T
-        return SimilarityTransform(rt, 1.0 / self._scale, -(rt @ self._translation) / self._scale)
+        return SimilarityTransform._wrap(self._core.inverse())
 
     def __matmul__(self, other: SimilarityTransform) -> SimilarityTransform:
         """Composition ``self @ other``: apply ``other`` first."""
         if not isinstance(other, SimilarityTransform):
             return NotImplemented
-        return SimilarityTransform(
-            self._rotation @ other._rotation,
-            self._scale * other._scale,
-            self._scale * self._rotation @ other._translation + self._translation,
-        )
+        return SimilarityTransform._wrap(self._core.compose(other._core))
 
     def __repr__(self) -> str:
         return (
-            f"SimilarityTransform(dim={self.dim}, scale={self._scale:.6g}, "
+            f"SimilarityTransform(dim={self.dim}, scale={self.scale:.6g}, "
             f"translation={np.array2string(self._translation, precision=4)}, rms={self._rms:.4g})"
         )
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
 
 
 def procrustes(

@@ -2,7 +2,7 @@
 
 The femur is the smooth union of a head sphere, a neck (a truncated cone along the neck axis),
 a shaft (a cylinder with rounded ends) and a greater-trochanter bulge, as an implicit
-(signed-distance-like) function, following seed 002's geometric femur model. The anatomical
+(signed-distance-like) function, following the geometric femur model of Dong et al.. The anatomical
 parameters — head radius, neck length, neck–shaft angle, anteversion, shaft radius — are drawn
 from normal distributions (with a common size factor), truncated at ±2.5 sd.
 

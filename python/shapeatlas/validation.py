@@ -1,5 +1,5 @@
 """How good is a shape model: leave-k-out generalization, compactness and specificity
-(Styner et al. 2003; Davies 2002), with plots like seed 000's leave-out figures.
+(Styner et al. 2003; Davies 2002), with leave-out plots.
 
 All measures take the training shapes in the model's frame (``Atlas.aligned``, or shapes
 aligned by generalized Procrustes) and report distances in their units (mm).

@@ -1,5 +1,5 @@
 """Calibrated X-ray views, projected silhouettes with 2D–3D correspondence, DRRs and image
-similarity — the engines of 2D/3D reconstruction from X-rays (seed 002, seed 000).
+similarity — the engines of 2D/3D reconstruction from X-rays (Dong et al.; Yao and Taylor).
 
 A view is a ``3 × 4`` projection matrix ``P = K [R | t]`` mapping homogeneous world points to
 homogeneous pixels, with the image size. Pixels: ``u`` is the column, ``v`` the row, and pixel
@@ -333,7 +333,7 @@ def silhouette(mesh: Any, view: View, outer_only: bool = False) -> list[Contour]
     away, plus the mesh's boundary edges (an open femoral shaft); they are chained into
     polylines (closed where the contour generator closes). ``outer_only=True`` keeps the
     outer boundary of the projected shape — the edges beside which a ray from the source
-    misses the mesh — chained into closed loops (seed 002's templates). A view that does not
+    misses the mesh — chained into closed loops (Dong et al.'s contour templates). A view that does not
     see the mesh gives an empty list.
     """
     if not isinstance(view, View):

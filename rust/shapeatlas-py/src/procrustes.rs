@@ -1,10 +1,14 @@
 //! Bindings of `shapeatlas::procrustes`.
 
-use crate::conv::{detached, slice1, slice2, slice3, vec1_to_py, vec2_to_py, vec3_to_py, view};
+use crate::conv::{
+    detached, mat_to_py, slice1, slice2, slice3, to_py_err, vec1_to_py, vec2_to_py, vec3_to_py,
+    view,
+};
 use numpy::PyUntypedArrayMethods;
 use numpy::{PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 use shapeatlas::faer::MatRef;
+use shapeatlas::nalgebra::{DMatrix, DVector};
 use shapeatlas::procrustes::{
     fit_similarity, generalized_procrustes, GpaOptions, ProcrustesOptions, Similarity,
 };
@@ -18,6 +22,109 @@ fn rot_vec(t: &Similarity) -> Vec<f64> {
         }
     }
     v
+}
+
+/// A similarity transform `y = s R x + t` (`shapeatlas::Similarity`), checked once;
+/// `shapeatlas.SimilarityTransform` wraps it.
+#[pyclass(name = "SimilarityCore", module = "shapeatlas._core", frozen)]
+pub struct SimilarityCore {
+    pub inner: Similarity,
+}
+
+#[pymethods]
+impl SimilarityCore {
+    /// From `rotation (D, D)` (orthogonal), `scale > 0` and `translation (D,)`.
+    #[new]
+    fn new(
+        rotation: PyReadonlyArray2<'_, f64>,
+        scale: f64,
+        translation: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Self> {
+        let (r, c) = (rotation.shape()[0], rotation.shape()[1]);
+        let rs = slice2(&rotation, "rotation")?;
+        let t = slice1(&translation, "translation")?;
+        let inner = Similarity::new(
+            DMatrix::from_row_slice(r, c, rs),
+            scale,
+            DVector::from_column_slice(t),
+        )
+        .map_err(to_py_err)?;
+        Ok(Self { inner })
+    }
+
+    /// From a `(D+1, D+1)` homogeneous matrix `[[s R, t], [0, 1]]`.
+    #[staticmethod]
+    fn from_matrix(matrix: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        let (r, c) = (matrix.shape()[0], matrix.shape()[1]);
+        let m = slice2(&matrix, "matrix")?;
+        let inner = Similarity::from_matrix(view(m, r, c)).map_err(to_py_err)?;
+        Ok(Self { inner })
+    }
+
+    /// `(D, D)` rotation.
+    #[getter]
+    fn rotation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let d = self.inner.dim();
+        vec2_to_py(py, rot_vec(&self.inner), d, d)
+    }
+
+    /// Isotropic scale.
+    #[getter]
+    fn scale(&self) -> f64 {
+        self.inner.scale
+    }
+
+    /// `(D,)` translation.
+    #[getter]
+    fn translation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vec1_to_py(py, self.inner.translation.iter().copied().collect())
+    }
+
+    /// `(D+1, D+1)` homogeneous matrix.
+    #[getter]
+    fn matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let m = self.inner.matrix();
+        let d = m.nrows();
+        let v: Vec<f64> = (0..d)
+            .flat_map(|i| (0..d).map(move |j| (i, j)))
+            .map(|(i, j)| m[(i, j)])
+            .collect();
+        vec2_to_py(py, v, d, d)
+    }
+
+    /// `points (n, D)` transformed.
+    fn apply<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (n, d) = (points.shape()[0], points.shape()[1]);
+        let p = slice2(&points, "points")?;
+        let inner = &self.inner;
+        let r = detached(py, || inner.apply(view(p, n, d)))?;
+        Ok(mat_to_py(py, r.as_ref()))
+    }
+
+    /// The inverse transform.
+    fn inverse(&self) -> Self {
+        Self {
+            inner: self.inner.inverse(),
+        }
+    }
+
+    /// `self ∘ other` (apply `other` first).
+    fn compose(&self, other: &SimilarityCore) -> PyResult<Self> {
+        if other.inner.dim() != self.inner.dim() {
+            return Err(crate::conv::err(format!(
+                "Expected `other` to be a {}D similarity, got a {}D one",
+                self.inner.dim(),
+                other.inner.dim()
+            )));
+        }
+        Ok(Self {
+            inner: self.inner.compose(&other.inner),
+        })
+    }
 }
 
 type SimilarityParts<'py> = (
@@ -130,6 +237,7 @@ fn gpa<'py>(
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<SimilarityCore>()?;
     m.add_function(wrap_pyfunction!(procrustes_fit, m)?)?;
     m.add_function(wrap_pyfunction!(gpa, m)?)?;
     Ok(())

@@ -6,7 +6,16 @@
 //! - [`pca`]: PCA statistical shape models (thin SVD or the Gram eigenproblem),
 //! - [`procrustes`]: similarity / rigid fits and generalized Procrustes analysis,
 //! - [`rbf`]: radial-basis-function warps (thin-plate splines, scipy's kernels, compactly
-//!   supported Wendland functions with a sparse solver, least squares on a subset of centres).
+//!   supported Wendland functions with a sparse solver, least squares on a subset of centres),
+//! - [`mesh`]: triangle meshes with a BVH (closest points, rays, exact inside tests, winding
+//!   numbers, signed distance, normals, topology, Loop subdivision),
+//! - [`volume`]: image grids in world space, voxel values read in place (`f32`/`f64`, C or
+//!   Fortran order), trilinear sampling, exact voxelization,
+//! - [`registration`]: rigid / similarity ICP and optimal-step non-rigid ICP,
+//! - [`xray`]: calibrated views, projected silhouettes, triangle masks, DRRs, image similarity,
+//! - [`spatial`]: k-d tree, uniform grid and farthest-point sampling,
+//! - [`random`]: a small seedable generator (reproducible sampling on every platform),
+//! - [`error`]: the typed [`Error`] of every fallible function (messages name the argument).
 //!
 //! Matrices are [`faer`] matrices; point sets are `(n, D)` matrices (one point per row). A
 //! row-major buffer, as numpy stores a C-contiguous array, is viewed without copying with

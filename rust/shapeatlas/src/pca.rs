@@ -9,7 +9,7 @@
 //! Two algorithms give the same model (up to the sign of each mode):
 //! - the thin SVD of the centred data (`p × N`), or
 //! - when `p ≫ N`, the `N × N` Gram eigenproblem `X Xᵀ = W Σ² Wᵀ`, from which
-//!   `U = Xᵀ W Σ⁻¹` (the lecture notes' `M = D V diag(σ)⁻¹`): much cheaper, since it
+//!   `U = Xᵀ W Σ⁻¹` (`M = D V diag(σ)⁻¹` in the usual statistical-atlas notation): much cheaper, since it
 //!   costs `O(N² p)` instead of `O(N p min(N, p))` with a far smaller constant.
 
 use crate::error::{check_finite_mat, shape_str, Error, Result};

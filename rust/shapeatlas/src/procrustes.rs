@@ -27,6 +27,89 @@ impl Similarity {
         }
     }
 
+    /// A similarity from its parts, checked: `rotation (D, D)` orthogonal to 1e-6 (a
+    /// reflection is allowed), `scale` positive and finite, `translation (D,)`, all finite.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] on inconsistent sizes, [`Error::NonFinite`],
+    /// [`Error::InvalidArgument`] naming `rotation` or `scale`.
+    pub fn new(rotation: DMatrix<f64>, scale: f64, translation: DVector<f64>) -> Result<Self> {
+        let d = translation.len();
+        if rotation.nrows() != d || rotation.ncols() != d {
+            return Err(Error::Shape {
+                name: "rotation",
+                expected: shape_str(&[d, d]),
+                got: shape_str(&[rotation.nrows(), rotation.ncols()]),
+            });
+        }
+        if let Some(i) = (0..d).find(|&i| !rotation.row(i).iter().all(|v| v.is_finite())) {
+            return Err(Error::NonFinite {
+                name: "rotation",
+                row: i,
+            });
+        }
+        if !translation.iter().all(|v| v.is_finite()) {
+            return Err(Error::NonFinite {
+                name: "translation",
+                row: 0,
+            });
+        }
+        if !(scale > 0.0 && scale.is_finite()) {
+            return Err(Error::InvalidArgument {
+                name: "scale",
+                expected: "positive".into(),
+                got: format!("{scale}"),
+            });
+        }
+        let off = (rotation.transpose() * &rotation - DMatrix::<f64>::identity(d, d))
+            .abs()
+            .max();
+        if !(off <= 1e-6) {
+            return Err(Error::InvalidArgument {
+                name: "rotation",
+                expected: "an orthogonal matrix".into(),
+                got: format!("|RᵀR − I| = {off:.3e}"),
+            });
+        }
+        Ok(Self {
+            rotation,
+            scale,
+            translation,
+        })
+    }
+
+    /// From a `(D+1, D+1)` homogeneous matrix `[[sR, t], [0, 1]]`: `s = |det(sR)|^(1/D)`.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] for a matrix that is not square or smaller than 2 × 2,
+    /// [`Error::InvalidArgument`] naming `matrix` when `sR / s` is not orthogonal.
+    pub fn from_matrix(m: MatRef<'_, f64>) -> Result<Self> {
+        if m.nrows() != m.ncols() || m.nrows() < 2 {
+            return Err(Error::Shape {
+                name: "matrix",
+                expected: "(D+1, D+1)".into(),
+                got: shape_str(&[m.nrows(), m.ncols()]),
+            });
+        }
+        check_finite_mat("matrix", m)?;
+        let d = m.nrows() - 1;
+        let sr = DMatrix::from_fn(d, d, |i, j| m[(i, j)]);
+        let scale = sr.determinant().abs().powf(1.0 / d as f64);
+        let t = DVector::from_fn(d, |i, _| m[(i, d)]);
+        let bad = |got: String| Error::InvalidArgument {
+            name: "matrix",
+            expected: "a similarity (s·R with R orthogonal)".into(),
+            got,
+        };
+        if !(scale > 0.0 && scale.is_finite()) {
+            return Err(bad(format!("scale {scale}")));
+        }
+        Self::new(sr / scale, scale, t).map_err(|e| match e {
+            Error::InvalidArgument { got, .. } => bad(got),
+            other => other,
+        })
+    }
+
     /// Dimension `D`.
     pub fn dim(&self) -> usize {
         self.translation.len()
@@ -69,7 +152,7 @@ impl Similarity {
     /// Applies the transform to `points (n, D)`; returns `(n, D)`.
     ///
     /// # Errors
-    /// [`Error::Shape`] if `points` does not have `D` columns.
+    /// [`Error::Shape`] if `points` does not have `D` columns, [`Error::NonFinite`].
     pub fn apply(&self, points: MatRef<'_, f64>) -> Result<Mat<f64>> {
         let d = self.dim();
         if points.ncols() != d {
@@ -79,6 +162,7 @@ impl Similarity {
                 got: shape_str(&[points.nrows(), points.ncols()]),
             });
         }
+        check_finite_mat("points", points)?;
         let sr = &self.rotation * self.scale;
         Ok(Mat::from_fn(points.nrows(), d, |i, a| {
             let mut s = self.translation[a];

@@ -1,4 +1,4 @@
-//! Loop subdivision (Loop 1987), with the usual boundary rules: seed 001 raises the resolution
+//! Loop subdivision (Loop 1987), with the usual boundary rules: body-model fitting (Mano et al.) raises the resolution
 //! of the fitted template this way.
 
 use super::{TriMesh, P3};

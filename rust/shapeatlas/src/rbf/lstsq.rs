@@ -1,4 +1,4 @@
-//! Least-squares fit on a subset of centres (the lecture notes' "random sample of the basis
+//! Least-squares fit on a subset of centres (a "random sample of the basis
 //! functions"): minimize `‖Φ_xc w + P_x a − y‖² + λ wᵀ Φ_cc w` subject to `P_cᵀ w = 0`, from the
 //! normal equations accumulated over chunks of rows, so memory stays bounded.
 

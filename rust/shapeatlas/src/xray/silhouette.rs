@@ -1,6 +1,6 @@
 //! Projected silhouettes: the contour generator of a mesh seen from a view's source — the
 //! edges between a face that faces the source and one that faces away, plus the mesh's
-//! boundary edges — chained into polylines, every point tied to its mesh vertex (seed 002's 2D
+//! boundary edges — chained into polylines, every point tied to its mesh vertex (the 2D
 //! templates with 2D–3D correspondence).
 
 use super::View;
@@ -36,7 +36,7 @@ pub struct Contour {
 ///
 /// * `outer_only`: keep only the edges on the outer boundary of the projected shape (those
 ///   next to which a ray from the source misses the mesh), chained and closed across the
-///   crossings of the projected contour curves — seed 002's outer templates.
+///   crossings of the projected contour curves — the outer contour templates of 2D/3D femur reconstruction (Dong et al.).
 ///
 /// Edges with an end behind the source are ignored: a view that does not see the mesh gives
 /// no contours.
