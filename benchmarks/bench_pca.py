@@ -46,7 +46,9 @@ def main() -> None:
         return xc.T @ (v / np.sqrt(w)), w / (len(x) - 1)
 
     t_gram, (_, var_gram) = best_of(numpy_gram, 3)
-    report("PCA, 200 shapes x 30,000 vertices", ours, t_gram, "numpy Gram trick (X Xᵀ + eigh)", ">= 3x")
+    report(
+        "PCA, 200 shapes x 30,000 vertices", ours, t_gram, "numpy Gram trick (X Xᵀ + eigh)", ">= 3x"
+    )
     t_basis, _ = best_of(lambda: model.basis, 1)  # first access copies the basis out of Rust
     print(f"  + first access of model.basis (copy to numpy): {t_basis * 1e3:.1f} ms")
     var = s**2 / (200 - 1)

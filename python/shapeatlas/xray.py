@@ -333,8 +333,8 @@ def silhouette(mesh: Any, view: View, outer_only: bool = False) -> list[Contour]
     away, plus the mesh's boundary edges (an open femoral shaft); they are chained into
     polylines (closed where the contour generator closes). ``outer_only=True`` keeps the
     outer boundary of the projected shape — the edges beside which a ray from the source
-    misses the mesh — chained into closed loops (Dong et al.'s contour templates). A view that does not
-    see the mesh gives an empty list.
+    misses the mesh — chained into closed loops (Dong et al.'s contour templates). A view that
+    does not see the mesh gives an empty list.
     """
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
