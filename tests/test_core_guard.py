@@ -1218,6 +1218,66 @@ def _recipes_pca_sample() -> dict[str, Recipe]:
     return r
 
 
+def _base_pca_posterior() -> dict[str, Any]:
+    # 3 points of 3 coordinates (PCA_P = 9): observe points 0 and 2
+    mean = _pca().mean.reshape(3, 3)
+    return {
+        "self": _pca(),
+        "indices": np.array([0, 2], dtype=np.uint64),
+        "points": np.ascontiguousarray(mean[[0, 2]] + 0.1),
+        "dim": 3,
+        "noise_variance": 0.5,
+    }
+
+
+def _check_pca_posterior(m: Any, a: dict[str, Any]) -> None:
+    _check_pca_model(m, 0, PCA_P)
+
+
+def _recipes_pca_posterior() -> dict[str, Recipe]:
+    r: dict[str, Recipe] = {
+        "indices_repeated": Recipe(_val("indices", np.array([0, 0], dtype=np.uint64)), RAISE),
+        "indices_out_of_range": Recipe(_val("indices", np.array([0, 3], dtype=np.uint64)), RAISE),
+        "indices_huge": Recipe(_val("indices", np.array([0, 2**63], dtype=np.uint64)), RAISE),
+        "indices_int64": Recipe(_val("indices", np.array([0, 2], dtype=np.int64)), RAISE),
+        "indices_none": Recipe(_val("indices", None), RAISE),
+        "indices_more_than_points": Recipe(
+            _val("indices", np.array([0, 1, 2], dtype=np.uint64)), RAISE
+        ),
+    }
+    r.update(_points_recipes("points"))
+    r.update(_uint_recipes("dim"))
+    r["dim_not_dividing"] = Recipe(_val("dim", 2), RAISE)
+    r.update(_float_recipes("noise_variance", zero=RAISE, negative=RAISE))
+    return r
+
+
+def _check_point_std(out: Any, a: dict[str, Any]) -> None:
+    _arr(out, (PCA_P // a["dim"],), "std")
+    assert (out >= 0).all()
+
+
+def _recipes_point_std() -> dict[str, Recipe]:
+    r = _uint_recipes("dim")
+    r["dim_not_dividing"] = Recipe(_val("dim", 2), RAISE)
+    r["dim_one"] = Recipe(_val("dim", 1), OK)
+    return r
+
+
+def _check_point_covariance(out: Any, a: dict[str, Any]) -> None:
+    d = a["dim"]
+    _arr(out, (d, d), "covariance")
+    np.testing.assert_allclose(out, out.T)
+
+
+def _recipes_point_covariance() -> dict[str, Recipe]:
+    r = _uint_recipes("index", zero=OK)
+    r["index_out_of_range"] = Recipe(_val("index", 3), RAISE)
+    r.update(_uint_recipes("dim"))
+    r["dim_not_dividing"] = Recipe(_val("dim", 2), RAISE)
+    return r
+
+
 def _recipes_pca_truncate() -> dict[str, Recipe]:
     r = _uint_recipes("k")
     r["k_more_than_modes"] = Recipe(_set("k", lambda: _pca().n_modes + 1), RAISE)
@@ -1820,6 +1880,17 @@ SPECS: dict[str, Spec] = {
     ),
     "PcaModel.sample": Spec(
         lambda: {"self": _pca(), "n": 3, "seed": 7}, _check_pca_sample, _recipes_pca_sample()
+    ),
+    "PcaModel.posterior": Spec(
+        _base_pca_posterior, _check_pca_posterior, _recipes_pca_posterior(), _pca_fp
+    ),
+    "PcaModel.point_std": Spec(
+        lambda: {"self": _pca(), "dim": 3}, _check_point_std, _recipes_point_std()
+    ),
+    "PcaModel.point_covariance": Spec(
+        lambda: {"self": _pca(), "index": 1, "dim": 3},
+        _check_point_covariance,
+        _recipes_point_covariance(),
     ),
     "PcaModel.truncate": Spec(
         lambda: {"self": _pca(), "k": 2}, _check_pca_truncate, _recipes_pca_truncate(), _pca_fp

@@ -16,7 +16,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import as_array, as_vector, check_positive_int, is_mesh_like
+from ._checks import (
+    as_array,
+    as_index_array,
+    as_vector,
+    check_positive_int,
+    check_real,
+    is_mesh_like,
+)
 from ._core import ShapeatlasError
 
 __all__ = ["ShapeModel", "stack_shapes"]
@@ -441,6 +448,59 @@ class ShapeModel:
             )
         flat = np.ascontiguousarray(self._core.sample(n, s))
         return flat.reshape(n, *self._shape)
+
+    def posterior(self, points: Any, indices: Any, noise_variance: float = 1.0) -> ShapeModel:
+        """The model conditioned on observed positions of some of its points.
+
+        The Gaussian posterior of the low-rank model (Albrecht et al. 2013; Lüthi et al. 2018),
+        in closed form in the ``K × K`` coefficient space: its ``mean`` is the MAP
+        reconstruction of the whole shape, its modes and variances the uncertainty that is
+        left (small near the observed points, the prior's far from them).
+
+        Parameters
+        ----------
+        points : (M, D) array_like
+            Observed positions (world units).
+        indices : (M,) int array_like
+            The model points they are observations of, distinct, in ``[0, V)``.
+        noise_variance : float
+            Variance of the observation noise per coordinate (squared world units), > 0.
+
+        Returns
+        -------
+        ShapeModel
+            The posterior model (same points and faces; no training scores).
+
+        Examples
+        --------
+        >>> import shapeatlas as sa
+        >>> pop = sa.synth.femur_population(8, seed=4)
+        >>> model = sa.ShapeModel.build(pop.vertices)
+        >>> idx = sa.farthest_point_sampling(pop.vertices[0], 30)
+        >>> post = model.posterior(pop.vertices[0][idx], idx, noise_variance=0.01)
+        >>> bool(post.vertex_std().mean() < model.vertex_std().mean())
+        True
+        """
+        idx = as_index_array(indices, "indices", upper=self.n_points)
+        pts = as_array(points, "points")
+        post = self._core.posterior(idx, pts, self.dim, check_real(noise_variance, "noise_variance"))
+        return ShapeModel._wrap(post, self._shape, self._faces)
+
+    def vertex_std(self) -> NDArray[np.float64]:
+        """(V,) standard deviation of each point under the model: ``sqrt(trace(C_i) / D)``
+        with ``C_i`` the point's ``(D, D)`` covariance (noise excluded), i.e. the RMS of its
+        per-coordinate standard deviations (world units)."""
+        return np.asarray(self._core.point_std(self.dim))
+
+    def vertex_covariance(self, i: int) -> NDArray[np.float64]:
+        """(D, D) covariance of point ``i`` under the model (noise excluded)."""
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise TypeError(f"Expected `i` to be an integer, got {type(i).__name__}")
+        if not 0 <= int(i) < self.n_points:
+            raise ShapeatlasError(
+                f"Expected `i` to be a point index in [0, {self.n_points}), got {i}"
+            )
+        return np.asarray(self._core.point_covariance(int(i), self.dim))
 
     def truncate(self, k: int) -> ShapeModel:
         """The model restricted to its first ``k`` modes, ``1 <= k <= K``."""

@@ -184,6 +184,48 @@ impl PyPcaModel {
         Ok(mat_to_py(py, r.as_ref()))
     }
 
+    /// The posterior model given observed `points (M, dim)` of the points `indices (M,)`,
+    /// with observation noise variance `noise_variance`.
+    fn posterior(
+        &self,
+        py: Python<'_>,
+        indices: PyReadonlyArray1<'_, u64>,
+        points: PyReadonlyArray2<'_, f64>,
+        dim: usize,
+        noise_variance: f64,
+    ) -> PyResult<Self> {
+        let idx: Vec<usize> = crate::conv::slice1(&indices, "indices")?
+            .iter()
+            .map(|&i| usize::try_from(i).unwrap_or(usize::MAX))
+            .collect();
+        let (m, d) = (points.shape()[0], points.shape()[1]);
+        let p = slice2(&points, "points")?;
+        let inner = detached(py, || {
+            self.inner.posterior(&idx, view(p, m, d), dim, noise_variance)
+        })?;
+        Ok(Self {
+            inner,
+            method: "posterior",
+        })
+    }
+
+    /// Standard deviation `(V,)` of each point (`dim` coordinates per point).
+    fn point_std<'py>(&self, py: Python<'py>, dim: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let r = detached(py, || self.inner.point_std(dim))?;
+        Ok(vec1_to_py(py, r))
+    }
+
+    /// `(dim, dim)` covariance of point `index`.
+    fn point_covariance<'py>(
+        &self,
+        py: Python<'py>,
+        index: usize,
+        dim: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let r = detached(py, || self.inner.point_covariance(index, dim))?;
+        vec2_to_py(py, r, dim, dim)
+    }
+
     /// The model restricted to its first `k` modes.
     fn truncate(&self, py: Python<'_>, k: usize) -> PyResult<Self> {
         let inner = detached(py, || self.inner.truncate(k))?;

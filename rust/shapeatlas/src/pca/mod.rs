@@ -12,6 +12,8 @@
 //!   `U = Xᵀ W Σ⁻¹` (`M = D V diag(σ)⁻¹` in the usual statistical-atlas notation): much cheaper, since it
 //!   costs `O(N² p)` instead of `O(N p min(N, p))` with a far smaller constant.
 
+mod posterior;
+
 use crate::error::{check_finite_mat, shape_str, Error, Result};
 use crate::random::Rng;
 use faer::reborrow::ReborrowMut;
