@@ -201,7 +201,8 @@ impl PyPcaModel {
         let (m, d) = (points.shape()[0], points.shape()[1]);
         let p = slice2(&points, "points")?;
         let inner = detached(py, || {
-            self.inner.posterior(&idx, view(p, m, d), dim, noise_variance)
+            self.inner
+                .posterior(&idx, view(p, m, d), dim, noise_variance)
         })?;
         Ok(Self {
             inner,
