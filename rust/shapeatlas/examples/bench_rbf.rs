@@ -1,6 +1,7 @@
-//! Timing of the RBF kernels in Rust alone (no Python): fit and evaluation of a 3D TPS.
+//! Timing of the RBF kernels in Rust alone (no Python): fit and evaluation of a 3D warp.
 //!
-//! `cargo run --release --example bench_rbf [n_centres] [n_points]`
+//! `cargo run --release --example bench_rbf [n_centres] [n_points] [kernel]`, the kernel a
+//! scipy-style name (default `linear`), e.g. `thin_plate_spline`.
 
 use shapeatlas::faer::Mat;
 use shapeatlas::random::Rng;
@@ -8,12 +9,18 @@ use shapeatlas::rbf::{Kernel, Rbf, RbfOptions};
 use std::time::Instant;
 
 fn main() -> shapeatlas::Result<()> {
-    let args: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
-        .collect();
-    let n = args.first().copied().unwrap_or(2000);
-    let m = args.get(1).copied().unwrap_or(200_000);
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let count = |i: usize, default: usize| {
+        argv.get(i)
+            .and_then(|a| a.parse::<usize>().ok())
+            .unwrap_or(default)
+    };
+    let n = count(0, 2000);
+    let m = count(1, 200_000);
+    let kernel: Kernel = match argv.get(2) {
+        Some(name) => name.parse()?,
+        None => Kernel::Linear,
+    };
     let mut rng = Rng::new(1);
     let src = Mat::from_fn(n, 3, |_, _| rng.uniform() * 100.0 - 50.0);
     let dst = Mat::from_fn(n, 3, |i, j| {
@@ -21,12 +28,15 @@ fn main() -> shapeatlas::Result<()> {
     });
     let x = Mat::from_fn(m, 3, |_, _| rng.uniform() * 110.0 - 55.0);
     let opts = RbfOptions {
-        kernel: Kernel::Linear,
+        kernel,
         ..Default::default()
     };
     let t = Instant::now();
     let f = Rbf::fit(src.as_ref(), dst.as_ref(), &opts)?;
-    println!("fit {n} centres: {:.3} s", t.elapsed().as_secs_f64());
+    println!(
+        "{kernel}: fit {n} centres: {:.3} s",
+        t.elapsed().as_secs_f64()
+    );
     for _ in 0..3 {
         let t = Instant::now();
         let y = f.evaluate(x.as_ref())?;

@@ -1,10 +1,10 @@
 //! Evaluation of `Σ_j φ(‖x − c_j‖) w_j` at many points: parallel over points (rayon), centres
 //! stored in blocks of `L` lanes (structure of arrays) so that the loop over centres
 //! vectorizes. At run time the fastest instantiation the CPU supports is chosen: AVX-512 for
-//! the square-root kernels (see [`super::evaluate_avx512`]), AVX2+FMA, or portable code.
-//! `SHAPEATLAS_NO_AVX512=1` in the environment disables the AVX-512 path.
+//! the square-root kernels and `thin_plate_spline` (see [`super::evaluate_avx512`]), AVX2+FMA,
+//! or portable code. `SHAPEATLAS_NO_AVX512=1` in the environment disables the AVX-512 path.
 
-use super::kernel::{RadialFn, SqrtFamily};
+use super::kernel::{RadialFn, VecFamily};
 use crate::spatial::UniformGrid;
 use rayon::prelude::*;
 
@@ -125,7 +125,7 @@ fn run_fixed<K: RadialFn, const DI: usize, const DO: usize>(
 ) {
     let avx = has_avx2();
     #[cfg(target_arch = "x86_64")]
-    let avx512 = K::FAMILY != SqrtFamily::None && super::evaluate_avx512::available();
+    let avx512 = K::FAMILY != VecFamily::None && super::evaluate_avx512::available();
     out.par_chunks_mut(POINTS_PER_TASK * DO)
         .zip(points.par_chunks(POINTS_PER_TASK * DI))
         .for_each(|(o, x)| {

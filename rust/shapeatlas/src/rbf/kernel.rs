@@ -131,10 +131,11 @@ impl FromStr for Kernel {
     }
 }
 
-/// How a kernel is built from a square root, for the vectorized evaluation paths.
+/// How the AVX-512 evaluation path ([`super::evaluate_avx512`]) computes a kernel: from a
+/// square root, from a logarithm (`thin_plate_spline`), or not at all.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
-pub(crate) enum SqrtFamily {
-    /// Not a simple function of `√r²` (evaluated lane by lane).
+pub(crate) enum VecFamily {
+    /// No vectorized form (evaluated lane by lane by the portable or AVX2 loop).
     None,
     /// `−r`.
     Linear,
@@ -146,12 +147,14 @@ pub(crate) enum SqrtFamily {
     Multiquadric,
     /// `1/√(1 + r²)`.
     InverseMultiquadric,
+    /// `r² log r = ½ r² ln r²` (`0` at `r = 0`).
+    ThinPlate,
 }
 
 /// A radial function of the squared scaled distance.
 pub(crate) trait RadialFn: Copy + Send + Sync + 'static {
-    /// The square-root family of the kernel.
-    const FAMILY: SqrtFamily;
+    /// How the AVX-512 path evaluates the kernel.
+    const FAMILY: VecFamily;
     /// `φ(√r2)`.
     fn phi(r2: f64) -> f64;
 }
@@ -161,7 +164,7 @@ macro_rules! radial {
         #[derive(Clone, Copy)]
         pub(crate) struct $name;
         impl RadialFn for $name {
-            const FAMILY: SqrtFamily = SqrtFamily::$family;
+            const FAMILY: VecFamily = VecFamily::$family;
             #[inline(always)]
             fn phi($r2: f64) -> f64 {
                 $body
@@ -170,7 +173,7 @@ macro_rules! radial {
     };
 }
 
-radial!(Tps, None, r2 => if r2 > 0.0 { 0.5 * r2 * r2.ln() } else { 0.0 });
+radial!(Tps, ThinPlate, r2 => if r2 > 0.0 { 0.5 * r2 * r2.ln() } else { 0.0 });
 radial!(Linear, Linear, r2 => -r2.sqrt());
 radial!(Cubic, Cubic, r2 => r2 * r2.sqrt());
 radial!(Quintic, Quintic, r2 => -(r2 * r2 * r2.sqrt()));
