@@ -12,6 +12,8 @@
 //! - [`volume`]: image grids in world space, voxel values read in place (`f32`/`f64`, C or
 //!   Fortran order), trilinear sampling, exact voxelization,
 //! - [`registration`]: rigid / similarity ICP and optimal-step non-rigid ICP,
+//! - [`fitting`]: a shape model fitted to a surface or to points on part of it (pose and
+//!   coefficients alternating with closest points, MAP updates under the model's prior),
 //! - [`xray`]: calibrated views, projected silhouettes, triangle masks, DRRs, image similarity,
 //! - [`spatial`]: k-d tree, uniform grid and farthest-point sampling,
 //! - [`random`]: a small seedable generator (reproducible sampling on every platform),
@@ -45,6 +47,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod error;
+pub mod fitting;
 pub mod mesh;
 pub mod pca;
 pub mod procrustes;

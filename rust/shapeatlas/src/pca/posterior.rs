@@ -225,7 +225,7 @@ impl PcaModel {
     /// `V = p / dim`, or an error when `dim` does not divide `p`.
     fn check_point_dim(&self, dim: usize) -> Result<usize> {
         let p = self.dim();
-        if dim == 0 || p % dim != 0 {
+        if dim == 0 || !p.is_multiple_of(dim) {
             return Err(Error::InvalidArgument {
                 name: "dim",
                 expected: format!("a point dimension dividing the shape length {p}"),
@@ -270,15 +270,18 @@ mod tests {
         let y = Mat::from_fn(3, 3, |r, d| m.mean()[3 * idx[r] + d] + rng.normal());
         let s2 = 0.3;
         let post = m.posterior(&idx, y.as_ref(), 3, s2).unwrap();
-        let coo = Mat::from_fn(obs.len(), obs.len(), |a, c| {
+        use nalgebra::DMatrix;
+        let no = obs.len();
+        let coo = DMatrix::from_fn(no, no, |a, c| {
             cov[(obs[a], obs[c])] + if a == c { s2 } else { 0.0 }
         });
-        let inv = coo.as_ref().partial_piv_lu().inverse();
-        let cxo = Mat::from_fn(p, obs.len(), |i, a| cov[(i, obs[a])]);
-        let res = Mat::from_fn(obs.len(), 1, |a, _| y[(a / 3, a % 3)] - m.mean()[obs[a]]);
+        let inv = coo.try_inverse().unwrap();
+        let covn = DMatrix::from_fn(p, p, |i, j| cov[(i, j)]);
+        let cxo = DMatrix::from_fn(p, no, |i, a| cov[(i, obs[a])]);
+        let res = DMatrix::from_fn(no, 1, |a, _| y[(a / 3, a % 3)] - m.mean()[obs[a]]);
         let mean = &cxo * &inv * &res;
-        let pc = &cov - &cxo * &inv * cxo.transpose();
-        let scale = pc.norm_max();
+        let pc = &covn - &cxo * &inv * cxo.transpose();
+        let scale = pc.amax();
         for i in 0..p {
             assert!((post.mean()[i] - (m.mean()[i] + mean[(i, 0)])).abs() < 1e-8 * scale.sqrt());
         }

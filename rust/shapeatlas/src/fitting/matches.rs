@@ -1,0 +1,197 @@
+//! Correspondences between the current model surface and the target, with robust weights.
+
+use super::{unapply, FitOptions, FitTarget, Robust};
+use crate::error::Result;
+use crate::mesh::{TriMesh, P3};
+use crate::procrustes::Similarity;
+use crate::spatial::KdTree;
+use rayon::prelude::*;
+
+/// One match: a point of the model surface (a barycentric combination of up to three model
+/// vertices) and the target point it should move to.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Observation {
+    pub vertices: [u32; 3],
+    pub barycentric: [f64; 3],
+    pub target: P3,
+    pub weight: f64,
+}
+
+impl Observation {
+    /// The matched model point for the model points `x`.
+    pub fn model_point(&self, x: &[P3]) -> P3 {
+        std::array::from_fn(|d| {
+            (0..3)
+                .map(|j| self.barycentric[j] * x[self.vertices[j] as usize][d])
+                .sum()
+        })
+    }
+}
+
+/// The matches of one iteration.
+pub(super) struct Matches {
+    pub observations: Vec<Observation>,
+}
+
+/// Robust weights of matches at `distances` (0 for rejected ones).
+fn robust_weights(distances: &[f64], options: &FitOptions) -> Vec<f64> {
+    let mut w: Vec<f64> = distances
+        .iter()
+        .map(|&d| if d <= options.max_distance { 1.0 } else { 0.0 })
+        .collect();
+    match options.robust {
+        Robust::None => {}
+        Robust::Huber(delta) => {
+            for (wi, &d) in w.iter_mut().zip(distances) {
+                if *wi > 0.0 && d > delta {
+                    *wi = delta / d;
+                }
+            }
+        }
+        Robust::Trimmed(f) => {
+            let mut kept: Vec<f64> = distances
+                .iter()
+                .zip(&w)
+                .filter(|(_, &wi)| wi > 0.0)
+                .map(|(&d, _)| d)
+                .collect();
+            if !kept.is_empty() {
+                let n = ((kept.len() as f64 * f).ceil() as usize).clamp(1, kept.len());
+                let (_, cut, _) = kept.select_nth_unstable_by(n - 1, f64::total_cmp);
+                let cut = *cut;
+                for (wi, &d) in w.iter_mut().zip(distances) {
+                    if d > cut {
+                        *wi = 0.0;
+                    }
+                }
+            }
+        }
+    }
+    w
+}
+
+impl Matches {
+    /// Matches of the model surface `y (V, 3)` (with `faces`) and the target.
+    pub fn find(
+        y: &[P3],
+        faces: &[[u32; 3]],
+        target: FitTarget<'_>,
+        backward_points: &[P3],
+        landmarks: &[(u32, P3)],
+        options: &FitOptions,
+    ) -> Result<Self> {
+        let mut obs = Vec::new();
+        // model → target: every model vertex to its closest target point
+        let mut forward_weight = 0.0;
+        if let FitTarget::Mesh(m) = target {
+            let cp = m.closest_points_of(y);
+            let w = robust_weights(&cp.distances, options);
+            for (i, (p, wi)) in cp.points.iter().zip(&w).enumerate() {
+                if *wi > 0.0 {
+                    forward_weight += wi;
+                    obs.push(Observation {
+                        vertices: [i as u32; 3],
+                        barycentric: [1.0, 0.0, 0.0],
+                        target: *p,
+                        weight: *wi,
+                    });
+                }
+            }
+        }
+        // target → model: every (sampled) target point to its closest model surface point
+        let backward = matches!(target, FitTarget::Points(_)) || options.symmetric;
+        if backward && !faces.is_empty() {
+            let surface = TriMesh::from_vec(y.to_vec(), faces.to_vec())?;
+            let cp = surface.closest_points_of(backward_points);
+            let w = robust_weights(&cp.distances, options);
+            let total: f64 = w.iter().sum();
+            // both directions weigh the same in all
+            let scale = if forward_weight > 0.0 && total > 0.0 {
+                forward_weight / total
+            } else {
+                1.0
+            };
+            for (j, wj) in w.iter().enumerate() {
+                if *wj > 0.0 {
+                    let f = faces[cp.faces[j] as usize];
+                    obs.push(Observation {
+                        vertices: f,
+                        barycentric: cp.barycentric[j],
+                        target: backward_points[j],
+                        weight: wj * scale,
+                    });
+                }
+            }
+        }
+        for (v, q) in landmarks {
+            if options.landmark_weight > 0.0 {
+                obs.push(Observation {
+                    vertices: [*v; 3],
+                    barycentric: [1.0, 0.0, 0.0],
+                    target: *q,
+                    weight: options.landmark_weight,
+                });
+            }
+        }
+        Ok(Self { observations: obs })
+    }
+
+    /// One model-space target per matched vertex (the vertex of largest barycentric weight;
+    /// several matches of a vertex averaged), for the posterior of the fit.
+    pub fn per_vertex_model_space(&self, t: &Similarity, v: usize) -> Vec<(usize, P3)> {
+        let mut sum = vec![([0.0; 3], 0.0f64); v];
+        for o in &self.observations {
+            let j = (0..3)
+                .max_by(|&a, &b| o.barycentric[a].total_cmp(&o.barycentric[b]))
+                .unwrap_or(0);
+            let i = o.vertices[j] as usize;
+            let q = unapply(t, o.target);
+            for d in 0..3 {
+                sum[i].0[d] += o.weight * q[d];
+            }
+            sum[i].1 += o.weight;
+        }
+        sum.into_iter()
+            .enumerate()
+            .filter(|(_, (_, w))| *w > 0.0)
+            .map(|(i, (s, w))| (i, [s[0] / w, s[1] / w, s[2] / w]))
+            .collect()
+    }
+}
+
+/// At most `max` of `points`, evenly strided (all of them when there are fewer).
+pub(super) fn subsample(points: &[P3], max: usize) -> Vec<P3> {
+    if points.len() <= max {
+        return points.to_vec();
+    }
+    let step = points.len() as f64 / max as f64;
+    (0..max)
+        .map(|i| points[((i as f64 * step) as usize).min(points.len() - 1)])
+        .collect()
+}
+
+/// Distances of the fitted `vertices` to the target (a point target: to its nearest point),
+/// and of every target point to the fitted surface.
+pub(super) fn distances(
+    vertices: &[P3],
+    faces: &[[u32; 3]],
+    target: FitTarget<'_>,
+    tree: Option<&KdTree>,
+    target_points: &[P3],
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let forward = match (target, tree) {
+        (FitTarget::Mesh(m), _) => m.closest_points_of(vertices).distances,
+        (FitTarget::Points(_), Some(t)) => vertices
+            .par_iter()
+            .map(|q| t.nearest(*q).map_or(f64::INFINITY, |(_, d2)| d2.sqrt()))
+            .collect(),
+        (FitTarget::Points(_), None) => vec![f64::NAN; vertices.len()],
+    };
+    let backward = if faces.is_empty() {
+        Vec::new()
+    } else {
+        let surface = TriMesh::from_vec(vertices.to_vec(), faces.to_vec())?;
+        surface.closest_points_of(target_points).distances
+    };
+    Ok((forward, backward))
+}
