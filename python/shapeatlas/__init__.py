@@ -18,6 +18,9 @@ voxelize, signed_distance_volume, sample_inside, sample_profiles, mesh_from_volu
     Mesh ↔ volume.
 icp, nonrigid_icp
     Rigid/similarity ICP and non-rigid template fitting.
+fit, complete, ShapeModel.posterior
+    A shape model fitted to a patient's surface, points or part of a bone, with its
+    uncertainty.
 View, silhouette, project_mask, drr
     Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
 """
@@ -25,6 +28,7 @@ View, silhouette, project_mask, drr
 from . import io, synth, validation
 from ._core import NumericalError, ShapeatlasError, __version__
 from .atlas import Atlas, RegistrationReport, build_atlas, register_template
+from .fitting import FitResult, complete, fit
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
@@ -78,6 +82,9 @@ __all__ = [
     "sample_inside",
     "sample_profiles",
     "mesh_from_volume",
+    "fit",
+    "complete",
+    "FitResult",
     "icp",
     "nonrigid_icp",
     "IcpResult",

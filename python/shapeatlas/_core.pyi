@@ -20,6 +20,7 @@ __all__ = [
     "__version__",
     "drr",
     "farthest_point_sampling",
+    "fit",
     "gpa",
     "gradient_correlation",
     "icp",
@@ -268,6 +269,29 @@ class ViewCore:
     def project(self, points: _F64) -> tuple[_F64, _F64]: ...
     def ray_directions(self, pixels: _F64) -> _F64: ...
 
+def fit(
+    model: PcaModel,
+    faces: NDArray[np.uint32],
+    *,
+    target_mesh: MeshCore | None = None,
+    target_points: _F64 | None = None,
+    init_rotation: _F64 | None = None,
+    init_scale: float = 1.0,
+    init_translation: _F64 | None = None,
+    landmark_vertices: NDArray[np.uint32] | None = None,
+    landmark_points: _F64 | None = None,
+    n_modes: int | None = None,
+    pose: str = "similarity",
+    regularization: float | None = None,
+    trim: float | None = None,
+    huber: float | None = None,
+    max_distance: float | None = None,
+    symmetric: bool | None = None,
+    landmark_weight: float | None = None,
+    max_target_points: int | None = None,
+    max_iterations: int | None = None,
+    tolerance: float | None = None,
+) -> dict[str, Any]: ...
 def silhouette(mesh: MeshCore, view: ViewCore, outer_only: bool) -> list[dict[str, Any]]: ...
 def project_mask(mesh: MeshCore, view: ViewCore) -> NDArray[np.bool_]: ...
 def drr(

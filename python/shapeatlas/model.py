@@ -483,7 +483,9 @@ class ShapeModel:
         """
         idx = as_index_array(indices, "indices", upper=self.n_points)
         pts = as_array(points, "points")
-        post = self._core.posterior(idx, pts, self.dim, check_real(noise_variance, "noise_variance"))
+        post = self._core.posterior(
+            idx, pts, self.dim, check_real(noise_variance, "noise_variance")
+        )
         return ShapeModel._wrap(post, self._shape, self._faces)
 
     def vertex_std(self) -> NDArray[np.float64]:

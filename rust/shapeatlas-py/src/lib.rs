@@ -13,6 +13,7 @@
 use pyo3::prelude::*;
 
 mod conv;
+mod fitting;
 mod mesh;
 mod pca;
 mod procrustes;
@@ -36,6 +37,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     mesh::register(m)?;
     volume::register(m)?;
     registration::register(m)?;
+    fitting::register(m)?;
     spatial::register(m)?;
     xray::register(m)?;
     Ok(())

@@ -1,5 +1,6 @@
 //! Correspondences between the current model surface and the target, with robust weights.
 
+use super::surface::{closest_on_surface, OneRings};
 use super::{unapply, FitOptions, FitTarget, Robust};
 use crate::error::Result;
 use crate::mesh::{TriMesh, P3};
@@ -15,6 +16,9 @@ pub(super) struct Observation {
     pub barycentric: [f64; 3],
     pub target: P3,
     pub weight: f64,
+    /// Unit normal of the surface the match lies on (the target's for model → target, the
+    /// model's for target → model) for the point-to-plane term; zero for landmarks.
+    pub normal: P3,
 }
 
 impl Observation {
@@ -75,6 +79,7 @@ impl Matches {
     pub fn find(
         y: &[P3],
         faces: &[[u32; 3]],
+        rings: &OneRings,
         target: FitTarget<'_>,
         backward_points: &[P3],
         landmarks: &[(u32, P3)],
@@ -94,6 +99,7 @@ impl Matches {
                         barycentric: [1.0, 0.0, 0.0],
                         target: *p,
                         weight: *wi,
+                        normal: m.face_normals()[cp.faces[i] as usize],
                     });
                 }
             }
@@ -101,9 +107,9 @@ impl Matches {
         // target → model: every (sampled) target point to its closest model surface point
         let backward = matches!(target, FitTarget::Points(_)) || options.symmetric;
         if backward && !faces.is_empty() {
-            let surface = TriMesh::from_vec(y.to_vec(), faces.to_vec())?;
-            let cp = surface.closest_points_of(backward_points);
-            let w = robust_weights(&cp.distances, options);
+            let cp = closest_on_surface(y, faces, rings, backward_points);
+            let dist: Vec<f64> = cp.iter().map(|c| c.2).collect();
+            let w = robust_weights(&dist, options);
             let total: f64 = w.iter().sum();
             // both directions weigh the same in all
             let scale = if forward_weight > 0.0 && total > 0.0 {
@@ -113,12 +119,13 @@ impl Matches {
             };
             for (j, wj) in w.iter().enumerate() {
                 if *wj > 0.0 {
-                    let f = faces[cp.faces[j] as usize];
+                    let f = faces[cp[j].0 as usize];
                     obs.push(Observation {
                         vertices: f,
-                        barycentric: cp.barycentric[j],
+                        barycentric: cp[j].1,
                         target: backward_points[j],
                         weight: wj * scale,
+                        normal: face_normal(y, f),
                     });
                 }
             }
@@ -130,6 +137,7 @@ impl Matches {
                     barycentric: [1.0, 0.0, 0.0],
                     target: *q,
                     weight: options.landmark_weight,
+                    normal: [0.0; 3],
                 });
             }
         }
@@ -156,6 +164,18 @@ impl Matches {
             .filter(|(_, (_, w))| *w > 0.0)
             .map(|(i, (s, w))| (i, [s[0] / w, s[1] / w, s[2] / w]))
             .collect()
+    }
+}
+
+/// The unit normal of face `f` of the surface with vertices `y` (zero if degenerate).
+fn face_normal(y: &[P3], f: [u32; 3]) -> P3 {
+    let [a, b, c] = f.map(|i| y[i as usize]);
+    let n = crate::vec3::cross(crate::vec3::sub(b, a), crate::vec3::sub(c, a));
+    let l = crate::vec3::norm(n);
+    if l > 0.0 {
+        [n[0] / l, n[1] / l, n[2] / l]
+    } else {
+        [0.0; 3]
     }
 }
 

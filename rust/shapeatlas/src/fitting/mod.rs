@@ -15,13 +15,17 @@
 //!    posterior mean of the coefficients given the matches with noise variance
 //!    `regularization`: `(s²/σ² Σ w Φ_oᵀ Φ_o + I) β = s²/σ² Σ w Φ_oᵀ (T⁻¹(t_o) − μ_o)`.
 //!
-//! until the objective `Σ w ‖T(x_o(β)) − t_o‖² / σ² + ‖β‖²` stops decreasing.
+//! The first iterations take the pose in closed form (point-to-point); then pose and shape
+//! move together by Gauss–Newton steps on point-to-plane residuals (plus a small
+//! point-to-point term), until the objective stops decreasing.
 //!
 //! - `options.rs`: [`FitOptions`], [`Pose`], [`Robust`];
-//! - `matches.rs`: correspondences in both directions and their robust weights.
+//! - `matches.rs`: correspondences in both directions and their robust weights;
+//! - `surface.rs`: closest points on the deforming model surface (k-d tree + one-rings).
 
 mod matches;
 mod options;
+mod surface;
 
 pub use options::{FitOptions, Pose, Robust};
 
@@ -32,6 +36,7 @@ use crate::procrustes::{fit_similarity, ProcrustesOptions, Similarity};
 use crate::spatial::KdTree;
 use faer::MatRef;
 use matches::{Matches, Observation};
+use rayon::prelude::*;
 
 /// What the model is fitted to.
 #[derive(Clone, Copy)]
@@ -151,6 +156,7 @@ pub fn fit(
         FitTarget::Mesh(_) => None,
     };
     let backward_points = matches::subsample(&target_points, options.max_target_points);
+    let rings = surface::OneRings::new(v, faces);
     let mut t = init.clone();
     let mut beta = vec![0.0; k];
     let mut history = Vec::new();
@@ -162,7 +168,15 @@ pub fn fit(
         iterations += 1;
         let x = phi.instance(&beta);
         let y: Vec<P3> = x.iter().map(|q| apply(&t, *q)).collect();
-        let m = Matches::find(&y, faces, target, &backward_points, landmarks, options)?;
+        let m = Matches::find(
+            &y,
+            faces,
+            &rings,
+            target,
+            &backward_points,
+            landmarks,
+            options,
+        )?;
         if m.observations.len() < 4 {
             return Err(Error::TooFew {
                 name: "target",
@@ -171,12 +185,13 @@ pub fn fit(
                 got: m.observations.len(),
             });
         }
-        // pose, with the shape fixed
-        if options.pose != Pose::Fixed {
+        // the pose in closed form for the current shape (robust to large rotations), then a
+        // joint Gauss–Newton step of pose and coefficients (they are coupled: translation
+        // and size trade off against the modes, and alternating alone converges slowly)
+        if options.pose != Pose::Fixed && iterations <= CLOSED_FORM_POSE_ITERATIONS {
             t = fit_pose(&x, &m.observations, options.pose)?;
         }
-        // shape, with the pose fixed
-        beta = phi.solve(&t, &m.observations, sigma2)?;
+        (t, beta) = phi.joint_step(&t, &beta, &m.observations, sigma2, options.pose)?;
         let x = phi.instance(&beta);
         let j = objective(&t, &x, &m.observations, &beta, sigma2);
         if !j.is_finite() {
@@ -196,7 +211,15 @@ pub fn fit(
     let vertices: Vec<P3> = model_points.iter().map(|q| apply(&t, *q)).collect();
     let (forward_distances, backward_distances) =
         matches::distances(&vertices, faces, target, tree.as_ref(), &target_points)?;
-    let m = Matches::find(&vertices, faces, target, &backward_points, &[], options)?;
+    let m = Matches::find(
+        &vertices,
+        faces,
+        &rings,
+        target,
+        &backward_points,
+        &[],
+        options,
+    )?;
     let correspondences = m.per_vertex_model_space(&t, v);
     Ok(FitResult {
         transform: t,
@@ -210,6 +233,25 @@ pub fn fit(
         backward_distances,
         correspondences,
     })
+}
+
+/// Iterations that start with the closed-form (point-to-point) pose; later ones refine
+/// pose and shape together with the point-to-plane term.
+const CLOSED_FORM_POSE_ITERATIONS: usize = 3;
+
+/// Weight of the point-to-point term next to the point-to-plane one (it keeps sliding along
+/// flat parts determined).
+const POINT_WEIGHT: f64 = 0.1;
+
+/// `w (nᵀ r)² + POINT_WEIGHT · w ‖r‖²` for a match with a normal, `w ‖r‖²` without.
+fn residual2(o: &Observation, r: [f64; 3]) -> f64 {
+    let rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    let n = o.normal;
+    if n == [0.0; 3] {
+        return o.weight * rr;
+    }
+    let rn = n[0] * r[0] + n[1] * r[1] + n[2] * r[2];
+    o.weight * (rn * rn + POINT_WEIGHT * rr)
 }
 
 /// `T(x) = s R x + t` of one point.
@@ -256,16 +298,16 @@ fn fit_pose(x: &[P3], obs: &[Observation], pose: Pose) -> Result<Similarity> {
     Ok(t)
 }
 
-/// `J = Σ w ‖T(x_o) − t_o‖² / σ² + ‖β‖²`.
+/// `J = Σ ρ_o(T(x_o) − t_o) / σ² + ‖β‖²` (see [`residual2`]).
 fn objective(t: &Similarity, x: &[P3], obs: &[Observation], beta: &[f64], sigma2: f64) -> f64 {
     let data: f64 = obs
         .iter()
         .map(|o| {
             let y = apply(t, o.model_point(x));
-            o.weight
-                * ((y[0] - o.target[0]).powi(2)
-                    + (y[1] - o.target[1]).powi(2)
-                    + (y[2] - o.target[2]).powi(2))
+            residual2(
+                o,
+                [y[0] - o.target[0], y[1] - o.target[1], y[2] - o.target[2]],
+            )
         })
         .sum();
     data / sigma2 + beta.iter().map(|b| b * b).sum::<f64>()
@@ -311,61 +353,172 @@ impl Phi {
             .collect()
     }
 
-    /// The MAP coefficients given the observations, with the pose fixed.
-    fn solve(&self, t: &Similarity, obs: &[Observation], sigma2: f64) -> Result<Vec<f64>> {
+    /// One Gauss–Newton step on `J = Σ ρ_o(s R x_o(β) + t − t_o) / σ² + ‖β‖²` (point-to-plane
+    /// plus a small point-to-point term, [`residual2`]) in the pose
+    /// (a rotation `ω` and a log-scale about the matched points' centroid, a translation) and
+    /// the coefficients jointly; with the pose fixed it is the exact MAP update of `β`.
+    fn joint_step(
+        &self,
+        t: &Similarity,
+        beta: &[f64],
+        obs: &[Observation],
+        sigma2: f64,
+        pose: Pose,
+    ) -> Result<(Similarity, Vec<f64>)> {
+        use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
         let k = self.k;
-        if k == 0 {
-            return Ok(Vec::new());
-        }
-        let f = t.scale * t.scale / sigma2;
-        let mut a = nalgebra::DMatrix::<f64>::identity(k, k);
-        let mut b = nalgebra::DVector::<f64>::zeros(k);
-        let mut row = vec![0.0; k];
+        let x = self.instance(beta);
+        // unknowns: [ω (3), δt (3), δlog s (1)] as the pose allows, then δβ (k)
+        let np = match pose {
+            Pose::Similarity => 7,
+            Pose::Rigid => 6,
+            Pose::Fixed => 0,
+        };
+        let n = np + k;
+        let r = Matrix3::from_fn(|i, j| t.rotation[(i, j)]);
+        let tr = Vector3::new(t.translation[0], t.translation[1], t.translation[2]);
+        let sr = r * t.scale;
+        let wsum: f64 = obs
+            .iter()
+            .map(|o| o.weight)
+            .sum::<f64>()
+            .max(f64::MIN_POSITIVE);
+        let mut c = Vector3::zeros();
         for o in obs {
-            let q = unapply(t, o.target);
-            for d in 0..3 {
-                // the observation's row of Φ and of the mean (barycentric combination)
-                row.iter_mut().for_each(|r| *r = 0.0);
-                let mut mu = 0.0;
-                for (&vi, &wb) in o.vertices.iter().zip(&o.barycentric) {
-                    if wb == 0.0 {
-                        continue;
-                    }
-                    let src = &self.rows[(3 * vi as usize + d) * k..(3 * vi as usize + d + 1) * k];
-                    for c in 0..k {
-                        row[c] += wb * src[c];
-                    }
-                    mu += wb * self.mean[vi as usize][d];
-                }
-                let res = q[d] - mu;
-                let w = f * o.weight;
-                for c1 in 0..k {
-                    b[c1] += w * row[c1] * res;
-                    for c2 in 0..=c1 {
-                        a[(c1, c2)] += w * row[c1] * row[c2];
-                    }
-                }
-            }
+            let q = o.model_point(&x);
+            c += (sr * Vector3::new(q[0], q[1], q[2]) + tr) * (o.weight / wsum);
         }
-        for c1 in 0..k {
-            for c2 in 0..c1 {
-                a[(c2, c1)] = a[(c1, c2)];
-            }
+        // normal equations, accumulated in parallel over the matches
+        let srm: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| sr[(i, j)]));
+        let (av, gv) = obs
+            .par_iter()
+            .with_min_len(256)
+            .fold(
+                || (vec![0.0; n * n], vec![0.0; n], vec![0.0; 3 * n]),
+                |(mut av, mut gv, mut jac), o| {
+                    let q = o.model_point(&x);
+                    let y = sr * Vector3::new(q[0], q[1], q[2]) + tr;
+                    let res = [y[0] - o.target[0], y[1] - o.target[1], y[2] - o.target[2]];
+                    let rel = [y[0] - c[0], y[1] - c[1], y[2] - c[2]];
+                    jac.iter_mut().for_each(|v| *v = 0.0);
+                    // row d of J: [∂y_d/∂ω, ∂y_d/∂δt, ∂y_d/∂δlog s, ∂y_d/∂β]
+                    if np > 0 {
+                        // ∂y/∂ω = −[y − c]ₓ
+                        let skew = [
+                            [0.0, rel[2], -rel[1]],
+                            [-rel[2], 0.0, rel[0]],
+                            [rel[1], -rel[0], 0.0],
+                        ];
+                        for d in 0..3 {
+                            jac[d * n..d * n + 3].copy_from_slice(&skew[d]);
+                            jac[d * n + 3 + d] = 1.0;
+                            if np == 7 {
+                                jac[d * n + 6] = rel[d];
+                            }
+                        }
+                    }
+                    for (&vi, &wb) in o.vertices.iter().zip(&o.barycentric) {
+                        if wb == 0.0 {
+                            continue;
+                        }
+                        for e in 0..3 {
+                            let src = &self.rows
+                                [(3 * vi as usize + e) * k..(3 * vi as usize + e + 1) * k];
+                            for d in 0..3 {
+                                let f = wb * srm[d][e];
+                                let dst = &mut jac[d * n + np..d * n + np + k];
+                                for (dv, sv) in dst.iter_mut().zip(src) {
+                                    *dv += f * sv;
+                                }
+                            }
+                        }
+                    }
+                    let w = o.weight / sigma2;
+                    let mut add = |row: &[f64], r: f64, w: f64| {
+                        for i in 0..n {
+                            let wi = w * row[i];
+                            if wi == 0.0 {
+                                continue;
+                            }
+                            gv[i] += wi * r;
+                            for j in 0..=i {
+                                av[i * n + j] += wi * row[j];
+                            }
+                        }
+                    };
+                    let pw = if o.normal == [0.0; 3] {
+                        1.0
+                    } else {
+                        POINT_WEIGHT
+                    };
+                    for d in 0..3 {
+                        add(&jac[d * n..(d + 1) * n], res[d], w * pw);
+                    }
+                    if o.normal != [0.0; 3] {
+                        let nv = o.normal;
+                        let row: Vec<f64> = (0..n)
+                            .map(|i| nv[0] * jac[i] + nv[1] * jac[n + i] + nv[2] * jac[2 * n + i])
+                            .collect();
+                        let rn = nv[0] * res[0] + nv[1] * res[1] + nv[2] * res[2];
+                        add(&row, rn, w);
+                    }
+                    (av, gv, jac)
+                },
+            )
+            .map(|(a, g, _)| (a, g))
+            .reduce(
+                || (vec![0.0; n * n], vec![0.0; n]),
+                |(mut a, mut g), (b, h)| {
+                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                    g.iter_mut().zip(&h).for_each(|(x, y)| *x += y);
+                    (a, g)
+                },
+            );
+        let mut a =
+            DMatrix::<f64>::from_fn(
+                n,
+                n,
+                |i, j| {
+                    if j <= i {
+                        av[i * n + j]
+                    } else {
+                        av[j * n + i]
+                    }
+                },
+            );
+        let mut g = DVector::<f64>::from_column_slice(&gv);
+        for cc in 0..k {
+            a[(np + cc, np + cc)] += 1.0;
+            g[np + cc] += beta[cc];
         }
-        let beta = a
+        let delta = a
             .cholesky()
             .ok_or_else(|| Error::Numerical {
                 what: "fit",
-                detail: "the coefficient system is not positive definite".into(),
+                detail: "the normal equations are not positive definite (too few matches?)".into(),
             })?
-            .solve(&b);
-        if !beta.iter().all(|v| v.is_finite()) {
+            .solve(&(-g));
+        if !delta.iter().all(|v| v.is_finite()) {
             return Err(Error::Numerical {
                 what: "fit",
-                detail: "non-finite coefficients (the fit diverged)".into(),
+                detail: "non-finite update (the fit diverged)".into(),
             });
         }
-        Ok(beta.iter().copied().collect())
+        let new_beta: Vec<f64> = (0..k).map(|cc| beta[cc] + delta[np + cc]).collect();
+        if np == 0 {
+            return Ok((t.clone(), new_beta));
+        }
+        let e = Rotation3::new(Vector3::new(delta[0], delta[1], delta[2])).into_inner();
+        let ds = if np == 7 { delta[6].exp() } else { 1.0 };
+        let dt = Vector3::new(delta[3], delta[4], delta[5]);
+        let new_r = e * r;
+        let new_t = (e * (tr - c)) * ds + c + dt;
+        let t = Similarity {
+            rotation: DMatrix::from_fn(3, 3, |i, j| new_r[(i, j)]),
+            scale: t.scale * ds,
+            translation: DVector::from_column_slice(new_t.as_slice()),
+        };
+        Ok((t, new_beta))
     }
 }
 

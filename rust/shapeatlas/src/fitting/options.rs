@@ -64,7 +64,7 @@ impl Default for FitOptions {
             landmark_weight: 10.0,
             max_target_points: 20_000,
             max_iterations: 50,
-            tolerance: 1e-6,
+            tolerance: 1e-5,
         }
     }
 }

@@ -1,0 +1,415 @@
+"""Patient-specific reconstruction: a shape model fitted to a surface, to points, or to part
+of a bone, with the posterior that says where the result is uncertain.
+
+:func:`fit` alternates, in Rust, closest points (both ways for a surface, target → model for
+points) with a weighted similarity pose and the closed-form MAP update of the mode weights
+under the model's prior (Chintalapani et al.; Albrecht et al. 2013). ``refine="rbf"`` adds the
+last stage of the classic pipeline — a smooth local warp of the model fit onto the data
+(thin-plate spline on a subset of centres) — and ``refine="nonrigid"`` the optimal-step
+non-rigid ICP. :func:`complete` predicts a whole bone from an observed part: a trimmed fit on
+the part, the posterior's prediction elsewhere, and a thin-plate extrapolation of the local
+correction in between (Grupp et al. 2015), so there is no seam.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from ._checks import as_points, check_positive_int, check_real, is_mesh_like
+from ._core import ShapeatlasError
+from .mesh import Mesh, as_mesh
+from .model import ShapeModel
+from .procrustes import SimilarityTransform, procrustes
+
+__all__ = ["fit", "complete", "FitResult"]
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Result of :func:`fit` and :func:`complete`.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+        The fitted surface in the target's space (after ``refine``, if any).
+    faces : (F, 3) int64
+        The model's triangles.
+    transform : SimilarityTransform
+        Model space → target space.
+    beta : (k,) float64
+        Standardized mode weights of the model fit.
+    model_vertices : (V, 3) float64
+        The model-only fit in the target's space (before ``refine``).
+    distance : dict
+        ``mean``, ``rms``, ``hausdorff`` of the fitted surface to the data: ``"model_to_target"``
+        (every fitted vertex; for points, to the nearest point), ``"target_to_model"`` (every
+        target point to the fitted surface), and ``"symmetric"`` (their mean) for a surface.
+    posterior : ShapeModel
+        The model (in model space) conditioned on the final correspondences; its
+        ``vertex_std()`` says where the fit is uncertain (world units / ``transform.scale``).
+    history : (n,) float64
+        The objective after each iteration.
+    iterations : int
+    converged : bool
+    refine : str or None
+        The local refinement applied.
+    """
+
+    vertices: NDArray[np.float64]
+    faces: NDArray[np.int64]
+    transform: SimilarityTransform
+    beta: NDArray[np.float64]
+    model_vertices: NDArray[np.float64]
+    distance: dict[str, dict[str, float]]
+    posterior: ShapeModel
+    history: NDArray[np.float64]
+    iterations: int
+    converged: bool
+    refine: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def mesh(self) -> Any:
+        """The fitted surface as a ``trimesh.Trimesh``."""
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+def _stats(d: NDArray[np.float64]) -> dict[str, float]:
+    return {
+        "mean": float(d.mean()),
+        "rms": float(np.sqrt((d**2).mean())),
+        "hausdorff": float(d.max()),
+    }
+
+
+def _distances(
+    vertices: NDArray[np.float64], faces: NDArray[np.int64], target: Any
+) -> dict[str, dict[str, float]]:
+    """Distance statistics of a fitted surface to a mesh or points target."""
+    surface = Mesh(vertices, faces)
+    if isinstance(target, Mesh):
+        fwd = target.closest_points(vertices).distance
+        bwd = surface.closest_points(target.vertices).distance
+        out = {"model_to_target": _stats(fwd), "target_to_model": _stats(bwd)}
+        out["symmetric"] = {
+            "mean": 0.5 * (out["model_to_target"]["mean"] + out["target_to_model"]["mean"]),
+            "rms": float(np.sqrt(0.5 * ((fwd**2).mean() + (bwd**2).mean()))),
+            "hausdorff": max(
+                out["model_to_target"]["hausdorff"], out["target_to_model"]["hausdorff"]
+            ),
+        }
+        return out
+    bwd = surface.closest_points(target).distance
+    return {"target_to_model": _stats(bwd)}
+
+
+def _target_of(target: Any) -> Mesh | NDArray[np.float64]:
+    if isinstance(target, Mesh) or is_mesh_like(target):
+        return as_mesh(target, "target")
+    return as_points(target, "target", dim=3, min_points=4)
+
+
+def _landmarks_of(
+    model: ShapeModel, landmarks: Any
+) -> tuple[NDArray[np.uint32], NDArray[np.float64]] | None:
+    """``(model vertex indices, target points)`` from a pair, or target points matched to an
+    atlas's ``landmark_vertices``."""
+    if landmarks is None:
+        return None
+    if isinstance(landmarks, tuple) and len(landmarks) == 2:
+        idx = np.asarray(landmarks[0])
+        pts = as_points(landmarks[1], "landmarks", dim=3)
+    else:
+        lv = getattr(model, "landmark_vertices", None)
+        if lv is None:
+            raise ShapeatlasError(
+                "Expected `landmarks` as (model vertex indices, target points): this model "
+                "has no landmark vertices of its own"
+            )
+        idx = np.asarray(lv)
+        pts = as_points(landmarks, "landmarks", dim=3)
+    if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+        raise TypeError("Expected the model landmarks of `landmarks` to be integer indices")
+    if len(idx) != len(pts):
+        raise ShapeatlasError(
+            f"Expected `landmarks` to have {len(idx)} points (one per model landmark), got "
+            f"{len(pts)}"
+        )
+    if idx.size and (idx.min() < 0 or idx.max() >= model.n_points):
+        raise ShapeatlasError(
+            f"Expected the model landmarks of `landmarks` to be vertex indices in "
+            f"[0, {model.n_points}), got {idx[(idx < 0) | (idx >= model.n_points)][0]}"
+        )
+    return idx.astype(np.uint32), pts
+
+
+def _initial_pose(
+    model: ShapeModel,
+    target: Mesh | NDArray[np.float64],
+    init: SimilarityTransform | None,
+    lms: tuple[NDArray[np.uint32], NDArray[np.float64]] | None,
+    pose: str | None,
+) -> SimilarityTransform:
+    if init is not None:
+        if not isinstance(init, SimilarityTransform) or init.dim != 3:
+            raise TypeError("Expected `init` to be a 3D shapeatlas.SimilarityTransform")
+        return init
+    if lms is not None and len(lms[0]) >= 3:
+        return procrustes(model.mean[lms[0]], lms[1], scaling=pose == "similarity")
+    pts = target.vertices if isinstance(target, Mesh) else target
+    # centroids aligned (partial data: the observed part's centroid is not the bone's, so a
+    # landmark or `init` start is better there)
+    return SimilarityTransform(np.eye(3), 1.0, pts.mean(axis=0) - model.mean.mean(axis=0))
+
+
+def fit(
+    model: ShapeModel,
+    target: Any,
+    *,
+    landmarks: Any = None,
+    init: SimilarityTransform | None = None,
+    pose: str | None = "similarity",
+    n_modes: int | None = None,
+    regularization: float = 1.0,
+    robust: str | None = None,
+    trim: float = 0.9,
+    huber: float | None = None,
+    refine: str | None = None,
+    max_iter: int = 50,
+    tolerance: float = 1e-5,
+    max_distance: float | None = None,
+    symmetric: bool = True,
+    optimizer: str = "icp",
+) -> FitResult:
+    """Fit a shape model to a surface or to points.
+
+    Parameters
+    ----------
+    model : ShapeModel
+        A model of 3D points with faces (an :class:`~shapeatlas.Atlas`, a loaded Statismo file).
+    target : Mesh, trimesh.Trimesh, or (M, 3) points
+        A surface (distances both ways) or points on part of the surface (target → model only,
+        for partial data).
+    landmarks : (model vertex indices, (L, 3) points), or (L, 3) points, optional
+        Pairs that pull the fit (and give the initial pose by Procrustes when ``init`` is not
+        given); bare points are matched to an atlas's ``landmark_vertices``.
+    init : SimilarityTransform, optional
+        The initial model → target pose (default: from the landmarks, else centroids aligned).
+    pose : {"similarity", "rigid", None}
+        The pose fitted with the shape (None: ``init`` is kept).
+    n_modes : int, optional
+        Fit the first ``n_modes`` modes (default: all).
+    regularization : float
+        Observation noise variance ``σ²`` (squared world units) of the MAP update: larger keeps
+        the shape nearer the mean.
+    robust : {None, "trimmed", "huber"}
+        ``"trimmed"`` keeps the ``trim`` fraction of the closest matches in each direction;
+        ``"huber"`` weights matches beyond ``huber`` world units (default: 2 × the initial
+        RMS distance) by ``huber / distance``.
+    refine : {None, "rbf", "nonrigid"}
+        After the model fit, a local deformation onto the data: a smooth thin-plate warp
+        (least squares on up to 500 centres) or :func:`~shapeatlas.nonrigid_icp` (surface
+        targets). ``model_vertices`` keeps the model-only fit.
+    max_iter : int
+    tolerance : float
+        Stop when the objective changes by less than this fraction.
+    max_distance : float, optional
+        Ignore matches farther than this (world units).
+    symmetric : bool
+        For a surface target, also match its points to the model (both directions).
+    optimizer : {"icp"}
+        The closed-form alternation in Rust (other optimizers are not implemented yet).
+
+    Returns
+    -------
+    FitResult
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> pop = sa.synth.femur_population(10, seed=5)
+    >>> model = sa.ShapeModel.build(pop.meshes[1:])
+    >>> truth = pop.meshes[0]
+    >>> moved = truth.copy().apply_translation([2.0, -1.0, 0.5])
+    >>> res = sa.fit(model, moved)
+    >>> bool(res.converged and res.distance["symmetric"]["mean"] < 0.5)
+    True
+    """
+    if not isinstance(model, ShapeModel):
+        raise TypeError(
+            f"Expected `model` to be a shapeatlas.ShapeModel, got {type(model).__name__}"
+        )
+    if model.dim != 3 or model.faces is None:
+        raise ShapeatlasError(
+            "Expected `model` to be a surface model (3D points with faces): build it from "
+            "meshes, or load a mesh model"
+        )
+    if optimizer != "icp":
+        raise ShapeatlasError(f"Expected `optimizer` to be 'icp', got {optimizer!r}")
+    if pose not in ("similarity", "rigid", None):
+        raise ShapeatlasError(f"Expected `pose` to be 'similarity', 'rigid' or None, got {pose!r}")
+    if robust not in (None, "trimmed", "huber"):
+        raise ShapeatlasError(f"Expected `robust` to be None, 'trimmed' or 'huber', got {robust!r}")
+    if refine not in (None, "rbf", "nonrigid"):
+        raise ShapeatlasError(f"Expected `refine` to be None, 'rbf' or 'nonrigid', got {refine!r}")
+    tgt = _target_of(target)
+    if refine == "nonrigid" and not isinstance(tgt, Mesh):
+        raise ShapeatlasError("Expected a surface `target` for refine='nonrigid' (points given)")
+    lms = _landmarks_of(model, landmarks)
+    t0 = _initial_pose(model, tgt, init, lms, pose)
+    if n_modes is not None:
+        n_modes = check_positive_int(n_modes, "n_modes")
+    max_iter = check_positive_int(max_iter, "max_iter")
+    h = None
+    if robust == "huber":
+        if huber is None:
+            start = t0.apply(model.mean)
+            d0 = (
+                tgt.closest_points(start).distance
+                if isinstance(tgt, Mesh)
+                else Mesh(start, model.faces).closest_points(tgt).distance
+            )
+            huber = 2.0 * float(np.sqrt((d0**2).mean()))
+        h = check_real(huber, "huber")
+    faces = np.ascontiguousarray(model.faces, dtype=np.uint32)
+    r = _core.fit(
+        model._core,
+        faces,
+        target_mesh=tgt._core if isinstance(tgt, Mesh) else None,
+        target_points=None if isinstance(tgt, Mesh) else tgt,
+        init_rotation=np.ascontiguousarray(t0.rotation),
+        init_scale=float(t0.scale),
+        init_translation=np.ascontiguousarray(t0.translation),
+        landmark_vertices=None if lms is None else lms[0],
+        landmark_points=None if lms is None else lms[1],
+        n_modes=n_modes,
+        pose="fixed" if pose is None else pose,
+        regularization=check_real(regularization, "regularization"),
+        trim=check_real(trim, "trim") if robust == "trimmed" else None,
+        huber=h,
+        max_distance=None if max_distance is None else check_real(max_distance, "max_distance"),
+        symmetric=bool(symmetric),
+        max_iterations=max_iter,
+        tolerance=check_real(tolerance, "tolerance"),
+    )
+    transform = SimilarityTransform(r["rotation"], r["scale"], r["translation"])
+    model_vertices = np.ascontiguousarray(r["vertices"])
+    if not r["converged"]:
+        warnings.warn(
+            f"the fit did not converge in {max_iter} iterations (objective "
+            f"{r['history'][-1]:.4g}); raise `max_iter` or check the initial pose",
+            UserWarning,
+            stacklevel=2,
+        )
+    cv = np.asarray(r["correspondence_vertices"], dtype=np.int64)
+    post = model.posterior(
+        r["correspondence_points"], cv, noise_variance=float(regularization) / transform.scale**2
+    )
+    vertices = model_vertices
+    if refine == "rbf":
+        vertices = _refine_rbf(model_vertices, model.faces, tgt)
+    elif refine == "nonrigid":
+        from .registration import nonrigid_icp
+
+        assert isinstance(tgt, Mesh)
+        vertices = nonrigid_icp(Mesh(model_vertices, model.faces), tgt, align=False).vertices
+    return FitResult(
+        vertices=vertices,
+        faces=np.asarray(model.faces, dtype=np.int64),
+        transform=transform,
+        beta=np.asarray(r["beta"]),
+        model_vertices=model_vertices,
+        distance=_distances(vertices, model.faces, tgt),
+        posterior=post,
+        history=np.asarray(r["history"]),
+        iterations=int(r["iterations"]),
+        converged=bool(r["converged"]),
+        refine=refine,
+        extra={"model_distance": _distances(model_vertices, model.faces, tgt)},
+    )
+
+
+def _refine_rbf(
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    target: Mesh | NDArray[np.float64],
+    rounds: int = 3,
+    centers: int = 500,
+) -> NDArray[np.float64]:
+    """A smooth local warp of the fitted surface onto the data: for a surface, every vertex
+    to its closest target point; for points, the model surface point closest to each target
+    point to that point (the warp extrapolates the correction smoothly beyond the data). A
+    least-squares thin-plate spline on up to ``centers`` well-spread centres, a few rounds."""
+    from .rbf import RbfWarp
+
+    v = vertices
+    for _ in range(rounds):
+        if isinstance(target, Mesh):
+            src, dst = v, target.closest_points(v).points
+        else:
+            cp = Mesh(v, faces).closest_points(target)
+            src, dst = cp.points, target
+        n = min(centers, len(src))
+        warp = RbfWarp(src, dst, kernel="thin_plate_spline", centers=n, smoothing=1e-3)
+        v = warp(v)
+    return np.ascontiguousarray(v)
+
+
+def complete(
+    model: ShapeModel,
+    partial: Any,
+    *,
+    landmarks: Any = None,
+    init: SimilarityTransform | None = None,
+    pose: str | None = "rigid",
+    regularization: float = 1.0,
+    trim: float = 0.95,
+    blend: bool = True,
+    **kwargs: Any,
+) -> FitResult:
+    """The whole shape from an observed part (a mesh patch, or points).
+
+    The model is fitted to the part only (target → model matches, trimmed), the posterior
+    predicts the rest, and (``blend``) a thin-plate warp fitted to the part's residuals makes
+    the surface follow the data near it and fade to the prediction away from it — no seam.
+    ``result.posterior.vertex_std()`` says where the completion is uncertain.
+
+    Parameters
+    ----------
+    model : ShapeModel
+    partial : Mesh, trimesh.Trimesh or (M, 3) points
+        The observed part (a mesh gives its vertices).
+    landmarks, init, pose, regularization
+        As :func:`fit`; the pose is rigid by default (a part alone constrains size poorly).
+    trim : float
+        Fraction of the part's matches kept (drops outliers, e.g. from another structure).
+    blend : bool
+        Apply the smooth local correction (else the posterior prediction alone).
+    **kwargs
+        Passed to :func:`fit`.
+
+    Returns
+    -------
+    FitResult
+    """
+    pts = partial.vertices if (isinstance(partial, Mesh) or is_mesh_like(partial)) else partial
+    pts = as_points(pts, "partial", dim=3, min_points=4)
+    return fit(
+        model,
+        pts,
+        landmarks=landmarks,
+        init=init,
+        pose=pose,
+        regularization=regularization,
+        robust="trimmed",
+        trim=trim,
+        refine="rbf" if blend else None,
+        **kwargs,
+    )
