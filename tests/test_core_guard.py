@@ -1469,6 +1469,129 @@ def _recipes_voxelize() -> dict[str, Recipe]:
     return r
 
 
+@cache
+def _fit_model() -> Any:
+    return sa.ShapeModel.build(sa.synth.femur_population(5, seed=1).meshes)
+
+
+def _base_fit() -> dict[str, Any]:
+    m = _fit_model()
+    target = sa.Mesh(m.mean + [1.0, 0.5, -0.5], m.faces)
+    return {
+        "model": m._core,
+        "faces": np.ascontiguousarray(m.faces, dtype=np.uint32),
+        "target_mesh": target._core,
+        "target_points": None,
+        "init_rotation": np.eye(3),
+        "init_scale": 1.0,
+        "init_translation": np.zeros(3),
+        "landmark_vertices": None,
+        "landmark_points": None,
+        "n_modes": None,
+        "pose": "similarity",
+        "regularization": 1.0,
+        "trim": None,
+        "huber": None,
+        "max_distance": None,
+        "symmetric": True,
+        "landmark_weight": None,
+        "max_target_points": None,
+        "max_iterations": 3,
+        "tolerance": None,
+    }
+
+
+def _check_fit(out: Any, a: dict[str, Any]) -> None:
+    v = _fit_model().n_points
+    _arr(out["vertices"], (v, 3), "vertices")
+    _arr(out["model_points"], (v, 3), "model_points")
+    _arr(out["rotation"], (3, 3), "rotation")
+    assert out["scale"] > 0 and out["iterations"] >= 1
+    assert np.isfinite(out["history"]).all()
+
+
+def _fit_fp(out: Any) -> Any:
+    return (out["vertices"], out["beta"])
+
+
+def _recipes_fit() -> dict[str, Recipe]:
+    pts = {"target_mesh": lambda a: None, "target_points": lambda a: _fit_model().mean.copy()}
+    r: dict[str, Recipe] = {
+        "model_none": Recipe(_val("model", None), RAISE),
+        "model_2d": Recipe(
+            _set("model", lambda: sa.ShapeModel.build(_rng().normal(size=(4, 6, 2)))._core), RAISE
+        ),
+        "faces_out_of_range": Recipe(_mod("faces", lambda a: a + 100000), RAISE),
+        "faces_4_columns": Recipe(
+            _mod("faces", lambda a: np.ascontiguousarray(np.c_[a, a[:, :1]])), RAISE
+        ),
+        "faces_int64": Recipe(_mod("faces", lambda a: a.astype(np.int64)), RAISE),
+        "no_target": Recipe(_val("target_mesh", None), RAISE),
+        "both_targets": Recipe(_val("target_points", np.ones((10, 3))), RAISE),
+        "target_points_valid": Recipe(_many(**pts), OK),
+        "target_points_three": Recipe(
+            _many(**{**pts, "target_points": lambda a: np.ones((3, 3))}), RAISE
+        ),
+        "target_points_nan": Recipe(
+            _many(**{**pts, "target_points": lambda a: _poke(_fit_model().mean, np.nan)}), RAISE
+        ),
+        "target_points_4x2": Recipe(
+            _many(**{**pts, "target_points": lambda a: np.ones((4, 2))}), RAISE
+        ),
+        "target_mesh_ndarray": Recipe(_val("target_mesh", np.zeros((3, 3))), RAISE),
+        "init_rotation_not_a_rotation": Recipe(_mod("init_rotation", lambda a: 2.0 * a), RAISE),
+        "init_rotation_nan": Recipe(_mod("init_rotation", partial(_poke, value=np.nan)), RAISE),
+        "init_rotation_2x2": Recipe(_val("init_rotation", np.eye(2)), RAISE),
+        "init_translation_nan": Recipe(_val("init_translation", np.array([np.nan, 0, 0])), RAISE),
+        "init_translation_2": Recipe(_val("init_translation", np.zeros(2)), RAISE),
+        "landmarks_mismatch": Recipe(
+            _many(
+                landmark_vertices=lambda a: np.array([0, 1], dtype=np.uint32),
+                landmark_points=lambda a: np.zeros((3, 3)),
+            ),
+            RAISE,
+        ),
+        "landmarks_out_of_range": Recipe(
+            _many(
+                landmark_vertices=lambda a: np.array([0, 10**8], dtype=np.uint32),
+                landmark_points=lambda a: np.zeros((2, 3)),
+            ),
+            RAISE,
+        ),
+        "landmarks_nan": Recipe(
+            _many(
+                landmark_vertices=lambda a: np.array([0, 1], dtype=np.uint32),
+                landmark_points=lambda a: np.full((2, 3), np.nan),
+            ),
+            RAISE,
+        ),
+        "landmarks_valid": Recipe(
+            _many(
+                landmark_vertices=lambda a: np.array([0, 1, 2], dtype=np.uint32),
+                landmark_points=lambda a: _fit_model().mean[:3] + 1.0,
+            ),
+            OK,
+        ),
+        "pose_bad": Recipe(_val("pose", "affine"), RAISE),
+        "pose_rigid": Recipe(_val("pose", "rigid"), OK),
+        "pose_fixed": Recipe(_val("pose", "fixed"), OK),
+        "trim_and_huber": Recipe(_many(trim=lambda a: 0.9, huber=lambda a: 1.0), RAISE),
+        "max_target_points_three": Recipe(_val("max_target_points", 3), RAISE),
+    }
+    r.update(_float_recipes("init_scale", zero=RAISE, negative=RAISE))
+    r.update(_float_recipes("regularization", zero=RAISE, negative=RAISE, none=OK))
+    r.update(_float_recipes("trim", zero=RAISE, negative=RAISE, none=OK))
+    r["trim_above_one"] = Recipe(_val("trim", 1.5), RAISE)
+    r.update(_float_recipes("huber", zero=RAISE, negative=RAISE, none=OK))
+    r.update(_float_recipes("max_distance", zero=RAISE, negative=RAISE, inf=OK, none=OK))
+    r.update(_float_recipes("landmark_weight", negative=RAISE, none=OK))
+    r.update(_float_recipes("tolerance", negative=RAISE, none=OK))
+    r.update(_uint_recipes("n_modes", none=OK))
+    r.update(_uint_recipes("max_iterations", none=OK))
+    r["n_modes_huge"] = Recipe(_val("n_modes", 10**6), OK)
+    return r
+
+
 def _recipes_icp() -> dict[str, Recipe]:
     r = _points_recipes("source")
     r["source_two_points"] = Recipe(_mod("source", lambda a: np.ascontiguousarray(a[:2])), OK)
@@ -1816,6 +1939,7 @@ SPECS: dict[str, Spec] = {
     "gpa": Spec(_base_gpa, _check_gpa, _recipes_gpa()),
     "farthest_point_sampling": Spec(_base_fps, _check_fps, _recipes_fps()),
     "icp": Spec(_base_icp, _check_icp, _recipes_icp()),
+    "fit": Spec(_base_fit, _check_fit, _recipes_fit(), _fit_fp),
     "nonrigid_icp": Spec(_base_nonrigid, _check_nonrigid, _recipes_nonrigid()),
     "nonrigid_default_schedule": Spec(dict, _check_schedule, _extra_arg()),
     "kernels": Spec(dict, _check_kernels, _extra_arg()),

@@ -183,7 +183,7 @@ def fit(
     huber: float | None = None,
     refine: str | None = None,
     max_iter: int = 50,
-    tolerance: float = 1e-5,
+    tolerance: float = 1e-3,
     max_distance: float | None = None,
     symmetric: bool = True,
     optimizer: str = "icp",
@@ -219,7 +219,8 @@ def fit(
         targets). ``model_vertices`` keeps the model-only fit.
     max_iter : int
     tolerance : float
-        Stop when the objective changes by less than this fraction.
+        Stop when the objective changes by less than this fraction (matches keep switching
+        near the optimum: the objective settles to about 1e-4 relative, not lower).
     max_distance : float, optional
         Ignore matches farther than this (world units).
     symmetric : bool

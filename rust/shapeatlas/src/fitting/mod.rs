@@ -390,90 +390,93 @@ impl Phi {
         }
         // normal equations, accumulated in parallel over the matches
         let srm: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| sr[(i, j)]));
-        let (av, gv) = obs
-            .par_iter()
-            .with_min_len(256)
-            .fold(
-                || (vec![0.0; n * n], vec![0.0; n], vec![0.0; 3 * n]),
-                |(mut av, mut gv, mut jac), o| {
-                    let q = o.model_point(&x);
-                    let y = sr * Vector3::new(q[0], q[1], q[2]) + tr;
-                    let res = [y[0] - o.target[0], y[1] - o.target[1], y[2] - o.target[2]];
-                    let rel = [y[0] - c[0], y[1] - c[1], y[2] - c[2]];
-                    jac.iter_mut().for_each(|v| *v = 0.0);
-                    // row d of J: [∂y_d/∂ω, ∂y_d/∂δt, ∂y_d/∂δlog s, ∂y_d/∂β]
-                    if np > 0 {
-                        // ∂y/∂ω = −[y − c]ₓ
-                        let skew = [
-                            [0.0, rel[2], -rel[1]],
-                            [-rel[2], 0.0, rel[0]],
-                            [rel[1], -rel[0], 0.0],
-                        ];
-                        for d in 0..3 {
-                            jac[d * n..d * n + 3].copy_from_slice(&skew[d]);
-                            jac[d * n + 3 + d] = 1.0;
-                            if np == 7 {
-                                jac[d * n + 6] = rel[d];
-                            }
-                        }
-                    }
-                    for (&vi, &wb) in o.vertices.iter().zip(&o.barycentric) {
-                        if wb == 0.0 {
-                            continue;
-                        }
-                        for e in 0..3 {
-                            let src = &self.rows
-                                [(3 * vi as usize + e) * k..(3 * vi as usize + e + 1) * k];
+        // fixed chunks summed in order: the same result on any number of threads
+        let partial: Vec<(Vec<f64>, Vec<f64>)> = obs
+            .par_chunks(1024)
+            .map(|chunk| {
+                chunk.iter().fold(
+                    (vec![0.0; n * n], vec![0.0; n], vec![0.0; 3 * n]),
+                    |(mut av, mut gv, mut jac), o| {
+                        let q = o.model_point(&x);
+                        let y = sr * Vector3::new(q[0], q[1], q[2]) + tr;
+                        let res = [y[0] - o.target[0], y[1] - o.target[1], y[2] - o.target[2]];
+                        let rel = [y[0] - c[0], y[1] - c[1], y[2] - c[2]];
+                        jac.iter_mut().for_each(|v| *v = 0.0);
+                        // row d of J: [∂y_d/∂ω, ∂y_d/∂δt, ∂y_d/∂δlog s, ∂y_d/∂β]
+                        if np > 0 {
+                            // ∂y/∂ω = −[y − c]ₓ
+                            let skew = [
+                                [0.0, rel[2], -rel[1]],
+                                [-rel[2], 0.0, rel[0]],
+                                [rel[1], -rel[0], 0.0],
+                            ];
                             for d in 0..3 {
-                                let f = wb * srm[d][e];
-                                let dst = &mut jac[d * n + np..d * n + np + k];
-                                for (dv, sv) in dst.iter_mut().zip(src) {
-                                    *dv += f * sv;
+                                jac[d * n..d * n + 3].copy_from_slice(&skew[d]);
+                                jac[d * n + 3 + d] = 1.0;
+                                if np == 7 {
+                                    jac[d * n + 6] = rel[d];
                                 }
                             }
                         }
-                    }
-                    let w = o.weight / sigma2;
-                    let mut add = |row: &[f64], r: f64, w: f64| {
-                        for i in 0..n {
-                            let wi = w * row[i];
-                            if wi == 0.0 {
+                        for (&vi, &wb) in o.vertices.iter().zip(&o.barycentric) {
+                            if wb == 0.0 {
                                 continue;
                             }
-                            gv[i] += wi * r;
-                            for j in 0..=i {
-                                av[i * n + j] += wi * row[j];
+                            for e in 0..3 {
+                                let src = &self.rows
+                                    [(3 * vi as usize + e) * k..(3 * vi as usize + e + 1) * k];
+                                for d in 0..3 {
+                                    let f = wb * srm[d][e];
+                                    let dst = &mut jac[d * n + np..d * n + np + k];
+                                    for (dv, sv) in dst.iter_mut().zip(src) {
+                                        *dv += f * sv;
+                                    }
+                                }
                             }
                         }
-                    };
-                    let pw = if o.normal == [0.0; 3] {
-                        1.0
-                    } else {
-                        POINT_WEIGHT
-                    };
-                    for d in 0..3 {
-                        add(&jac[d * n..(d + 1) * n], res[d], w * pw);
-                    }
-                    if o.normal != [0.0; 3] {
-                        let nv = o.normal;
-                        let row: Vec<f64> = (0..n)
-                            .map(|i| nv[0] * jac[i] + nv[1] * jac[n + i] + nv[2] * jac[2 * n + i])
-                            .collect();
-                        let rn = nv[0] * res[0] + nv[1] * res[1] + nv[2] * res[2];
-                        add(&row, rn, w);
-                    }
-                    (av, gv, jac)
-                },
-            )
+                        let w = o.weight / sigma2;
+                        let mut add = |row: &[f64], r: f64, w: f64| {
+                            for i in 0..n {
+                                let wi = w * row[i];
+                                if wi == 0.0 {
+                                    continue;
+                                }
+                                gv[i] += wi * r;
+                                for j in 0..=i {
+                                    av[i * n + j] += wi * row[j];
+                                }
+                            }
+                        };
+                        let pw = if o.normal == [0.0; 3] {
+                            1.0
+                        } else {
+                            POINT_WEIGHT
+                        };
+                        for d in 0..3 {
+                            add(&jac[d * n..(d + 1) * n], res[d], w * pw);
+                        }
+                        if o.normal != [0.0; 3] {
+                            let nv = o.normal;
+                            let row: Vec<f64> = (0..n)
+                                .map(|i| {
+                                    nv[0] * jac[i] + nv[1] * jac[n + i] + nv[2] * jac[2 * n + i]
+                                })
+                                .collect();
+                            let rn = nv[0] * res[0] + nv[1] * res[1] + nv[2] * res[2];
+                            add(&row, rn, w);
+                        }
+                        (av, gv, jac)
+                    },
+                )
+            })
             .map(|(a, g, _)| (a, g))
-            .reduce(
-                || (vec![0.0; n * n], vec![0.0; n]),
-                |(mut a, mut g), (b, h)| {
-                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                    g.iter_mut().zip(&h).for_each(|(x, y)| *x += y);
-                    (a, g)
-                },
-            );
+            .collect();
+        let mut av = vec![0.0; n * n];
+        let mut gv = vec![0.0; n];
+        for (a, g) in &partial {
+            av.iter_mut().zip(a).for_each(|(x, y)| *x += y);
+            gv.iter_mut().zip(g).for_each(|(x, y)| *x += y);
+        }
         let mut a =
             DMatrix::<f64>::from_fn(
                 n,

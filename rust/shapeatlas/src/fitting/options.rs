@@ -48,7 +48,8 @@ pub struct FitOptions {
     pub max_target_points: usize,
     /// Maximum number of iterations.
     pub max_iterations: usize,
-    /// Stop when the objective changes by less than this fraction.
+    /// Stop when the objective changes by less than this fraction (the matches keep
+    /// switching near the optimum, so the objective settles to ~1e-4 relative, not lower).
     pub tolerance: f64,
 }
 
@@ -64,7 +65,7 @@ impl Default for FitOptions {
             landmark_weight: 10.0,
             max_target_points: 20_000,
             max_iterations: 50,
-            tolerance: 1e-5,
+            tolerance: 1e-3,
         }
     }
 }

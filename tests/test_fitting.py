@@ -1,0 +1,186 @@
+"""``fit`` and ``complete``: a shape model fitted to a surface, to points, and to part of a
+bone.
+
+Real data: leave-one-out on the VerSe L1 vertebrae (one fold here, every fold in
+``benchmarks/bench_fit.py``): the atlas of 9 built with ``build_atlas``, fitted to the left-out
+raw mesh (its own tessellation and pose); distances checked with trimesh's closest points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import require
+
+import shapeatlas as sa
+
+trimesh = pytest.importorskip("trimesh")
+
+SUBJECTS = ["010", "013", "016", "018", "022", "023", "024", "026", "030", "041"]
+LEFT_OUT = 0
+
+
+def _symmetric_distance(vertices, faces, target):
+    """Mean symmetric surface distance by trimesh (not our BVH)."""
+    fitted = trimesh.Trimesh(vertices, faces, process=False)
+    true = trimesh.Trimesh(target.vertices, target.faces, process=False)
+    a = trimesh.proximity.closest_point(true, vertices)[1]
+    b = trimesh.proximity.closest_point(fitted, true.vertices)[1]
+    return 0.5 * (a.mean() + b.mean())
+
+
+@pytest.fixture(scope="module")
+def fold(data_dir):
+    folder = data_dir / "verse-l1-vertebrae"
+    meshes = [require(folder / "raw" / f"sub-verse{s}_segment_20.ply") for s in SUBJECTS]
+    lms = [require(m.with_suffix(".json")) for m in meshes]
+    keep = [j for j in range(len(SUBJECTS)) if j != LEFT_OUT]
+    atlas = sa.build_atlas(
+        [meshes[j] for j in keep],
+        require(folder / "ref_20.ply"),
+        require(folder / "ref_20.json"),
+        [lms[j] for j in keep],
+        progress=False,
+    )
+    raw = trimesh.load(meshes[LEFT_OUT], process=False)
+    _, landmarks = sa.io.read_landmarks(lms[LEFT_OUT])
+    return atlas, sa.Mesh(raw.vertices, raw.faces), np.asarray(landmarks)
+
+
+def test_full_surface_model_only_and_refined(fold):
+    atlas, target, _ = fold
+    res = sa.fit(atlas, target)
+    assert res.converged and res.iterations < 50
+    d = _symmetric_distance(res.model_vertices, atlas.faces, target)
+    # the atlas's leave-one-out generalization at 9 modes is about 1.1 mm (BENCHMARKS.md)
+    assert d < 1.2, d
+    assert res.distance["symmetric"]["mean"] == pytest.approx(d, rel=0.02)
+    np.testing.assert_array_equal(res.vertices, res.model_vertices)
+    assert np.all(np.diff(res.history[:5]) < 0)
+    # the model fit is the model's instance in the fitted pose
+    np.testing.assert_allclose(
+        res.transform.apply(atlas.instance(res.beta)), res.model_vertices, atol=1e-6
+    )
+    refined = sa.fit(atlas, target, refine="rbf")
+    dr = _symmetric_distance(refined.vertices, atlas.faces, target)
+    assert dr < 0.3, dr
+    assert refined.extra["model_distance"]["symmetric"]["mean"] == pytest.approx(
+        res.distance["symmetric"]["mean"], rel=0.05
+    )
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_half_surface_completion(fold, axis):
+    """Half the bone observed (one side of a plane through its centroid, across each
+    principal axis): the whole shape within 1.5 mm, the start from the 10 landmarks."""
+    atlas, target, landmarks = fold
+    v = target.vertices
+    c = v.mean(axis=0)
+    _, _, vt = np.linalg.svd(v - c, full_matrices=False)
+    half = v[(v - c) @ vt[axis] > 0]
+    init = sa.procrustes(atlas.mean[atlas.landmark_vertices], landmarks, scaling=False)
+    res = sa.complete(atlas, half, init=init)
+    whole = _symmetric_distance(res.vertices, atlas.faces, target)
+    assert whole < 1.5, whole
+    # the observed part is followed closely (the blend), and the posterior is uncertain
+    # away from it
+    assert res.distance["target_to_model"]["mean"] < 0.3
+    sd = res.posterior.vertex_std()
+    observed = target.closest_points(res.vertices).distance < 1.0
+    assert sd[~observed].mean() > sd[observed].mean()
+
+
+def test_landmarks_alone_posterior(fold):
+    atlas, target, landmarks = fold
+    lv = atlas.landmark_vertices
+    to_model = sa.procrustes(landmarks, atlas.mean[lv], scaling=False)
+    post = atlas.posterior(to_model.apply(landmarks), lv, noise_variance=4.0)
+    d = _symmetric_distance(to_model.inverse().apply(post.mean), atlas.faces, target)
+    # the posterior follows the landmarks (the mean does not) ...
+    lm = to_model.apply(landmarks)
+    assert (
+        np.linalg.norm(post.mean[lv] - lm, axis=1).mean()
+        < np.linalg.norm(atlas.mean[lv] - lm, axis=1).mean()
+    )
+    # ... and the whole surface stays within a few mm (10 hand-placed landmarks do not
+    # beat the mean shape of 9 vertebrae on this fold: 1.53 mm against 1.36, BENCHMARKS.md)
+    assert d < 2.5, d
+
+
+def test_fit_to_points_and_landmarks_on_synthetic_femurs():
+    pop = sa.synth.femur_population(10, seed=5)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    truth = pop.meshes[0]
+    rot = sa.SimilarityTransform.from_matrix(
+        trimesh.transformations.rotation_matrix(0.1, [0, 0, 1])
+    )
+    moved = rot.apply(truth.vertices) + [2.0, -1.0, 0.5]
+    target = sa.Mesh(moved, truth.faces)
+    res = sa.fit(model, target)
+    assert res.distance["symmetric"]["mean"] < 0.1
+    # points only (a cloud of the vertices), from the landmark pose
+    idx = sa.farthest_point_sampling(model.mean, 8)
+    res_p = sa.fit(model, moved, landmarks=(idx, moved[idx]))
+    assert res_p.distance["target_to_model"]["mean"] < 0.1
+    # rigid: no scale; None: the initial pose is kept
+    rigid = sa.fit(model, target, pose="rigid")
+    assert rigid.transform.scale == 1.0
+    fixed = sa.fit(model, target, pose=None, init=res.transform)
+    np.testing.assert_allclose(fixed.transform.matrix, res.transform.matrix)
+    assert sa.fit(model, target, n_modes=2).beta.shape == (2,)
+    # robust options run and agree on clean data
+    for kw in ({"robust": "trimmed", "trim": 0.9}, {"robust": "huber"}):
+        r = sa.fit(model, target, **kw)
+        assert r.distance["symmetric"]["mean"] < 0.15, kw
+
+
+def test_outliers_are_trimmed():
+    pop = sa.synth.femur_population(10, seed=6)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    pts = np.asarray(pop.meshes[0].vertices)
+    rng = np.random.default_rng(0)
+    junk = pts.mean(axis=0) + rng.uniform(-60, 60, (len(pts) // 10, 3))
+    cloud = np.vstack([pts, junk])
+    plain = sa.fit(model, cloud, init=sa.SimilarityTransform.identity(3))
+    trimmed = sa.fit(model, cloud, robust="trimmed", trim=0.85, init=plain.transform)
+    err = lambda r: sa.Mesh(r.vertices, model.faces).closest_points(pts).distance.mean()  # noqa: E731
+    assert err(trimmed) < err(plain)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "match"),
+    [
+        ({"pose": "affine"}, ValueError, r"Expected `pose` to be 'similarity', 'rigid' or None"),
+        ({"robust": "l1"}, ValueError, r"Expected `robust` to be None, 'trimmed' or 'huber'"),
+        ({"refine": "tps"}, ValueError, r"Expected `refine` to be None, 'rbf' or 'nonrigid'"),
+        ({"regularization": 0.0}, ValueError, r"Expected `regularization` to be a positive"),
+        ({"robust": "trimmed", "trim": 1.5}, ValueError, r"Expected `trim` to be a fraction"),
+        ({"n_modes": 0}, ValueError, r"Expected `n_modes` to be an integer >= 1"),
+        ({"max_iter": 0}, ValueError, r"Expected `max_iter` to be an integer >= 1"),
+        ({"optimizer": "cma"}, ValueError, r"Expected `optimizer` to be 'icp'"),
+        ({"landmarks": np.zeros((3, 3))}, ValueError, r"this model has no landmark vertices"),
+        ({"landmarks": ([0, 1, 99999], np.zeros((3, 3)))}, ValueError, r"vertex indices in"),
+        ({"landmarks": ([0, 1], np.zeros((3, 3)))}, ValueError, r"to have 2 points"),
+        ({"init": "identity"}, TypeError, r"Expected `init` to be a 3D"),
+    ],
+)
+def test_errors_name_the_argument(kwargs, exc, match):
+    pop = sa.synth.femur_population(4, seed=1)
+    model = sa.ShapeModel.build(pop.meshes)
+    with pytest.raises(exc, match=match):
+        sa.fit(model, pop.meshes[0], **kwargs)
+
+
+def test_bad_targets_and_models():
+    pop = sa.synth.femur_population(4, seed=1)
+    model = sa.ShapeModel.build(pop.meshes)
+    with pytest.raises(ValueError, match=r"Expected `target` to have at least 4 points"):
+        sa.fit(model, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"`target` to contain only finite values"):
+        sa.fit(model, np.full((10, 3), np.nan))
+    with pytest.raises(ValueError, match=r"Expected `model` to be a surface model"):
+        sa.fit(sa.ShapeModel.build(pop.vertices), pop.meshes[0])
+    with pytest.raises(TypeError, match=r"Expected `model` to be a shapeatlas.ShapeModel"):
+        sa.fit(pop.meshes[0], pop.meshes[0])
+    with pytest.raises(ValueError, match=r"Expected a surface `target` for refine='nonrigid'"):
+        sa.fit(model, pop.vertices[0], refine="nonrigid")
