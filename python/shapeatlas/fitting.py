@@ -97,17 +97,24 @@ def _distances(
     if isinstance(target, Mesh):
         fwd = target.closest_points(vertices).distance
         bwd = surface.closest_points(target.vertices).distance
-        out = {"model_to_target": _stats(fwd), "target_to_model": _stats(bwd)}
-        out["symmetric"] = {
-            "mean": 0.5 * (out["model_to_target"]["mean"] + out["target_to_model"]["mean"]),
-            "rms": float(np.sqrt(0.5 * ((fwd**2).mean() + (bwd**2).mean()))),
-            "hausdorff": max(
-                out["model_to_target"]["hausdorff"], out["target_to_model"]["hausdorff"]
-            ),
-        }
-        return out
-    bwd = surface.closest_points(target).distance
-    return {"target_to_model": _stats(bwd)}
+        return _distance_stats(fwd, bwd)
+    return {"target_to_model": _stats(surface.closest_points(target).distance)}
+
+
+def _distance_stats(
+    fwd: NDArray[np.float64] | None, bwd: NDArray[np.float64]
+) -> dict[str, dict[str, float]]:
+    """``model_to_target``, ``target_to_model`` and ``symmetric`` statistics (a point target:
+    ``target_to_model`` only)."""
+    if fwd is None:
+        return {"target_to_model": _stats(bwd)}
+    out = {"model_to_target": _stats(fwd), "target_to_model": _stats(bwd)}
+    out["symmetric"] = {
+        "mean": 0.5 * (out["model_to_target"]["mean"] + out["target_to_model"]["mean"]),
+        "rms": float(np.sqrt(0.5 * ((fwd**2).mean() + (bwd**2).mean()))),
+        "hausdorff": max(out["model_to_target"]["hausdorff"], out["target_to_model"]["hausdorff"]),
+    }
+    return out
 
 
 def _target_of(target: Any) -> Mesh | NDArray[np.float64]:
@@ -321,19 +328,23 @@ def fit(
 
         assert isinstance(tgt, Mesh)
         vertices = nonrigid_icp(Mesh(model_vertices, model.faces), tgt, align=False).vertices
+    model_distance = _distance_stats(
+        np.asarray(r["forward_distances"]) if isinstance(tgt, Mesh) else None,
+        np.asarray(r["backward_distances"]),
+    )
     return FitResult(
         vertices=vertices,
         faces=np.asarray(model.faces, dtype=np.int64),
         transform=transform,
         beta=np.asarray(r["beta"]),
         model_vertices=model_vertices,
-        distance=_distances(vertices, model.faces, tgt),
+        distance=model_distance if refine is None else _distances(vertices, model.faces, tgt),
         posterior=post,
         history=np.asarray(r["history"]),
         iterations=int(r["iterations"]),
         converged=bool(r["converged"]),
         refine=refine,
-        extra={"model_distance": _distances(model_vertices, model.faces, tgt)},
+        extra={"model_distance": model_distance},
     )
 
 

@@ -3,7 +3,7 @@
 use super::surface::{closest_on_surface, OneRings};
 use super::{unapply, FitOptions, FitTarget, Robust};
 use crate::error::Result;
-use crate::mesh::{TriMesh, P3};
+use crate::mesh::P3;
 use crate::procrustes::Similarity;
 use crate::spatial::KdTree;
 use rayon::prelude::*;
@@ -195,10 +195,11 @@ pub(super) fn subsample(points: &[P3], max: usize) -> Vec<P3> {
 pub(super) fn distances(
     vertices: &[P3],
     faces: &[[u32; 3]],
+    rings: &OneRings,
     target: FitTarget<'_>,
     tree: Option<&KdTree>,
     target_points: &[P3],
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> (Vec<f64>, Vec<f64>) {
     let forward = match (target, tree) {
         (FitTarget::Mesh(m), _) => m.closest_points_of(vertices).distances,
         (FitTarget::Points(_), Some(t)) => vertices
@@ -210,8 +211,10 @@ pub(super) fn distances(
     let backward = if faces.is_empty() {
         Vec::new()
     } else {
-        let surface = TriMesh::from_vec(vertices.to_vec(), faces.to_vec())?;
-        surface.closest_points_of(target_points).distances
+        closest_on_surface(vertices, faces, rings, target_points)
+            .into_iter()
+            .map(|c| c.2)
+            .collect()
     };
-    Ok((forward, backward))
+    (forward, backward)
 }

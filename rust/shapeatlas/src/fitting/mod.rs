@@ -164,6 +164,7 @@ pub fn fit(
     let mut iterations = 0;
     let mut last = f64::INFINITY;
     let sigma2 = options.regularization;
+    let mut correspondences = Vec::new();
     while iterations < options.max_iterations {
         iterations += 1;
         let x = phi.instance(&beta);
@@ -192,6 +193,8 @@ pub fn fit(
             t = fit_pose(&x, &m.observations, options.pose)?;
         }
         (t, beta) = phi.joint_step(&t, &beta, &m.observations, sigma2, options.pose)?;
+        // the matches of the last iteration, in the updated pose: the posterior's data
+        correspondences = m.per_vertex_model_space(&t, v);
         let x = phi.instance(&beta);
         let j = objective(&t, &x, &m.observations, &beta, sigma2);
         if !j.is_finite() {
@@ -209,18 +212,14 @@ pub fn fit(
     }
     let model_points = phi.instance(&beta);
     let vertices: Vec<P3> = model_points.iter().map(|q| apply(&t, *q)).collect();
-    let (forward_distances, backward_distances) =
-        matches::distances(&vertices, faces, target, tree.as_ref(), &target_points)?;
-    let m = Matches::find(
+    let (forward_distances, backward_distances) = matches::distances(
         &vertices,
         faces,
         &rings,
         target,
-        &backward_points,
-        &[],
-        options,
-    )?;
-    let correspondences = m.per_vertex_model_space(&t, v);
+        tree.as_ref(),
+        &target_points,
+    );
     Ok(FitResult {
         transform: t,
         beta,

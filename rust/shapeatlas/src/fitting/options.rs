@@ -63,7 +63,7 @@ impl Default for FitOptions {
             max_distance: f64::INFINITY,
             symmetric: true,
             landmark_weight: 10.0,
-            max_target_points: 20_000,
+            max_target_points: 5_000,
             max_iterations: 50,
             tolerance: 1e-3,
         }

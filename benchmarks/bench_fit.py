@@ -1,0 +1,162 @@
+"""Fitting the VerSe L1 atlas to a left-out vertebra: accuracy over every fold, and speed
+against the same alternation written with numpy + scipy's cKDTree.
+
+For each of the 10 vertebrae: the atlas of the other 9 (``build_atlas``), fitted to the
+left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
+- full surface, model only and with ``refine="rbf"``;
+- half the surface (one side of a plane through the centroid, across each principal axis),
+  completed with ``complete`` from a rigid start on the 10 landmarks; the error over the whole
+  true shape, and the calibration of the posterior (fraction of vertices within 2 ×
+  ``vertex_std`` of the true surface);
+- the 10 landmarks alone (posterior mean).
+Errors are mean symmetric surface distances (mm), by our BVH on both sides.
+
+Speed (fold 0): ``sa.fit`` against a numpy/cKDTree implementation of the same objective —
+nearest points both ways, weighted Procrustes, and the regularized least-squares update of
+the mode weights — run for the same number of iterations, final distances printed side by
+side. 2 cores.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import warnings
+
+import numpy as np
+from _common import best_of, machine, report
+from scipy.spatial import cKDTree
+
+import shapeatlas as sa
+
+DATA = os.environ.get(
+    "SHAPEATLAS_DATA", os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")
+)
+SUBJECTS = ["010", "013", "016", "018", "022", "023", "024", "026", "030", "041"]
+
+
+def surface_distance(vertices, faces, target: sa.Mesh) -> float:
+    a = target.closest_points(vertices).distance.mean()
+    b = sa.Mesh(vertices, faces).closest_points(target.vertices).distance.mean()
+    return 0.5 * (a + b)
+
+
+def numpy_fit(model: sa.ShapeModel, target_points, init: sa.SimilarityTransform, iterations: int):
+    """The same alternation, the way it is written with numpy and cKDTree."""
+    phi = model.basis * np.sqrt(model.variance)  # (3V, K)
+    mu = model.mean.reshape(-1)
+    k = phi.shape[1]
+    tree_t = cKDTree(target_points)
+    rot, scale, trans = init.rotation, init.scale, init.translation
+    beta = np.zeros(k)
+    for _ in range(iterations):
+        x = (mu + phi @ beta).reshape(-1, 3)
+        y = scale * x @ rot.T + trans
+        # model -> target and target -> model nearest points
+        _, j = tree_t.query(y)
+        _, i = cKDTree(y).query(target_points)
+        src = np.vstack([x, x[i]])
+        dst = np.vstack([target_points[j], target_points])
+        w = np.r_[np.ones(len(x)), np.full(len(i), len(x) / len(i))]
+        # weighted Procrustes (Umeyama)
+        ws = w / w.sum()
+        cs, cd = ws @ src, ws @ dst
+        h = ((src - cs) * ws[:, None]).T @ (dst - cd)
+        u, s, vt = np.linalg.svd(h)
+        dfix = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+        rot = vt.T @ dfix @ u.T
+        scale = float((s * np.diag(dfix)).sum() / (ws @ ((src - cs) ** 2).sum(axis=1)))
+        trans = cd - scale * rot @ cs
+        # regularized least squares for the mode weights, in model space
+        q = (dst - trans) @ rot / scale
+        rows = np.r_[np.arange(len(x)), i]
+        a_rows = phi.reshape(-1, 3, k)[rows]  # (M, 3, K)
+        res = q - mu.reshape(-1, 3)[rows]
+        f = scale**2 * w
+        a = np.einsum("m,mdk,mdl->kl", f, a_rows, a_rows) + np.eye(k)
+        b = np.einsum("m,mdk,md->k", f, a_rows, res)
+        beta = np.linalg.solve(a, b)
+    x = (mu + phi @ beta).reshape(-1, 3)
+    return scale * x @ rot.T + trans
+
+
+def main() -> None:
+    warnings.simplefilter("ignore", UserWarning)
+    print(machine())
+    folder = os.path.join(DATA, "verse-l1-vertebrae")
+    meshes = [os.path.join(folder, "raw", f"sub-verse{s}_segment_20.ply") for s in SUBJECTS]
+    lms = [m[:-4] + ".json" for m in meshes]
+    folds = range(len(SUBJECTS)) if "--quick" not in sys.argv else range(1)
+    rows = []
+    for i in folds:
+        keep = [j for j in range(len(SUBJECTS)) if j != i]
+        atlas = sa.build_atlas(
+            [meshes[j] for j in keep],
+            os.path.join(folder, "ref_20.ply"),
+            os.path.join(folder, "ref_20.json"),
+            [lms[j] for j in keep],
+            progress=False,
+        )
+        raw = sa.io.read_mesh(meshes[i])
+        target = sa.Mesh(raw.vertices, raw.faces)
+        _, landmarks = sa.io.read_landmarks(lms[i])
+        landmarks = np.asarray(landmarks)
+        t = time.perf_counter()
+        res = sa.fit(atlas, target)
+        t_fit = time.perf_counter() - t
+        full = surface_distance(res.model_vertices, atlas.faces, target)
+        rbf = surface_distance(sa.fit(atlas, target, refine="rbf").vertices, atlas.faces, target)
+        init = sa.procrustes(atlas.mean[atlas.landmark_vertices], landmarks, scaling=False)
+        v = target.vertices
+        c = v.mean(axis=0)
+        _, _, vt = np.linalg.svd(v - c, full_matrices=False)
+        halves, calib = [], []
+        for axis in range(3):
+            half = v[(v - c) @ vt[axis] > 0]
+            r = sa.complete(atlas, half, init=init)
+            halves.append(surface_distance(r.vertices, atlas.faces, target))
+            d = target.closest_points(r.vertices).distance
+            sd = r.posterior.vertex_std() * r.transform.scale
+            calib.append(float(np.mean(d < 2 * sd)))
+        lv = atlas.landmark_vertices
+        to_model = sa.procrustes(landmarks, atlas.mean[lv], scaling=False)
+        post = atlas.posterior(to_model.apply(landmarks), lv, noise_variance=4.0)
+        lm_err = surface_distance(to_model.inverse().apply(post.mean), atlas.faces, target)
+        rows.append((SUBJECTS[i], full, rbf, *halves, float(np.mean(calib)), lm_err, t_fit))
+        print(
+            f"fold {SUBJECTS[i]}: full {full:.3f} mm, rbf {rbf:.3f}, half {np.round(halves, 3)}, "
+            f"calibration {np.mean(calib):.2f}, landmarks {lm_err:.3f}, fit {t_fit:.3f} s "
+            f"({res.iterations} iterations)",
+            flush=True,
+        )
+        if i == folds[0]:
+            pts = np.ascontiguousarray(target.vertices)
+            t0 = sa.SimilarityTransform(np.eye(3), 1.0, pts.mean(axis=0) - atlas.mean.mean(axis=0))
+            t_ours, _ = best_of(lambda pts=pts, t0=t0: sa.fit(atlas, pts, init=t0), 3)
+            ours = sa.fit(atlas, pts, init=t0)
+            t = time.perf_counter()
+            theirs_v = numpy_fit(atlas, pts, t0, ours.iterations)
+            t_theirs = time.perf_counter() - t
+            report(
+                f"fit, 5,000-vertex atlas to a {len(pts):,}-point target ({ours.iterations} "
+                "iterations)",
+                t_ours,
+                t_theirs,
+                "numpy + cKDTree alternation",
+                ">= 10x",
+            )
+            print(
+                f"  final distance: ours {surface_distance(ours.vertices, atlas.faces, target):.3f}"
+                f" mm, numpy {surface_distance(theirs_v, atlas.faces, target):.3f} mm"
+            )
+    a = np.array([r[1:] for r in rows])
+    print(
+        f"mean over {len(rows)} folds: full {a[:, 0].mean():.3f} mm, rbf {a[:, 1].mean():.3f}, "
+        f"half {a[:, 2:5].mean(axis=0).round(3)} (worst {a[:, 2:5].max():.3f}), calibration "
+        f"{a[:, 5].mean():.2f}, landmarks {a[:, 6].mean():.3f}, fit {a[:, 7].mean():.3f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()
