@@ -1,7 +1,8 @@
 """TPS in 3D: shapeatlas vs scipy.interpolate.RBFInterpolator, side by side in one process.
 
 Workloads (issue 2): fit 2,000 centres and evaluate at 200,000 points (target >= 10x faster
-evaluation); fit 5,000 centres (target: no slower than scipy). The same inputs are checked for
+evaluation); fit 5,000 centres (target: no slower than scipy). Issue 9: the same with both
+libraries' default kernel and arguments (thin_plate_spline, r² log r), target >= 10x. The same inputs are checked for
 agreement (max relative difference printed).
 """
 
@@ -34,6 +35,22 @@ def main() -> None:
         "TPS evaluate, 2,000 centres x 200,000 points", ours_eval, theirs_eval, "scipy", ">= 10x"
     )
     print(f"  max relative difference {np.abs(y - y_ref).max() / np.abs(y_ref).max():.2e}")
+
+    # the default kernel of both libraries, with default arguments: thin_plate_spline
+    # (r² log r), degree 1
+    ours_dfit, dwarp = best_of(lambda: sa.RbfWarp(src, dst), 2)
+    theirs_dfit, dinterp = best_of(lambda: RBFInterpolator(src, dst), 2)
+    report("RbfWarp() default kernel fit, 2,000 centres", ours_dfit, theirs_dfit, "scipy", "-")
+    ours_deval, yd = best_of(lambda: dwarp(x), 3)
+    theirs_deval, yd_ref = best_of(lambda: dinterp(x), 1)
+    report(
+        "RbfWarp() default kernel (thin_plate_spline) evaluate, 2,000 centres x 200,000 points",
+        ours_deval,
+        theirs_deval,
+        "scipy RBFInterpolator() default",
+        ">= 10x",
+    )
+    print(f"  max relative difference {np.abs(yd - yd_ref).max() / np.abs(yd_ref).max():.2e}")
 
     src5, dst5 = landmarks(5000, 2)
     ours5, w5 = best_of(lambda: sa.ThinPlateSpline(src5, dst5), 2)

@@ -135,3 +135,23 @@ def test_vertex_covariance_errors(knee_model):
         model.vertex_covariance(1000)
     with pytest.raises(TypeError, match=r"Expected `i` to be an integer"):
         model.vertex_covariance(1.5)
+
+
+def test_scalismo_gp_basis_is_diagonalized_on_load(data_dir):
+    """Scalismo's file stores its Gaussian process basis as it is (not orthonormal): the model
+    read back has an orthonormal basis and exactly the file's covariance ``B diag(λ) Bᵀ``."""
+    h5py = pytest.importorskip("h5py")
+    path = require(data_dir / "statismo-models" / "scalismo_asmData_model.h5")
+    model = sa.ShapeModel.load(path)
+    with h5py.File(path, "r") as f:
+        b = f["model/pcaBasis"][()].astype(np.float64)
+        lam = f["model/pcaVariance"][()].astype(np.float64)
+    assert np.abs((b**2).sum(axis=0) - 1).max() > 0.1  # the file's basis is not orthonormal
+    np.testing.assert_allclose(model.basis.T @ model.basis, np.eye(model.n_modes), atol=1e-10)
+    cov = (b * lam) @ b.T
+    got = (model.basis * model.variance) @ model.basis.T
+    np.testing.assert_allclose(got, cov, atol=1e-10 * np.abs(cov).max())
+    assert model.explained_variance_ratio.sum() == pytest.approx(1.0)
+    # and it conditions like any model
+    post = model.posterior(model.mean[:5] + 0.5, np.arange(5), noise_variance=0.1)
+    assert post.vertex_std()[:5].max() < model.vertex_std()[:5].min()

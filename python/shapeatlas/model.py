@@ -533,15 +533,35 @@ class ShapeModel:
 
     @classmethod
     def _from_arrays(cls, a: dict[str, Any]) -> Any:
-        """A model of the arrays :func:`shapeatlas.io.load_model_arrays` reads."""
+        """A model of the arrays :func:`shapeatlas.io.load_model_arrays` reads.
+
+        Scalismo writes the basis of its low-rank Gaussian process as it is (eigenfunctions
+        sampled at the reference points, not orthonormal vectors): such a file's covariance
+        ``B diag(λ) Bᵀ`` is diagonalized again (thin QR of ``B diag(√λ)``, then the SVD of
+        the small factor), which gives the same Gaussian with an orthonormal basis; the
+        training scores, relative to the old modes, are dropped, and the total variance is
+        that of the modes.
+        """
+        basis = np.asarray(a["basis"], dtype=np.float64)
+        variance = np.asarray(a["variance"], dtype=np.float64)
+        scores = a["scores"]
+        total = a["total_variance"]
+        if basis.ndim == 2 and basis.size and variance.shape == (basis.shape[1],):
+            norms = (basis**2).sum(axis=0)
+            if np.abs(norms - 1.0).max() > 1e-3 and (variance > 0).all():
+                q, r = np.linalg.qr(basis * np.sqrt(variance))
+                u, sv, _ = np.linalg.svd(r)
+                keep = sv > sv[0] * 1e-12
+                basis, variance, scores = q @ u[:, keep], sv[keep] ** 2, None
+                total = float(variance.sum())
         return cls(
             a["mean"],
-            a["basis"],
-            a["variance"],
+            basis,
+            variance,
             faces=a["faces"],
-            total_variance=a["total_variance"],
+            total_variance=total,
             noise_variance=a["noise_variance"],
-            scores=a["scores"],
+            scores=scores,
         )
 
     def mesh(self, beta: Any = None) -> Any:
