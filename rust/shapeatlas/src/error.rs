@@ -101,14 +101,10 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// A vector of `n` copies of `value`, or [`Error::TooLarge`] naming `name` when it cannot be
 /// allocated (instead of the process aborting).
 pub(crate) fn try_vec<T: Clone>(name: &'static str, n: usize, value: T) -> Result<Vec<T>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| Error::TooLarge {
-        name,
-        count: n.to_string(),
-        bytes_each: std::mem::size_of::<T>(),
-    })?;
-    v.resize(n, value);
-    Ok(v)
+    // probe, then `vec!`: zero values come from `calloc` (untouched pages), which a resize of
+    // a reserved vector would write byte by byte
+    check_alloc(name, n, std::mem::size_of::<T>().max(1))?;
+    Ok(vec![value; n])
 }
 
 /// `a · b` elements, or [`Error::TooLarge`] naming `name` when the count overflows.
