@@ -184,3 +184,39 @@ def test_bad_targets_and_models():
         sa.fit(pop.meshes[0], pop.meshes[0])
     with pytest.raises(ValueError, match=r"Expected a surface `target` for refine='nonrigid'"):
         sa.fit(model, pop.vertices[0], refine="nonrigid")
+
+
+def test_cli_fit_writes_mesh_report_and_png(tmp_path, capsys):
+    import json
+
+    from shapeatlas.cli import main
+    from shapeatlas.io import read_mesh, write_mesh
+
+    pop = sa.synth.femur_population(8, seed=7)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    model_path = tmp_path / "femur.npz"
+    model.save(model_path)
+    scan = tmp_path / "scan.ply"
+    moved = np.asarray(pop.meshes[0].vertices) + [1.0, 2.0, -1.0]
+    write_mesh(scan, (moved, pop.meshes[0].faces))
+    out = tmp_path / "fitted.ply"
+    assert main(["fit", str(model_path), str(scan), "-o", str(out), "--refine", "rbf"]) == 0
+    assert "mean distance" in capsys.readouterr().out
+    fitted = read_mesh(out)
+    assert np.asarray(fitted.vertices).shape == model.mean.shape
+    report = json.loads((tmp_path / "fitted_fit.json").read_text())
+    assert report["converged"] and report["refine"] == "rbf"
+    assert report["distance_mm"]["symmetric"]["mean"] < 0.1
+    assert len(report["beta"]) == model.n_modes
+    assert (tmp_path / "fitted_fit.png").read_bytes()[:4] == b"\x89PNG"
+    # part of the bone, completed
+    part = tmp_path / "part.ply"
+    keep = moved[:, 2] > np.median(moved[:, 2])
+    trimesh.PointCloud(moved[keep]).export(part)
+    out2 = tmp_path / "completed.ply"
+    assert main(["fit", str(model_path), str(part), "-o", str(out2), "--partial"]) == 0
+    rep2 = json.loads((tmp_path / "completed_fit.json").read_text())
+    assert rep2["partial"] and rep2["distance_mm"]["target_to_model"]["mean"] < 0.5
+    # a bad argument is an error message naming it, exit code 2
+    assert main(["fit", str(model_path), str(scan), "-o", str(out), "--n-modes", "0"]) == 2
+    assert "n_modes" in capsys.readouterr().err

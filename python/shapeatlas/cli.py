@@ -243,6 +243,100 @@ def cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def _read_target(path: str, read_mesh: Any) -> tuple[Any, Any]:
+    """A mesh's vertices and faces, or points (a point-cloud PLY, ``.npy``, or a text file of
+    ``x y z`` rows) with no faces."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".npy":
+        pts = np.load(path, allow_pickle=False)
+    elif ext in (".csv", ".txt", ".xyz", ".pts"):
+        pts = np.loadtxt(path, delimiter="," if ext == ".csv" else None, ndmin=2)
+    else:
+        try:
+            m = read_mesh(path)
+            return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+        except ValueError as exc:
+            if "no triangles" not in str(exc):
+                raise
+            import trimesh
+
+            cloud: Any = trimesh.load(path)
+            pts = np.asarray(cloud.vertices)
+    pts = np.asarray(pts, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ShapeatlasError(f"Expected {path!r} to hold (M, 3) points, got shape {pts.shape}")
+    return pts, np.zeros((0, 3), dtype=np.int64)
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    """Fit an atlas to a patient's surface or points: the fitted mesh, ``fit.json`` and a PNG
+    coloured by distance to the data and by the posterior's uncertainty."""
+    from .atlas import Atlas
+    from .fitting import complete, fit
+    from .io import read_landmarks, read_mesh, write_mesh
+    from .mesh import Mesh
+    from .plots import plot_fit
+
+    atlas = Atlas.load(args.model)
+    if atlas.faces is None:
+        raise ShapeatlasError(f"the model in {args.model!r} has no faces: it cannot be fitted")
+    v, f = _read_target(args.target, read_mesh)
+    target: Any = Mesh(v, f) if (len(f) and not args.partial) else v
+    landmarks = None
+    if args.landmarks:
+        _, pts = read_landmarks(args.landmarks)
+        if atlas.landmark_vertices is None:
+            raise ShapeatlasError(
+                f"the model in {args.model!r} has no landmark vertices: --landmarks needs an "
+                "atlas built with landmarks"
+            )
+        landmarks = (atlas.landmark_vertices, np.asarray(pts))
+    t0 = time.perf_counter()
+    if args.partial:
+        res = complete(atlas, v, landmarks=landmarks, regularization=args.regularization)
+    else:
+        res = fit(
+            atlas,
+            target,
+            landmarks=landmarks,
+            refine=args.refine,
+            n_modes=args.n_modes,
+            regularization=args.regularization,
+        )
+    seconds = time.perf_counter() - t0
+    write_mesh(args.output, (res.vertices, res.faces))
+    base = os.path.splitext(args.output)[0]
+    if isinstance(target, Mesh):
+        dist = target.closest_points(res.vertices).distance
+    else:
+        from scipy.spatial import cKDTree
+
+        dist = cKDTree(v).query(res.vertices)[0]
+    std = res.posterior.vertex_std() * res.transform.scale
+    png = plot_fit(res.vertices, res.faces, dist, std, base + "_fit.png")
+    report = {
+        "model": str(args.model),
+        "target": str(args.target),
+        "partial": bool(args.partial),
+        "refine": "rbf" if args.partial else args.refine,
+        "distance_mm": res.distance,
+        "model_only_distance_mm": res.extra.get("model_distance"),
+        "beta": res.beta.tolist(),
+        "transform": res.transform.matrix.tolist(),
+        "iterations": res.iterations,
+        "converged": res.converged,
+        "seconds": seconds,
+        "vertex_std_mm": {"mean": float(std.mean()), "max": float(std.max())},
+    }
+    _write_json_atomic(base + "_fit.json", report)
+    d = res.distance.get("symmetric", res.distance["target_to_model"])
+    print(
+        f"fitted in {seconds:.2f} s ({res.iterations} iterations): mean distance "
+        f"{d['mean']:.3f} mm; wrote {args.output}, {base}_fit.json and {png}"
+    )
+    return 0
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     """What is in a model file."""
     from .atlas import Atlas
@@ -318,6 +412,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=None, help="random seed")
     s.add_argument("--format", default="ply", help="mesh format (default: ply)")
     s.set_defaults(func=cmd_sample)
+
+    ft = sub.add_parser("fit", help="fit an atlas to a patient's surface, points or part of a bone")
+    ft.add_argument("model", help="atlas / model file (.h5 or .npz)")
+    ft.add_argument("target", help="the patient's surface or points (any mesh or point file)")
+    ft.add_argument("-o", "--output", required=True, help="fitted mesh (e.g. fitted.ply)")
+    ft.add_argument(
+        "--partial", action="store_true", help="the target covers part of the bone: complete it"
+    )
+    ft.add_argument("--landmarks", help="the target's landmarks (Scalismo JSON, FCSV, CSV)")
+    ft.add_argument("--refine", choices=["rbf", "nonrigid"], default=None, help="local refinement")
+    ft.add_argument("--n-modes", type=int, default=None, help="fit at most this many modes")
+    ft.add_argument(
+        "--regularization", type=float, default=1.0, help="noise variance, mm² (default: 1)"
+    )
+    ft.set_defaults(func=cmd_fit)
 
     i = sub.add_parser("info", help="what is in a model file")
     i.add_argument("model", help="model file")

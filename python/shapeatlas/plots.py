@@ -135,3 +135,54 @@ def plot_modes(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_fit(
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    distance: NDArray[np.float64],
+    std: NDArray[np.float64],
+    path: Any,
+) -> str:
+    """A PNG of a fitted surface from the front and the side, coloured by the distance of
+    each vertex to the data (mm) and by its posterior standard deviation (mm).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int
+    distance : (V,) float64
+    std : (V,) float64
+    path : str or path-like
+        The PNG, written atomically.
+
+    Returns
+    -------
+    str
+        The path written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    from .io import atomic_path
+
+    fig, axes = plt.subplots(2, 2, figsize=(8, 8), dpi=100)
+    for row, (values, title) in enumerate(
+        [(distance, "distance to the data (mm)"), (std, "posterior std (mm)")]
+    ):
+        top = float(max(np.percentile(values, 99), 1e-9))
+        centred = np.clip(values, 0, top) - 0.5 * top
+        for col, view in enumerate(("front", "side")):
+            draw_mesh(axes[row, col], vertices, faces, view, scalars=centred, vlim=0.5 * top)
+        sm = ScalarMappable(norm=Normalize(0, top), cmap=colormaps["coolwarm"])
+        fig.colorbar(sm, ax=list(axes[row]), shrink=0.8, label=title)
+    out = str(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out
