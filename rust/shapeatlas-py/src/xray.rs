@@ -190,6 +190,7 @@ fn project_mask<'py>(
 /// place) on `grid`; `include`: optional bool mask in the same memory order as `data`.
 #[pyfunction]
 #[pyo3(signature = (data, grid, view, *, include=None, method="siddon", step=1.0, mu_water=None))]
+#[allow(clippy::too_many_arguments)]
 fn drr<'py>(
     py: Python<'py>,
     data: &Bound<'py, PyAny>,
