@@ -14,7 +14,7 @@
 //! fails (a kernel used below its minimum degree), the full system is factored by
 //! Bunch–Kaufman (`LBLᵀ`) instead.
 
-use super::kernel::RadialFn;
+use super::kernel::{RadialFn, VecFamily};
 use super::{polynomial_matrix, PolynomialBasis};
 use crate::error::{Error, Result};
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -29,19 +29,38 @@ fn kernel_matrix<K: RadialFn>(scaled: &[f64], dim: usize, smoothing: &[f64]) -> 
     let n = scaled.len() / dim;
     let mut buf = vec![0.0f64; n * n];
     buf.par_chunks_mut(n).enumerate().for_each(|(j, col)| {
-        let cj = &scaled[j * dim..(j + 1) * dim];
-        for i in 0..n {
-            let ci = &scaled[i * dim..(i + 1) * dim];
-            let mut r2 = 0.0;
-            for d in 0..dim {
-                let t = ci[d] - cj[d];
-                r2 += t * t;
-            }
-            col[i] = K::phi(r2);
-        }
+        squared_distances(scaled, dim, &scaled[j * dim..(j + 1) * dim], col);
+        phi_in_place::<K>(col);
         col[j] += smoothing[j];
     });
     buf
+}
+
+/// `out[i] = ‖c_i − x‖²` for the rows `c_i` of `scaled (n, dim)`.
+fn squared_distances(scaled: &[f64], dim: usize, x: &[f64], out: &mut [f64]) {
+    for (o, c) in out.iter_mut().zip(scaled.chunks_exact(dim)) {
+        let mut r2 = 0.0;
+        for d in 0..dim {
+            let t = c[d] - x[d];
+            r2 += t * t;
+        }
+        *o = r2;
+    }
+}
+
+/// `φ(r²)` in place. The thin-plate kernel takes the AVX-512 `ln` where the CPU has it (its
+/// scalar `ln` made the fit 10× slower than the other kernels'); the square-root kernels keep
+/// the correctly rounded scalar `sqrt` (their ill-conditioned systems, quintic's, amplify
+/// the last-bit differences of the vector path beyond 1e-9 at the centres).
+fn phi_in_place<K: RadialFn>(r2: &mut [f64]) {
+    if K::FAMILY == VecFamily::ThinPlate && super::evaluate_avx512::available() {
+        // SAFETY: `available()` checked the CPU, and the thin-plate family has a vector form.
+        unsafe { super::evaluate_avx512::phi_in_place::<K>(r2) };
+    } else {
+        for x in r2 {
+            *x = K::phi(*x);
+        }
+    }
 }
 
 /// Householder QR of `p (n, q)`: returns `(V (n, q), T (q, q) upper, R (q, q) upper)` with
@@ -218,25 +237,22 @@ fn residual<K: RadialFn>(
     let wr: Vec<f64> = (0..n * k).map(|i| w[(i / k, i % k)]).collect();
     let rows: Vec<Vec<f64>> = (0..n)
         .into_par_iter()
-        .map(|i| {
-            let ci = &scaled[i * dim..(i + 1) * dim];
-            let mut acc = vec![0.0; k];
-            for j in 0..n {
-                let cj = &scaled[j * dim..(j + 1) * dim];
-                let mut r2 = 0.0;
-                for d in 0..dim {
-                    let t = ci[d] - cj[d];
-                    r2 += t * t;
+        .map_init(
+            || vec![0.0; n],
+            |phi, i| {
+                squared_distances(scaled, dim, &scaled[i * dim..(i + 1) * dim], phi);
+                phi_in_place::<K>(phi);
+                let mut acc = vec![0.0; k];
+                for (j, f) in phi.iter().enumerate() {
+                    for c in 0..k {
+                        acc[c] += f * wr[j * k + c];
+                    }
                 }
-                let f = K::phi(r2);
-                for c in 0..k {
-                    acc[c] += f * wr[j * k + c];
-                }
-            }
-            (0..k)
-                .map(|c| y[(i, c)] - acc[c] - smoothing[i] * wr[i * k + c] - pa[(i, c)])
-                .collect()
-        })
+                (0..k)
+                    .map(|c| y[(i, c)] - acc[c] - smoothing[i] * wr[i * k + c] - pa[(i, c)])
+                    .collect()
+            },
+        )
         .collect();
     Mat::from_fn(n, k, |i, c| rows[i][c])
 }

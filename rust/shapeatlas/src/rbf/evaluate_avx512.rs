@@ -166,6 +166,26 @@ fn phi8<K: RadialFn>(r2: __m512d) -> __m512d {
     }
 }
 
+/// `φ(r²)` in place for every value of `r2`, 8 lanes at a time (the kernel matrix of a
+/// fit, the residual of its refinement).
+///
+/// # Safety
+/// The CPU must support AVX-512F and FMA, and `K::FAMILY` must not be `VecFamily::None`.
+#[target_feature(enable = "avx512f,fma")]
+pub(crate) unsafe fn phi_in_place<K: RadialFn>(r2: &mut [f64]) {
+    let mut it = r2.chunks_exact_mut(8);
+    for c in &mut it {
+        // SAFETY: `c` holds 8 contiguous f64.
+        let v = unsafe { _mm512_loadu_pd(c.as_ptr()) };
+        let p = phi8::<K>(v);
+        // SAFETY: as above.
+        unsafe { _mm512_storeu_pd(c.as_mut_ptr(), p) };
+    }
+    for x in it.into_remainder() {
+        *x = K::phi(*x);
+    }
+}
+
 /// Adds the kernel sums of the points `xs (m, DI)` to `out (m, DO)`, both row-major.
 ///
 /// # Safety
