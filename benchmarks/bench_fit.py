@@ -6,8 +6,8 @@ left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
 - full surface, model only and with ``refine="rbf"``;
 - half the surface (one side of a plane through the centroid, across each principal axis),
   completed with ``complete`` from a rigid start on the 10 landmarks; the error over the whole
-  true shape, and the calibration of the posterior (fraction of vertices within 2 ×
-  ``vertex_std`` of the true surface);
+  true shape, and the calibration of the result's uncertainty (fraction of vertices within
+  2 × ``FitResult.vertex_std`` of the true surface);
 - the 10 landmarks alone (posterior mean).
 Errors are mean symmetric surface distances (mm), by our BVH on both sides.
 
@@ -117,8 +117,7 @@ def main() -> None:
             r = sa.complete(atlas, half, init=init)
             halves.append(surface_distance(r.vertices, atlas.faces, target))
             d = target.closest_points(r.vertices).distance
-            sd = r.posterior.vertex_std() * r.transform.scale
-            calib.append(float(np.mean(d < 2 * sd)))
+            calib.append(float(np.mean(d < 2 * r.vertex_std)))
         lv = atlas.landmark_vertices
         to_model = sa.procrustes(landmarks, atlas.mean[lv], scaling=False)
         post = atlas.posterior(to_model.apply(landmarks), lv, noise_variance=4.0)

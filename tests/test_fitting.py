@@ -86,8 +86,24 @@ def test_half_surface_completion(fold, axis):
     # away from it
     assert res.distance["target_to_model"]["mean"] < 0.3
     sd = res.posterior.vertex_std()
-    observed = target.closest_points(res.vertices).distance < 1.0
+    err = target.closest_points(res.vertices).distance
+    observed = err < 1.0
     assert sd[~observed].mean() > sd[observed].mean()
+    # calibration of the result's uncertainty (posterior + the model's own error)
+    within = float(np.mean(err < 2 * res.vertex_std))
+    assert 0.65 < within < 0.995, within
+    CALIBRATION.append(within)
+
+
+CALIBRATION: list[float] = []
+
+
+def test_calibration_over_the_cuts():
+    """80–99 % of the vertices within 2 × ``vertex_std`` of the true surface, over the three
+    half-surface cuts of this fold (each cut alone: 0.73–0.92)."""
+    if len(CALIBRATION) != 3:
+        pytest.skip("needs the three half-surface tests of this module")
+    assert 0.8 <= float(np.mean(CALIBRATION)) <= 0.99, CALIBRATION
 
 
 def test_landmarks_alone_posterior(fold):

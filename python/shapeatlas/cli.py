@@ -312,7 +312,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         from scipy.spatial import cKDTree
 
         dist = cKDTree(v).query(res.vertices)[0]
-    std = res.posterior.vertex_std() * res.transform.scale
+    std = res.vertex_std
     png = plot_fit(res.vertices, res.faces, dist, std, base + "_fit.png")
     report = {
         "model": str(args.model),

@@ -51,8 +51,13 @@ class FitResult:
         (every fitted vertex; for points, to the nearest point), ``"target_to_model"`` (every
         target point to the fitted surface), and ``"symmetric"`` (their mean) for a surface.
     posterior : ShapeModel
-        The model (in model space) conditioned on the final correspondences; its
-        ``vertex_std()`` says where the fit is uncertain (world units / ``transform.scale``).
+        The model (in model space) conditioned on the final correspondences.
+    vertex_std : (V,) float64
+        Per-vertex uncertainty of the result in the target's space (world units): the
+        posterior's ``vertex_std()`` combined with the model's own error at each vertex — the
+        leave-one-out reconstruction error of its training shapes where the model has them (an
+        :class:`~shapeatlas.Atlas`), else its noise variance — since a model of a few shapes
+        cannot represent a new one exactly.
     history : (n,) float64
         The objective after each iteration.
     iterations : int
@@ -68,6 +73,7 @@ class FitResult:
     model_vertices: NDArray[np.float64]
     distance: dict[str, dict[str, float]]
     posterior: ShapeModel
+    vertex_std: NDArray[np.float64]
     history: NDArray[np.float64]
     iterations: int
     converged: bool
@@ -115,6 +121,21 @@ def _distance_stats(
         "hausdorff": max(out["model_to_target"]["hausdorff"], out["target_to_model"]["hausdorff"]),
     }
     return out
+
+
+def _model_error_variance(model: ShapeModel) -> NDArray[np.float64]:
+    """Per-vertex, per-coordinate variance of what the model cannot represent: the
+    leave-one-out reconstruction error of its training shapes (an Atlas's ``aligned``), or
+    the model's isotropic noise variance when it has no training shapes."""
+    shapes = getattr(model, "aligned", None)
+    if shapes is None or len(shapes) < 3 or shapes.shape[1:] != model.mean.shape:
+        return np.full(model.n_points, float(model.noise_variance))
+    err = np.zeros(model.n_points)
+    for j in range(len(shapes)):
+        rest = ShapeModel.build(np.delete(shapes, j, axis=0))
+        x = procrustes(shapes[j], rest.mean, scaling=False).apply(shapes[j])
+        err += ((rest.reconstruct(x) - x) ** 2).sum(axis=1) / 3.0
+    return err / len(shapes)
 
 
 def _target_of(target: Any) -> Mesh | NDArray[np.float64]:
@@ -340,11 +361,16 @@ def fit(
         model_vertices=model_vertices,
         distance=model_distance if refine is None else _distances(vertices, model.faces, tgt),
         posterior=post,
+        vertex_std=np.sqrt(post.vertex_std() ** 2 + _model_error_variance(model)) * transform.scale,
         history=np.asarray(r["history"]),
         iterations=int(r["iterations"]),
         converged=bool(r["converged"]),
         refine=refine,
-        extra={"model_distance": model_distance},
+        extra={
+            "model_distance": model_distance,
+            "correspondence_vertices": cv,
+            "correspondence_points": np.asarray(r["correspondence_points"]),
+        },
     )
 
 
@@ -391,7 +417,7 @@ def complete(
     The model is fitted to the part only (target → model matches, trimmed), the posterior
     predicts the rest, and (``blend``) a thin-plate warp fitted to the part's residuals makes
     the surface follow the data near it and fade to the prediction away from it — no seam.
-    ``result.posterior.vertex_std()`` says where the completion is uncertain.
+    ``result.vertex_std`` says where the completion is uncertain.
 
     Parameters
     ----------
