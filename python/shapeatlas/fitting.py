@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -53,17 +54,19 @@ class FitResult:
     posterior : ShapeModel
         The model (in model space) conditioned on the final correspondences.
     vertex_std : (V,) float64
-        Per-vertex uncertainty of the result in the target's space (world units): the
-        posterior's ``vertex_std()`` combined with the model's own error at each vertex — the
-        leave-one-out reconstruction error of its training shapes where the model has them (an
-        :class:`~shapeatlas.Atlas`), else its noise variance — since a model of a few shapes
-        cannot represent a new one exactly.
+        (A property, computed on first access.) Per-vertex uncertainty of the result in the
+        target's space (world units): the posterior's ``vertex_std()`` combined with the
+        model's own error at each vertex — the leave-one-out reconstruction error of its
+        training shapes where the model has them (an :class:`~shapeatlas.Atlas`), else its
+        noise variance — since a model of a few shapes cannot represent a new one exactly.
     history : (n,) float64
         The objective after each iteration.
     iterations : int
     converged : bool
     refine : str or None
         The local refinement applied.
+    model : ShapeModel
+        The model that was fitted.
     """
 
     vertices: NDArray[np.float64]
@@ -73,12 +76,22 @@ class FitResult:
     model_vertices: NDArray[np.float64]
     distance: dict[str, dict[str, float]]
     posterior: ShapeModel
-    vertex_std: NDArray[np.float64]
     history: NDArray[np.float64]
     iterations: int
     converged: bool
     refine: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    model: ShapeModel | None = field(default=None, repr=False)
+
+    @cached_property
+    def vertex_std(self) -> NDArray[np.float64]:
+        """(V,) float64: the result's per-vertex uncertainty (computed on first access)."""
+        err = (
+            np.zeros(self.posterior.n_points)
+            if self.model is None
+            else _model_error_variance(self.model)
+        )
+        return np.sqrt(self.posterior.vertex_std() ** 2 + err) * self.transform.scale
 
     def mesh(self) -> Any:
         """The fitted surface as a ``trimesh.Trimesh``."""
@@ -361,7 +374,6 @@ def fit(
         model_vertices=model_vertices,
         distance=model_distance if refine is None else _distances(vertices, model.faces, tgt),
         posterior=post,
-        vertex_std=np.sqrt(post.vertex_std() ** 2 + _model_error_variance(model)) * transform.scale,
         history=np.asarray(r["history"]),
         iterations=int(r["iterations"]),
         converged=bool(r["converged"]),
@@ -371,6 +383,7 @@ def fit(
             "correspondence_vertices": cv,
             "correspondence_points": np.asarray(r["correspondence_points"]),
         },
+        model=model,
     )
 
 
