@@ -123,6 +123,31 @@ pub fn fixed2<const R: usize, const C: usize>(
     }))
 }
 
+/// A 3D similarity from optional `rotation (3, 3)` and `translation (3,)` (identity and zero
+/// when absent) and a scale, as given: the core checks it where it is used. Shape errors
+/// name `name` (the user's argument, e.g. `init`).
+pub fn similarity3(
+    rotation: Option<&PyReadonlyArray2<'_, f64>>,
+    scale: f64,
+    translation: Option<&PyReadonlyArray1<'_, f64>>,
+    name: &str,
+) -> PyResult<shapeatlas::Similarity> {
+    use shapeatlas::nalgebra::{DMatrix, DVector};
+    let r = match rotation {
+        Some(a) => fixed2::<3, 3>(a, name)?,
+        None => [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    };
+    let t = match translation {
+        Some(a) => fixed1::<3>(a, name)?,
+        None => [0.0; 3],
+    };
+    Ok(shapeatlas::Similarity {
+        rotation: DMatrix::from_fn(3, 3, |i, j| r[i][j]),
+        scale,
+        translation: DVector::from_column_slice(&t),
+    })
+}
+
 /// `(n, D)` finite points as fixed-size rows, checking the column count.
 pub fn points<const D: usize>(
     a: &PyReadonlyArray2<'_, f64>,

@@ -7,8 +7,6 @@ use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use shapeatlas::fitting::{fit as fit_core, FitOptions, FitTarget, Pose, Robust};
-use shapeatlas::nalgebra::{DMatrix, DVector};
-use shapeatlas::procrustes::Similarity;
 
 fn p3s_to_py<'py>(py: Python<'py>, v: &[[f64; 3]]) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
     vec2_to_py(py, v.iter().flatten().copied().collect(), v.len(), 3)
@@ -56,20 +54,12 @@ fn fit<'py>(
         .chunks_exact(3)
         .map(|c| [c[0], c[1], c[2]])
         .collect();
-    let r = match &init_rotation {
-        Some(a) => crate::conv::fixed2::<3, 3>(a, "init")?,
-        None => [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-    };
-    let t = match &init_translation {
-        Some(a) => crate::conv::fixed1::<3>(a, "init")?,
-        None => [0.0; 3],
-    };
-    let init = Similarity::new(
-        DMatrix::from_fn(3, 3, |i, j| r[i][j]),
+    let init = crate::conv::similarity3(
+        init_rotation.as_ref(),
         init_scale,
-        DVector::from_column_slice(&t),
-    )
-    .map_err(crate::conv::to_py_err)?;
+        init_translation.as_ref(),
+        "init",
+    )?;
     let lv: &[u32] = match &landmark_vertices {
         Some(a) => crate::conv::slice1(a, "landmarks")?,
         None => &[],

@@ -5,8 +5,6 @@ use crate::mesh::MeshCore;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use shapeatlas::nalgebra::{DMatrix, DVector};
-use shapeatlas::procrustes::Similarity;
 use shapeatlas::registration::{
     icp as icp_core, nonrigid_icp as nonrigid_core, IcpOptions, IcpTarget, NonrigidOptions,
     StiffnessStep,
@@ -47,19 +45,12 @@ fn icp<'py>(
 ) -> PyResult<IcpOut<'py>> {
     let (n, d) = (source.shape()[0], source.shape()[1]);
     let s = slice2(&source, "source_points")?;
-    let r = match &init_rotation {
-        Some(a) => crate::conv::fixed2::<3, 3>(a, "init")?,
-        None => [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-    };
-    let t = match &init_translation {
-        Some(a) => crate::conv::fixed1::<3>(a, "init")?,
-        None => [0.0; 3],
-    };
-    let init = Similarity {
-        rotation: DMatrix::from_fn(3, 3, |i, j| r[i][j]),
-        scale: init_scale,
-        translation: DVector::from_column_slice(&t),
-    };
+    let init = crate::conv::similarity3(
+        init_rotation.as_ref(),
+        init_scale,
+        init_translation.as_ref(),
+        "init",
+    )?;
     let dflt = IcpOptions::default();
     let opts = IcpOptions {
         scaling: scaling.unwrap_or(dflt.scaling),

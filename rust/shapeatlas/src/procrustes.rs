@@ -149,6 +149,32 @@ impl Similarity {
         }
     }
 
+    /// `s R p + t` of one 3D point.
+    ///
+    /// # Panics
+    /// If the transform is not 3D (a programmer's error: callers hold 3D transforms).
+    #[inline]
+    pub fn apply_point(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = &self.rotation;
+        std::array::from_fn(|a| {
+            self.translation[a]
+                + self.scale * (r[(a, 0)] * p[0] + r[(a, 1)] * p[1] + r[(a, 2)] * p[2])
+        })
+    }
+
+    /// `Rᵀ (y − t) / s`: the inverse transform of one 3D point.
+    ///
+    /// # Panics
+    /// As [`apply_point`](Self::apply_point).
+    #[inline]
+    pub fn unapply_point(&self, y: [f64; 3]) -> [f64; 3] {
+        let r = &self.rotation;
+        let d: [f64; 3] = std::array::from_fn(|a| y[a] - self.translation[a]);
+        std::array::from_fn(|a| {
+            (r[(0, a)] * d[0] + r[(1, a)] * d[1] + r[(2, a)] * d[2]) / self.scale
+        })
+    }
+
     /// Applies the transform to `points (n, D)`; returns `(n, D)`.
     ///
     /// # Errors

@@ -1,7 +1,7 @@
 //! Correspondences between the current model surface and the target, with robust weights.
 
 use super::surface::{closest_on_surface, OneRings};
-use super::{unapply, FitOptions, FitTarget, Robust};
+use super::{FitOptions, FitTarget, Robust};
 use crate::error::Result;
 use crate::mesh::P3;
 use crate::procrustes::Similarity;
@@ -153,7 +153,7 @@ impl Matches {
                 .max_by(|&a, &b| o.barycentric[a].total_cmp(&o.barycentric[b]))
                 .unwrap_or(0);
             let i = o.vertices[j] as usize;
-            let q = unapply(t, o.target);
+            let q = t.unapply_point(o.target);
             for d in 0..3 {
                 sum[i].0[d] += o.weight * q[d];
             }

@@ -81,7 +81,7 @@ pub struct FitResult {
 ///
 /// # Errors
 /// [`Error::InvalidArgument`] for a model that is not 3D points, faces out of range, bad
-/// options, landmark vertices out of range; [`Error::TooFew`] for a target with fewer than 4
+/// options, an `init` that is not a similarity, landmark vertices out of range; [`Error::TooFew`] for a target with fewer than 4
 /// points; [`Error::NonFinite`] for non-finite target points or landmarks;
 /// [`Error::Numerical`] when the fit diverges (non-finite pose or coefficients).
 pub fn fit(
@@ -93,6 +93,8 @@ pub fn fit(
     options: &FitOptions,
 ) -> Result<FitResult> {
     options.check()?;
+    // a finite 3D similarity with a positive scale and an orthogonal rotation
+    Similarity::new(init.rotation.clone(), init.scale, init.translation.clone())?;
     let p = model.dim();
     if !p.is_multiple_of(3) {
         return Err(Error::InvalidArgument {
@@ -164,11 +166,11 @@ pub fn fit(
     let mut iterations = 0;
     let mut last = f64::INFINITY;
     let sigma2 = options.regularization;
-    let mut correspondences = Vec::new();
+    let mut last_matches: Option<Matches> = None;
     while iterations < options.max_iterations {
         iterations += 1;
         let x = phi.instance(&beta);
-        let y: Vec<P3> = x.iter().map(|q| apply(&t, *q)).collect();
+        let y: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
         let m = Matches::find(
             &y,
             faces,
@@ -193,8 +195,6 @@ pub fn fit(
             t = fit_pose(&x, &m.observations, options.pose)?;
         }
         (t, beta) = phi.joint_step(&t, &beta, &m.observations, sigma2, options.pose)?;
-        // the matches of the last iteration, in the updated pose: the posterior's data
-        correspondences = m.per_vertex_model_space(&t, v);
         let x = phi.instance(&beta);
         let j = objective(&t, &x, &m.observations, &beta, sigma2);
         if !j.is_finite() {
@@ -204,14 +204,17 @@ pub fn fit(
             });
         }
         history.push(j);
+        last_matches = Some(m);
         if (last - j).abs() <= options.tolerance * j.max(f64::MIN_POSITIVE) {
             converged = true;
             break;
         }
         last = j;
     }
+    // the matches of the last iteration, in the final pose: the posterior's data
+    let correspondences = last_matches.map_or_else(Vec::new, |m| m.per_vertex_model_space(&t, v));
     let model_points = phi.instance(&beta);
-    let vertices: Vec<P3> = model_points.iter().map(|q| apply(&t, *q)).collect();
+    let vertices: Vec<P3> = model_points.iter().map(|q| t.apply_point(*q)).collect();
     let (forward_distances, backward_distances) = matches::distances(
         &vertices,
         faces,
@@ -253,25 +256,6 @@ fn residual2(o: &Observation, r: [f64; 3]) -> f64 {
     o.weight * (rn * rn + POINT_WEIGHT * rr)
 }
 
-/// `T(x) = s R x + t` of one point.
-fn apply(t: &Similarity, x: P3) -> P3 {
-    let r = &t.rotation;
-    std::array::from_fn(|a| {
-        t.scale * (r[(a, 0)] * x[0] + r[(a, 1)] * x[1] + r[(a, 2)] * x[2]) + t.translation[a]
-    })
-}
-
-/// `T⁻¹(y) = Rᵀ (y − t) / s`.
-fn unapply(t: &Similarity, y: P3) -> P3 {
-    let r = &t.rotation;
-    let d = [
-        y[0] - t.translation[0],
-        y[1] - t.translation[1],
-        y[2] - t.translation[2],
-    ];
-    std::array::from_fn(|a| (r[(0, a)] * d[0] + r[(1, a)] * d[1] + r[(2, a)] * d[2]) / t.scale)
-}
-
 /// The weighted similarity (or rigid) fit of the matched model points onto their targets.
 fn fit_pose(x: &[P3], obs: &[Observation], pose: Pose) -> Result<Similarity> {
     let n = obs.len();
@@ -302,7 +286,7 @@ fn objective(t: &Similarity, x: &[P3], obs: &[Observation], beta: &[f64], sigma2
     let data: f64 = obs
         .iter()
         .map(|o| {
-            let y = apply(t, o.model_point(x));
+            let y = t.apply_point(o.model_point(x));
             residual2(
                 o,
                 [y[0] - o.target[0], y[1] - o.target[1], y[2] - o.target[2]],

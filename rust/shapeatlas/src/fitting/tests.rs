@@ -46,7 +46,7 @@ fn pose(angle: f64, t: P3, s: f64) -> Similarity {
 fn instance(m: &PcaModel, beta: &[f64], t: &Similarity) -> Vec<P3> {
     let x = m.instance(beta).unwrap();
     (0..x.len() / 3)
-        .map(|i| apply(t, [x[3 * i], x[3 * i + 1], x[3 * i + 2]]))
+        .map(|i| t.apply_point([x[3 * i], x[3 * i + 1], x[3 * i + 2]]))
         .collect()
 }
 

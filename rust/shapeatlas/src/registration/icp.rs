@@ -65,16 +65,6 @@ pub struct IcpResult {
     pub fitness: f64,
 }
 
-fn apply(t: &Similarity, p: P3) -> P3 {
-    let r = &t.rotation;
-    let mut out = [0.0; 3];
-    for a in 0..3 {
-        out[a] =
-            t.translation[a] + t.scale * (r[(a, 0)] * p[0] + r[(a, 1)] * p[1] + r[(a, 2)] * p[2]);
-    }
-    out
-}
-
 /// Estimated unit normals of a point cloud (smallest principal direction of 10 neighbours).
 fn estimate_normals(tree: &KdTree) -> Vec<P3> {
     tree.points()
@@ -289,7 +279,7 @@ pub fn icp(
     let mut fitness = 0.0;
     while iterations < options.max_iterations {
         iterations += 1;
-        let moved: Vec<P3> = src.iter().map(|p| apply(&t, *p)).collect();
+        let moved: Vec<P3> = src.iter().map(|p| t.apply_point(*p)).collect();
         // correspondences: (source index, target point, target normal, distance²)
         let mut pairs: Vec<(usize, P3, P3, f64)> = moved
             .par_iter()
@@ -450,7 +440,7 @@ mod tests {
             scale: 1.0,
             translation: DVector::from_vec(vec![2.0, -1.0, 3.0]),
         };
-        let moved: Vec<P3> = pts.iter().map(|p| apply(&truth, *p)).collect();
+        let moved: Vec<P3> = pts.iter().map(|p| truth.apply_point(*p)).collect();
         let tree = KdTree::new(moved);
         let flat: Vec<f64> = pts.iter().flatten().copied().collect();
         for p2p in [false, true] {
