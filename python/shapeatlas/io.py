@@ -3,7 +3,8 @@
 - Meshes: PLY/STL/OBJ/OFF/GLB through trimesh, VTK/VTU through meshio (when installed).
 - Landmarks: Scalismo JSON (``[{"id", "coordinates"}, ...]``), 3D Slicer FCSV markups, CSV
   (``name,x,y,z`` or ``x,y,z``).
-- Shape models: Statismo HDF5 (the 0.9 layout Scalismo and Statismo read; 0.8 accepted when
+- Shape models: Statismo HDF5 (the 0.9 layout; Scalismo's reader does not open the files
+  written here yet, its cells dtype differs; 0.8 accepted when
   reading) and ``.npz`` (no pickle) — see :meth:`shapeatlas.ShapeModel.save`.
 
 Every write is atomic: a temporary file next to the target, then a rename.

@@ -512,7 +512,7 @@ class ShapeModel:
     # ------------------------------------------------------------------ files
     def save(self, path: Any) -> None:
         """Write the model atomically; the format from the suffix: ``.h5``/``.hdf5`` Statismo
-        0.9 (opens in Scalismo and Statismo; float32 there, with a float64 copy that
+        0.9 layout (float32 there, with a float64 copy that
         shapeatlas reads back), ``.npz`` (float64, no pickle)."""
         from .io import save_model
 
