@@ -23,6 +23,8 @@ fit, complete, ShapeModel.posterior
     uncertainty.
 View, silhouette, project_mask, drr
     Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
+extract_contour, triangulate, initialize_from_landmarks, reconstruct_from_xrays
+    A bone reconstructed from calibrated X-ray images with its shape model.
 """
 
 from . import io, synth, validation
@@ -32,6 +34,14 @@ from .fitting import FitResult, complete, fit
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
+from .reconstruct import (
+    ExtractedContour,
+    XrayReconstruction,
+    extract_contour,
+    initialize_from_landmarks,
+    reconstruct_from_xrays,
+    triangulate,
+)
 from .rbf import KERNELS, RbfWarp, ThinPlateSpline
 from .registration import IcpResult, NonrigidResult, icp, nonrigid_icp
 from .spatial import farthest_point_sampling
@@ -67,6 +77,12 @@ __all__ = [
     "ThinPlateSpline",
     "KERNELS",
     "farthest_point_sampling",
+    "ExtractedContour",
+    "XrayReconstruction",
+    "extract_contour",
+    "triangulate",
+    "initialize_from_landmarks",
+    "reconstruct_from_xrays",
     "synth",
     "io",
     "validation",

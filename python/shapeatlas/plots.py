@@ -186,3 +186,74 @@ def plot_fit(
         fig.savefig(tmp, format="png")
     plt.close(fig)
     return out
+
+
+def plot_xray_overlay(
+    image: Any,
+    view: Any,
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    path: Any,
+    extracted: Any = None,
+    title: str | None = None,
+) -> str:
+    """A PNG of an X-ray image with the projected outer silhouette of a surface (green) and
+    the extracted contour points coloured by confidence (red = low, yellow = high) — how a
+    person checks a 2D/3D reconstruction.
+
+    Parameters
+    ----------
+    image : (H, W) array
+    view : View
+    vertices : (V, 3) float64
+        The surface (e.g. ``XrayReconstruction.vertices``).
+    faces : (F, 3) int
+    path : str or path-like
+        The PNG, written atomically.
+    extracted : ExtractedContour, optional
+        The contour extracted in this view.
+    title : str, optional
+
+    Returns
+    -------
+    str
+        The path written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+    from .mesh import Mesh
+    from .xray import silhouette
+
+    img = np.asarray(image, dtype=np.float64)
+    h, w = img.shape
+    fig, ax = plt.subplots(figsize=(6, 6 * h / w), dpi=110)
+    lo, hi = np.percentile(img, [1, 99.5])
+    ax.imshow(img, cmap="gray", vmin=lo, vmax=hi, interpolation="nearest")
+    for c in silhouette(Mesh(vertices, faces), view, outer_only=True):
+        p = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
+        ax.plot(p[:, 0], p[:, 1], "-", color="lime", lw=1.0)
+    if extracted is not None and len(extracted):
+        ax.scatter(
+            extracted.points[:, 0],
+            extracted.points[:, 1],
+            c=extracted.confidence,
+            cmap="autumn",
+            vmin=0,
+            vmax=1,
+            s=6,
+        )
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    out = str(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out

@@ -1,4 +1,5 @@
-"""Reproducible synthetic populations: a parametric proximal femur.
+"""Reproducible synthetic populations (a parametric proximal femur), and CT phantoms and
+X-ray noise for simulated reconstruction studies.
 
 The femur is the smooth union of a head sphere, a neck (a truncated cone along the neck axis),
 a shaft (a cylinder with rounded ends) and a greater-trochanter bulge, as an implicit
@@ -33,6 +34,8 @@ __all__ = [
     "femur_template",
     "femur_mesh",
     "femur_population",
+    "ct_phantom",
+    "poisson_noise",
 ]
 
 #: name → (mean, standard deviation, unit): the anatomical parameter distributions.
@@ -446,3 +449,89 @@ def femur_scans(
         v, f = femur_template(h, params=p, offset=rng.uniform(0, h, 3))
         meshes.append(trimesh.Trimesh(v, f, process=False))
     return meshes, params
+
+
+def ct_phantom(
+    mesh: Any,
+    *,
+    spacing: float = 0.5,
+    margin: float = 20.0,
+    cortical_hu: float = 1200.0,
+    cancellous_hu: float = 250.0,
+    shell: float = 1.0,
+    tissue_hu: float = 40.0,
+) -> Any:
+    """A CT-like volume of a bone surface: a cortical shell and cancellous interior in a box of
+    soft tissue — the phantom of simulated X-ray studies.
+
+    Parameters
+    ----------
+    mesh : Mesh or trimesh.Trimesh
+        A closed bone surface (mm).
+    spacing : float
+        Isotropic voxel size (mm).
+    margin : float
+        Soft tissue around the bone's bounding box (mm).
+    cortical_hu, cancellous_hu, tissue_hu : float
+        Hounsfield units of the shell (the voxels within ``shell`` mm inside the surface), of
+        the bone inside it, and of the surroundings.
+    shell : float
+        Cortical thickness (mm).
+
+    Returns
+    -------
+    Volume
+        float32 HU, axis-aligned.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> import shapeatlas as sa
+    >>> ct = sa.synth.ct_phantom(trimesh.creation.icosphere(3, radius=10.0), spacing=1.0)
+    >>> ct.shape, float(ct.data.max())
+    ((61, 61, 61), 1200.0)
+    """
+    from .mesh import as_mesh
+    from .volume import Volume
+
+    m = as_mesh(mesh)
+    for name, value in (("spacing", spacing), ("margin", margin), ("shell", shell)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise TypeError(f"Expected `{name}` to be a real number, got {type(value).__name__}")
+    if not (spacing > 0 and margin >= 0 and shell >= 0):
+        raise ShapeatlasError(
+            f"Expected `spacing` > 0, `margin` >= 0 and `shell` >= 0, got {spacing}, {margin}, "
+            f"{shell}"
+        )
+    lo = m.vertices.min(axis=0) - margin
+    hi = m.vertices.max(axis=0) + margin
+    shape = tuple(int(np.ceil((h - lo_) / spacing)) + 1 for lo_, h in zip(lo, hi))
+    grid = Volume(np.zeros(shape, dtype=np.float32), spacing, lo)
+    sd = m.signed_distance(grid.voxel_centres()).reshape(shape)
+    hu = np.full(shape, tissue_hu, dtype=np.float32)
+    hu[sd <= 0] = cancellous_hu
+    hu[(sd <= 0) & (sd > -shell)] = cortical_hu
+    return Volume(hu, spacing, lo)
+
+
+def poisson_noise(line_integrals: Any, photons: float = 1e4, seed: int | None = 0) -> Any:
+    """A DRR (line integrals of attenuation) with the quantum noise of an X-ray exposure:
+    ``I ~ Poisson(photons · e^{−L})`` per pixel, returned as ``−log(I / photons)`` (zero
+    counts clipped to one).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import shapeatlas as sa
+    >>> img = sa.synth.poisson_noise(np.full((64, 64), 2.0), photons=1e5, seed=1)
+    >>> bool(abs(img.mean() - 2.0) < 0.01)
+    True
+    """
+    line = np.asarray(line_integrals, dtype=np.float64)
+    if not np.isfinite(line).all():
+        raise ShapeatlasError("Expected `line_integrals` to be finite")
+    if not photons > 0:
+        raise ShapeatlasError(f"Expected `photons` to be positive, got {photons}")
+    rng = np.random.default_rng(seed)
+    counts = rng.poisson(photons * np.exp(-line)).astype(np.float64)
+    return -np.log(np.maximum(counts, 1.0) / photons)

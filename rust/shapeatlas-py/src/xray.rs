@@ -10,7 +10,11 @@ use numpy::{
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use shapeatlas::xray::{self, Attenuation, DrrMethod, DrrOptions, View};
+use shapeatlas::fitting::Pose;
+use shapeatlas::xray::{
+    self, Attenuation, Contour, DrrMethod, DrrOptions, ExtractOptions, ExtractedContour,
+    ImageGradient, Polarity, ReconstructOptions, View, XrayImage,
+};
 
 /// A calibrated view (`shapeatlas::xray::View`), validated once; `shapeatlas.View` wraps it.
 #[pyclass(name = "ViewCore", module = "shapeatlas._core", frozen)]
@@ -308,11 +312,281 @@ fn mutual_information(
     detached(py, || xray::mutual_information(a, b, bins, m))
 }
 
+fn polarity(s: &str) -> PyResult<Polarity> {
+    match s {
+        "bright" => Ok(Polarity::BrightInside),
+        "dark" => Ok(Polarity::DarkInside),
+        "any" => Ok(Polarity::Any),
+        other => Err(err(format!(
+            "Expected `polarity` to be 'bright', 'dark' or 'any', got '{other}'"
+        ))),
+    }
+}
+
+fn extract_options(
+    n_nodes: usize,
+    search: f64,
+    step: f64,
+    smoothness: f64,
+    polarity_name: &str,
+    sweeps: usize,
+) -> PyResult<ExtractOptions> {
+    Ok(ExtractOptions {
+        n_nodes,
+        search,
+        step,
+        smoothness,
+        polarity: polarity(polarity_name)?,
+        sweeps,
+        outer: true,
+    })
+}
+
+fn extracted_to_py<'py>(py: Python<'py>, e: ExtractedContour) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let m = e.len();
+    d.set_item(
+        "points",
+        vec2_to_py(py, e.points.into_iter().flatten().collect(), m, 2)?,
+    )?;
+    d.set_item(
+        "template",
+        vec2_to_py(py, e.template.into_iter().flatten().collect(), m, 2)?,
+    )?;
+    d.set_item(
+        "normals",
+        vec2_to_py(py, e.normals.into_iter().flatten().collect(), m, 2)?,
+    )?;
+    d.set_item("offsets", vec1_to_py(py, e.offsets))?;
+    d.set_item(
+        "vertices",
+        vec1_to_py(py, e.vertices.iter().map(|&v| i64::from(v)).collect()),
+    )?;
+    d.set_item(
+        "contour",
+        vec1_to_py(py, e.contour.iter().map(|&v| i64::from(v)).collect()),
+    )?;
+    d.set_item("confidence", vec1_to_py(py, e.confidence))?;
+    Ok(d)
+}
+
+/// Contour extraction along templates `(points (M, 2), vertices (M,), closed)` in the
+/// `(H, W)` image; returns a dict of the `ExtractedContour` fields.
+#[pyfunction]
+#[pyo3(signature = (image, templates, *, n_nodes, search, step, smoothness, polarity, sweeps, sigma))]
+#[allow(clippy::too_many_arguments)]
+fn extract_contour<'py>(
+    py: Python<'py>,
+    image: PyReadonlyArray2<'py, f64>,
+    templates: Vec<(PyReadonlyArray2<'py, f64>, PyReadonlyArray1<'py, u32>, bool)>,
+    n_nodes: usize,
+    search: f64,
+    step: f64,
+    smoothness: f64,
+    polarity: &str,
+    sweeps: usize,
+    sigma: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let opts = extract_options(n_nodes, search, step, smoothness, polarity, sweeps)?;
+    let (h, w) = (image.shape()[0], image.shape()[1]);
+    let px = slice2(&image, "image")?;
+    let mut tpl = Vec::with_capacity(templates.len());
+    for (pts, verts, closed) in &templates {
+        let p = crate::conv::points::<2>(pts, "contour")?;
+        let v = crate::conv::slice1(verts, "contour")?.to_vec();
+        if v.len() != p.len() {
+            return Err(err(format!(
+                "Expected the contour's `vertices` to have shape ({},) (one per point), got ({},)",
+                p.len(),
+                v.len()
+            )));
+        }
+        let m = p.len();
+        tpl.push(Contour {
+            mesh_edges: vec![[0, 0]; m],
+            points3d: vec![[0.0; 3]; m],
+            points: p,
+            vertices: v,
+            closed: *closed,
+            on_boundary: vec![false; m],
+            gap: vec![false; m],
+        });
+    }
+    let e = detached(py, || {
+        let g = ImageGradient::new(px, w, h, sigma)?;
+        xray::extract_contour(&g, &tpl, &opts)
+    })?;
+    extracted_to_py(py, e)
+}
+
+/// Contour-based 2D/3D reconstruction of `model` (surface `faces (F, 3)`) from `images`
+/// (`(H, W)` each) seen in `views`, from the pose `init`; returns a dict of the `XrayFit`
+/// fields (the transform as `rotation`, `scale`, `translation`).
+#[pyfunction]
+#[pyo3(signature = (model, faces, images, views, *, init_rotation, init_scale, init_translation, n_modes, pose, regularization, pose_iterations, max_iterations, tolerance, sigma, min_confidence, n_nodes, search, step, smoothness, polarity, sweeps))]
+#[allow(clippy::too_many_arguments)]
+fn reconstruct_from_contours<'py>(
+    py: Python<'py>,
+    model: &crate::pca::PyPcaModel,
+    faces: PyReadonlyArray2<'py, u32>,
+    images: Vec<PyReadonlyArray2<'py, f64>>,
+    views: Vec<PyRef<'py, ViewCore>>,
+    init_rotation: PyReadonlyArray2<'py, f64>,
+    init_scale: f64,
+    init_translation: PyReadonlyArray1<'py, f64>,
+    n_modes: Option<usize>,
+    pose: &str,
+    regularization: f64,
+    pose_iterations: usize,
+    max_iterations: usize,
+    tolerance: f64,
+    sigma: f64,
+    min_confidence: f64,
+    n_nodes: usize,
+    search: f64,
+    step: f64,
+    smoothness: f64,
+    polarity: &str,
+    sweeps: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    if faces.shape()[1] != 3 {
+        return Err(err(format!(
+            "Expected `faces` to have shape (F, 3), got ({}, {})",
+            faces.shape()[0],
+            faces.shape()[1]
+        )));
+    }
+    let f: Vec<[u32; 3]> = slice2(&faces, "faces")?
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    if images.len() != views.len() {
+        return Err(err(format!(
+            "Expected as many `views` as `images` ({}), got {}",
+            images.len(),
+            views.len()
+        )));
+    }
+    let init = crate::conv::similarity3(
+        Some(&init_rotation),
+        init_scale,
+        Some(&init_translation),
+        "init",
+    )?;
+    let pose = match pose {
+        "similarity" => Pose::Similarity,
+        "rigid" => Pose::Rigid,
+        "fixed" => Pose::Fixed,
+        other => {
+            return Err(err(format!(
+                "Expected `pose` to be 'similarity', 'rigid' or None, got '{other}'"
+            )))
+        }
+    };
+    let opts = ReconstructOptions {
+        n_modes,
+        pose,
+        regularization,
+        pose_iterations,
+        max_iterations,
+        tolerance,
+        sigma,
+        min_confidence,
+        extract: extract_options(n_nodes, search, step, smoothness, polarity, sweeps)?,
+    };
+    let mut pix = Vec::with_capacity(images.len());
+    for (i, (im, v)) in images.iter().zip(&views).enumerate() {
+        let want = (v.inner.height(), v.inner.width());
+        if (im.shape()[0], im.shape()[1]) != want {
+            return Err(err(format!(
+                "Expected `images[{i}]` to have shape ({}, {}) (its view's height, width), got ({}, {})",
+                want.0,
+                want.1,
+                im.shape()[0],
+                im.shape()[1]
+            )));
+        }
+        pix.push(slice2(im, "images")?);
+    }
+    let xs: Vec<XrayImage<'_>> = views
+        .iter()
+        .zip(&pix)
+        .map(|(v, p)| XrayImage {
+            view: &v.inner,
+            pixels: p,
+        })
+        .collect();
+    let inner = &model.inner;
+    let res = detached(py, || {
+        xray::reconstruct_from_contours(inner, &f, &xs, &init, &opts)
+    })?;
+    let out = PyDict::new(py);
+    let tr = &res.transform;
+    let rot: Vec<f64> = (0..3)
+        .flat_map(|i| (0..3).map(move |j| (i, j)))
+        .map(|(i, j)| tr.rotation[(i, j)])
+        .collect();
+    out.set_item("rotation", vec2_to_py(py, rot, 3, 3)?)?;
+    out.set_item("scale", tr.scale)?;
+    out.set_item(
+        "translation",
+        vec1_to_py(py, tr.translation.iter().copied().collect()),
+    )?;
+    out.set_item("beta", vec1_to_py(py, res.beta))?;
+    let nv = res.vertices.len();
+    out.set_item(
+        "model_points",
+        vec2_to_py(py, res.model_points.into_iter().flatten().collect(), nv, 3)?,
+    )?;
+    out.set_item(
+        "vertices",
+        vec2_to_py(py, res.vertices.into_iter().flatten().collect(), nv, 3)?,
+    )?;
+    let contours = res
+        .contours
+        .into_iter()
+        .map(|e| extracted_to_py(py, e))
+        .collect::<PyResult<Vec<_>>>()?;
+    out.set_item("contours", contours)?;
+    let rp: Vec<_> = res
+        .residuals_px
+        .into_iter()
+        .map(|r| vec1_to_py(py, r))
+        .collect();
+    out.set_item("residuals_px", rp)?;
+    let rm: Vec<_> = res
+        .residuals_mm
+        .into_iter()
+        .map(|r| vec1_to_py(py, r))
+        .collect();
+    out.set_item("residuals_mm", rm)?;
+    out.set_item("history", vec1_to_py(py, res.history))?;
+    out.set_item("iterations", res.iterations)?;
+    out.set_item("converged", res.converged)?;
+    Ok(out)
+}
+
+/// The world point `(3,)` nearest the rays through `pixels (n, 2)` in `views` (one each).
+#[pyfunction]
+fn triangulate<'py>(
+    py: Python<'py>,
+    views: Vec<PyRef<'py, ViewCore>>,
+    pixels: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let p = crate::conv::points::<2>(&pixels, "pixels")?;
+    let vs: Vec<&View> = views.iter().map(|v| &v.inner).collect();
+    let x = detached(py, || xray::triangulate(&vs, &p))?;
+    Ok(vec1_to_py(py, x.to_vec()))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ViewCore>()?;
     m.add_function(wrap_pyfunction!(silhouette, m)?)?;
     m.add_function(wrap_pyfunction!(project_mask, m)?)?;
     m.add_function(wrap_pyfunction!(drr, m)?)?;
+    m.add_function(wrap_pyfunction!(extract_contour, m)?)?;
+    m.add_function(wrap_pyfunction!(triangulate, m)?)?;
+    m.add_function(wrap_pyfunction!(reconstruct_from_contours, m)?)?;
     m.add_function(wrap_pyfunction!(ncc, m)?)?;
     m.add_function(wrap_pyfunction!(gradient_correlation, m)?)?;
     m.add_function(wrap_pyfunction!(mutual_information, m)?)?;

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 /// One match: a point of the model surface (a barycentric combination of up to three model
 /// vertices) and the target point it should move to.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Observation {
+pub(crate) struct Observation {
     pub vertices: [u32; 3],
     pub barycentric: [f64; 3],
     pub target: P3,
@@ -19,6 +19,9 @@ pub(super) struct Observation {
     /// Unit normal of the surface the match lies on (the target's for model → target, the
     /// model's for target → model) for the point-to-plane term; zero for landmarks.
     pub normal: P3,
+    /// Weight of the point-to-point term next to the point-to-plane one (where `normal` is
+    /// set; [`super::POINT_WEIGHT`] for surface matches).
+    pub point_weight: f64,
 }
 
 impl Observation {
@@ -100,6 +103,7 @@ impl Matches {
                         target: *p,
                         weight: *wi,
                         normal: m.face_normals()[cp.faces[i] as usize],
+                        point_weight: super::POINT_WEIGHT,
                     });
                 }
             }
@@ -126,6 +130,7 @@ impl Matches {
                         target: backward_points[j],
                         weight: wj * scale,
                         normal: face_normal(y, f),
+                        point_weight: super::POINT_WEIGHT,
                     });
                 }
             }
@@ -138,6 +143,7 @@ impl Matches {
                     target: *q,
                     weight: options.landmark_weight,
                     normal: [0.0; 3],
+                    point_weight: super::POINT_WEIGHT,
                 });
             }
         }

@@ -35,7 +35,8 @@ use crate::pca::PcaModel;
 use crate::procrustes::{fit_similarity, ProcrustesOptions, Similarity};
 use crate::spatial::KdTree;
 use faer::MatRef;
-use matches::{Matches, Observation};
+use matches::Matches;
+pub(crate) use matches::Observation;
 use rayon::prelude::*;
 
 /// What the model is fitted to.
@@ -243,7 +244,7 @@ const CLOSED_FORM_POSE_ITERATIONS: usize = 3;
 
 /// Weight of the point-to-point term next to the point-to-plane one (it keeps sliding along
 /// flat parts determined).
-const POINT_WEIGHT: f64 = 0.1;
+pub(crate) const POINT_WEIGHT: f64 = 0.1;
 
 /// `w (nᵀ r)² + POINT_WEIGHT · w ‖r‖²` for a match with a normal, `w ‖r‖²` without.
 fn residual2(o: &Observation, r: [f64; 3]) -> f64 {
@@ -253,11 +254,11 @@ fn residual2(o: &Observation, r: [f64; 3]) -> f64 {
         return o.weight * rr;
     }
     let rn = n[0] * r[0] + n[1] * r[1] + n[2] * r[2];
-    o.weight * (rn * rn + POINT_WEIGHT * rr)
+    o.weight * (rn * rn + o.point_weight * rr)
 }
 
 /// The weighted similarity (or rigid) fit of the matched model points onto their targets.
-fn fit_pose(x: &[P3], obs: &[Observation], pose: Pose) -> Result<Similarity> {
+pub(crate) fn fit_pose(x: &[P3], obs: &[Observation], pose: Pose) -> Result<Similarity> {
     let n = obs.len();
     let mut src = Vec::with_capacity(3 * n);
     let mut dst = Vec::with_capacity(3 * n);
@@ -282,7 +283,13 @@ fn fit_pose(x: &[P3], obs: &[Observation], pose: Pose) -> Result<Similarity> {
 }
 
 /// `J = Σ ρ_o(T(x_o) − t_o) / σ² + ‖β‖²` (see [`residual2`]).
-fn objective(t: &Similarity, x: &[P3], obs: &[Observation], beta: &[f64], sigma2: f64) -> f64 {
+pub(crate) fn objective(
+    t: &Similarity,
+    x: &[P3],
+    obs: &[Observation],
+    beta: &[f64],
+    sigma2: f64,
+) -> f64 {
     let data: f64 = obs
         .iter()
         .map(|o| {
@@ -297,7 +304,7 @@ fn objective(t: &Similarity, x: &[P3], obs: &[Observation], beta: &[f64], sigma2
 }
 
 /// The first `k` scaled modes `Φ = U diag(√λ)` and the mean, as `(V, 3)`-indexed rows.
-struct Phi {
+pub(crate) struct Phi {
     mean: Vec<P3>,
     /// `(3V, k)` row-major
     rows: Vec<f64>,
@@ -305,7 +312,7 @@ struct Phi {
 }
 
 impl Phi {
-    fn new(model: &PcaModel, k: usize) -> Self {
+    pub(crate) fn new(model: &PcaModel, k: usize) -> Self {
         let p = model.dim();
         let b = model.basis();
         let sd: Vec<f64> = model.variance()[..k].iter().map(|l| l.sqrt()).collect();
@@ -322,7 +329,7 @@ impl Phi {
         Self { mean, rows, k }
     }
 
-    fn instance(&self, beta: &[f64]) -> Vec<P3> {
+    pub(crate) fn instance(&self, beta: &[f64]) -> Vec<P3> {
         let k = self.k;
         self.mean
             .iter()
@@ -340,7 +347,7 @@ impl Phi {
     /// plus a small point-to-point term, [`residual2`]) in the pose
     /// (a rotation `ω` and a log-scale about the matched points' centroid, a translation) and
     /// the coefficients jointly; with the pose fixed it is the exact MAP update of `β`.
-    fn joint_step(
+    pub(crate) fn joint_step(
         &self,
         t: &Similarity,
         beta: &[f64],
@@ -433,7 +440,7 @@ impl Phi {
                         let pw = if o.normal == [0.0; 3] {
                             1.0
                         } else {
-                            POINT_WEIGHT
+                            o.point_weight
                         };
                         for d in 0..3 {
                             add(&jac[d * n..(d + 1) * n], res[d], w * pw);

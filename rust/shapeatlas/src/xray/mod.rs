@@ -1,15 +1,25 @@
 //! X-ray engines: calibrated views (`view.rs`), projected silhouettes with 2D–3D
 //! correspondence (`silhouette.rs`), triangle-mask rasterization (`mask.rs`), digitally
-//! reconstructed radiographs (`drr.rs`) and image similarity measures (`similarity.rs`).
+//! reconstructed radiographs (`drr.rs`), image similarity measures (`similarity.rs`), contour
+//! extraction (`contour_extraction.rs`), triangulation (`triangulate.rs`) and contour-based
+//! 2D/3D reconstruction (`reconstruct.rs`).
 
+mod contour_extraction;
 mod drr;
 mod mask;
+mod reconstruct;
 mod silhouette;
 mod similarity;
+mod triangulate;
 mod view;
 
+pub use contour_extraction::{
+    extract_contour, ExtractOptions, ExtractedContour, ImageGradient, Polarity,
+};
 pub use drr::{drr, Attenuation, DrrMethod, DrrOptions, MU_WATER};
 pub use mask::project_mask;
+pub use reconstruct::{reconstruct_from_contours, ReconstructOptions, XrayFit, XrayImage};
 pub use silhouette::{silhouette, Contour};
 pub use similarity::{gradient_correlation, mutual_information, normalized_cross_correlation};
+pub use triangulate::triangulate;
 pub use view::View;

@@ -1,0 +1,574 @@
+"""Reconstruction of a bone from calibrated X-ray images with its statistical shape model:
+contour extraction guided by the model's projected silhouette (loopy belief propagation,
+Dong et al. §V.B), triangulation of landmarks clicked on several views, and contour-based
+non-rigid 2D/3D registration (Zheng & Nolte 2006; Dong et al., Algorithms 2 and 3).
+
+The work runs in Rust (``shapeatlas._core``); this module checks the inputs once and wraps
+the results.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from ._checks import as_array, as_points, check_positive_int, check_real
+from ._core import ShapeatlasError
+from .mesh import Mesh
+from .model import ShapeModel
+from .procrustes import SimilarityTransform, procrustes
+from .xray import Contour, View
+
+__all__ = [
+    "ExtractedContour",
+    "XrayReconstruction",
+    "extract_contour",
+    "triangulate",
+    "initialize_from_landmarks",
+    "reconstruct_from_xrays",
+    "read_image",
+]
+
+_POLARITIES = ("bright", "dark", "any")
+
+
+@dataclass(frozen=True)
+class ExtractedContour:
+    """A contour extracted from an image along a template (the model's projected silhouette).
+
+    Attributes
+    ----------
+    points : (M, 2) float64
+        Extracted pixels (u = column, v = row), one per node.
+    template : (M, 2) float64
+        The template node each was searched from (a projected mesh vertex).
+    normals : (M, 2) float64
+        The template's unit normal at each node, pointing away from the bone.
+    offsets : (M,) float64
+        Signed offset of each extracted point along its normal (pixels).
+    vertices : (M,) int64
+        Mesh vertex of each node (the 2D–3D link).
+    contour : (M,) int64
+        Index of the template contour each node belongs to.
+    confidence : (M,) float64
+        Edge strength at the extracted point relative to the strongest candidate edge, in
+        ``[0, 1]`` (0: no edge of the expected polarity there).
+    """
+
+    points: NDArray[np.float64]
+    template: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    offsets: NDArray[np.float64]
+    vertices: NDArray[np.int64]
+    contour: NDArray[np.int64]
+    confidence: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+
+def _image(image: Any, name: str, view: View | None = None) -> NDArray[np.float64]:
+    img = as_array(image, name)
+    if img.ndim != 2:
+        raise ShapeatlasError(f"Expected `{name}` to be a 2D image (H, W), got shape {img.shape}")
+    if view is not None and img.shape != view.shape:
+        raise ShapeatlasError(
+            f"Expected `{name}` to have shape {view.shape} (its view's height, width), got "
+            f"{img.shape}"
+        )
+    return img
+
+
+def _extract_kwargs(
+    n_nodes: Any, search: Any, step: Any, smoothness: Any, polarity: Any, sweeps: Any
+) -> dict[str, Any]:
+    if polarity not in _POLARITIES:
+        raise ShapeatlasError(
+            f"Expected `polarity` to be 'bright', 'dark' or 'any', got {polarity!r}"
+        )
+    return {
+        "n_nodes": check_positive_int(n_nodes, "n_nodes", minimum=3),
+        "search": check_real(search, "search"),
+        "step": check_real(step, "step"),
+        "smoothness": check_real(smoothness, "smoothness"),
+        "polarity": polarity,
+        "sweeps": check_positive_int(sweeps, "sweeps"),
+    }
+
+
+def _extracted(d: dict[str, Any]) -> ExtractedContour:
+    return ExtractedContour(**d)
+
+
+def extract_contour(
+    image: Any,
+    view: View,
+    contour: Contour | list[Contour],
+    *,
+    n_nodes: int = 200,
+    search: float = 15.0,
+    step: float = 1.0,
+    smoothness: float = 1.0,
+    polarity: str = "bright",
+    sweeps: int = 4,
+    sigma: float = 1.5,
+) -> ExtractedContour:
+    """Extract a bone's contour from an X-ray image along a template contour.
+
+    ``n_nodes`` nodes are sampled along the template (all loops together, by arc length);
+    each has candidates along its normal within ``± search`` pixels. The unary potential of a
+    candidate is ``1 −`` the image gradient across the contour there (after Gaussian smoothing
+    with ``sigma`` pixels; its sign must agree with ``polarity``), relative to the strongest
+    candidate; the pairwise potential of two neighbouring nodes penalizes changes of their
+    distance and direction from the template's. Max-product loopy belief propagation picks
+    one candidate per node (then refined to sub-pixel by a parabola through the edge
+    strengths).
+
+    Parameters
+    ----------
+    image : (H, W) array
+        The X-ray image (``view.shape``).
+    view : View
+    contour : Contour or list of Contour
+        The template: usually ``silhouette(mesh, view, outer_only=True)`` of the model's
+        current instance. Closed loops are oriented away from the bone (loops nested in
+        another are holes); open ones accept edges of either polarity.
+    n_nodes : int
+        Nodes over all template loops.
+    search, step : float
+        Candidates every ``step`` pixels within ``± search`` pixels along the normal.
+    smoothness : float
+        Weight of the pairwise potentials (0: each node takes its strongest edge).
+    polarity : {"bright", "dark", "any"}
+        Which side of the edge is brighter: ``"bright"`` for bone brighter than its
+        surroundings (a DRR, a radiograph as usually displayed), ``"dark"`` for raw transmitted
+        intensity.
+    sweeps : int
+        Belief-propagation sweeps around each loop.
+    sigma : float
+        Gaussian smoothing of the image before its gradient (pixels).
+
+    Returns
+    -------
+    ExtractedContour
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import shapeatlas as sa
+    >>> view = sa.View.from_c_arm(1000.0, 700.0, 0.5, (128, 128))
+    >>> import trimesh
+    >>> ball = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    >>> image = sa.project_mask(ball, view).astype(float)
+    >>> smaller = trimesh.creation.icosphere(subdivisions=3, radius=8.0)
+    >>> template = sa.silhouette(smaller, view, outer_only=True)
+    >>> e = sa.extract_contour(image, view, template, n_nodes=60)
+    >>> r = np.linalg.norm(e.points - [63.5, 63.5], axis=1) * 0.5 * 700 / 1000
+    >>> bool(abs(r.mean() - 10.0) < 0.3)
+    True
+    """
+    if not isinstance(view, View):
+        raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
+    img = _image(image, "image", view)
+    templates = [contour] if isinstance(contour, Contour) else list(contour)
+    for c in templates:
+        if not isinstance(c, Contour):
+            raise TypeError(
+                f"Expected `contour` to be a shapeatlas.Contour or a list of them, got "
+                f"{type(c).__name__}"
+            )
+    tpl = [
+        (
+            np.ascontiguousarray(c.points, dtype=np.float64),
+            np.ascontiguousarray(c.vertices, dtype=np.uint32),
+            bool(c.closed),
+        )
+        for c in templates
+    ]
+    d = _core.extract_contour(
+        img,
+        tpl,
+        sigma=check_real(sigma, "sigma"),
+        **_extract_kwargs(n_nodes, search, step, smoothness, polarity, sweeps),
+    )
+    return _extracted(d)
+
+
+def triangulate(pixels: Any, views: list[View]) -> NDArray[np.float64]:
+    """3D points from their pixels in two or more calibrated views.
+
+    Parameters
+    ----------
+    pixels : (n_views, L, 2) array, or a list of (L, 2) arrays
+        The pixel (u = column, v = row) of each of ``L`` points in each view.
+    views : list of View
+
+    Returns
+    -------
+    (L, 3) float64
+        For each point, the world point nearest (least squares) to its rays.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> ap = sa.View.from_c_arm(1000.0, 700.0, 0.5, (256, 256))
+    >>> lat = sa.View.from_c_arm(1000.0, 700.0, 0.5, (256, 256), primary_angle=90.0)
+    >>> x = [[10.0, -5.0, 20.0]]
+    >>> sa.triangulate([ap.project(x), lat.project(x)], [ap, lat]).round(6).tolist()
+    [[10.0, -5.0, 20.0]]
+    """
+    vs = _views(views)
+    px = [as_points(p, "pixels", dim=2, min_points=1) for p in pixels]
+    if len(px) != len(vs):
+        raise ShapeatlasError(
+            f"Expected one (L, 2) array of `pixels` per view ({len(vs)}), got {len(px)}"
+        )
+    n = len(px[0])
+    if any(len(p) != n for p in px):
+        raise ShapeatlasError(
+            f"Expected the same number of points in every view, got {[len(p) for p in px]}"
+        )
+    cores = [v._core for v in vs]
+    return np.array(
+        [_core.triangulate(cores, np.ascontiguousarray([p[i] for p in px])) for i in range(n)]
+    )
+
+
+def _views(views: Any) -> list[View]:
+    if isinstance(views, View):
+        views = [views]
+    vs = list(views)
+    for v in vs:
+        if not isinstance(v, View):
+            raise TypeError(
+                f"Expected `views` to be a list of shapeatlas.View, got {type(v).__name__}"
+            )
+    return vs
+
+
+def initialize_from_landmarks(
+    model: ShapeModel,
+    vertices: Any,
+    pixels: Any,
+    views: list[View],
+    *,
+    scaling: bool = False,
+) -> SimilarityTransform:
+    """The model → world pose from landmarks clicked on two or more views.
+
+    The landmarks are triangulated (:func:`triangulate`) and the model's mean at the landmark
+    ``vertices`` is aligned to them by Procrustes (rigid, or a similarity with ``scaling``).
+
+    Parameters
+    ----------
+    model : ShapeModel
+    vertices : (L,) int
+        Model vertex of each landmark (``L ≥ 3``; an :class:`~shapeatlas.Atlas` has
+        ``landmark_vertices``).
+    pixels : (n_views, L, 2) array
+        The landmarks' pixels in each view.
+    views : list of View
+    """
+    idx = np.asarray(vertices)
+    if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+        raise ShapeatlasError(
+            f"Expected `vertices` to be (L,) integer vertex indices, got {idx.dtype} {idx.shape}"
+        )
+    mean = model.mean.reshape(-1, 3)
+    if len(idx) < 3 or idx.min() < 0 or idx.max() >= len(mean):
+        raise ShapeatlasError(
+            f"Expected at least 3 `vertices` in [0, {len(mean)}), got {idx.tolist()}"
+        )
+    pts = triangulate(pixels, views)
+    if len(pts) != len(idx):
+        raise ShapeatlasError(
+            f"Expected `pixels` for each of the {len(idx)} landmark vertices, got {len(pts)}"
+        )
+    return procrustes(mean[idx], pts, scaling=scaling)
+
+
+@dataclass
+class XrayReconstruction:
+    """Result of :func:`reconstruct_from_xrays`.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+        The reconstructed surface in world space.
+    faces : (F, 3) int64
+        The model's triangles.
+    transform : SimilarityTransform
+        Model space → world.
+    beta : (k,) float64
+        Standardized mode weights.
+    model_points : (V, 3) float64
+        The reconstructed shape in model space.
+    contours : list of ExtractedContour
+        Per view, the contour extracted along the final silhouette.
+    residuals_px, residuals_mm : list of (M,) float64
+        Per view, per extracted node: the distance from the extracted point to its vertex's
+        projection (pixels), and from the vertex to the point's back-projected ray (world
+        units).
+    history : (n,) float64
+        Mean ray-to-vertex distance of the used nodes at each iteration.
+    iterations : int
+    converged : bool
+        Whether the contours stopped moving (vertices moved less than ``tolerance``).
+    """
+
+    vertices: NDArray[np.float64]
+    faces: NDArray[np.int64]
+    transform: SimilarityTransform
+    beta: NDArray[np.float64]
+    model_points: NDArray[np.float64]
+    contours: list[ExtractedContour]
+    residuals_px: list[NDArray[np.float64]]
+    residuals_mm: list[NDArray[np.float64]]
+    history: NDArray[np.float64]
+    iterations: int
+    converged: bool
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def mesh(self) -> Mesh:
+        """The reconstructed surface as a :class:`~shapeatlas.Mesh`."""
+        return Mesh(self.vertices, self.faces)
+
+    def report(self) -> dict[str, Any]:
+        """A JSON-ready summary: iterations, convergence, and per view the number of nodes and
+        the mean/max residuals (pixels and world units)."""
+        views = []
+        for c, rp, rm in zip(self.contours, self.residuals_px, self.residuals_mm):
+            views.append(
+                {
+                    "nodes": len(c),
+                    "mean_confidence": float(c.confidence.mean()) if len(c) else None,
+                    "residual_px": {
+                        "mean": float(rp.mean()) if len(rp) else None,
+                        "max": float(rp.max()) if len(rp) else None,
+                    },
+                    "residual_mm": {
+                        "mean": float(rm.mean()) if len(rm) else None,
+                        "max": float(rm.max()) if len(rm) else None,
+                    },
+                }
+            )
+        return {
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "transform": {
+                "rotation": self.transform.rotation.tolist(),
+                "scale": float(self.transform.scale),
+                "translation": self.transform.translation.tolist(),
+            },
+            "beta": self.beta.tolist(),
+            "views": views,
+            "history": self.history.tolist(),
+        }
+
+
+def _default_init(model: ShapeModel, views: list[View]) -> SimilarityTransform:
+    """The model's mean centroid at the point nearest the views' central rays."""
+    if len(views) < 2:
+        raise ShapeatlasError(
+            "Expected `init` (a SimilarityTransform, or landmarks through "
+            "initialize_from_landmarks) with a single view: one view does not fix the depth"
+        )
+    centre = triangulate(
+        [np.array([[(v.width - 1) / 2, (v.height - 1) / 2]]) for v in views], views
+    )[0]
+    c = model.mean.reshape(-1, 3).mean(axis=0)
+    return SimilarityTransform(np.eye(3), 1.0, centre - c)
+
+
+def reconstruct_from_xrays(
+    model: ShapeModel,
+    images: list[Any],
+    views: list[View],
+    init: SimilarityTransform | None = None,
+    *,
+    method: str = "contour",
+    n_modes: int | None = None,
+    pose: str | None = "similarity",
+    regularization: float = 1.0,
+    pose_iterations: int = 10,
+    max_iter: int = 40,
+    tolerance: float = 0.02,
+    n_nodes: int = 200,
+    search: float = 15.0,
+    step: float = 1.0,
+    smoothness: float = 1.0,
+    polarity: str = "bright",
+    sweeps: int = 4,
+    sigma: float = 1.5,
+    min_confidence: float = 0.05,
+) -> XrayReconstruction:
+    """Reconstruct a bone from calibrated X-ray images with its shape model.
+
+    Each iteration takes the outer silhouette of the current instance in every view as the
+    template, extracts the image contour along it (:func:`extract_contour`), back-projects
+    each extracted point as a ray and pairs it with the silhouette vertex it came from; the
+    pose (closed form for the first ``pose_iterations``), then pose and shape together, are
+    fitted to those pairs by regularized least squares (the distance across the contour,
+    plus ``‖β‖²`` weighted by ``regularization``) until the contours stop moving.
+
+    Parameters
+    ----------
+    model : ShapeModel
+        A surface model (3D points with faces) in world units (mm).
+    images : list of (H, W) array
+        One image per view (``view.shape``).
+    views : list of View
+    init : SimilarityTransform, optional
+        Model → world start (e.g. :func:`initialize_from_landmarks`). Default: the model's
+        mean, unrotated, centred where the views' central rays meet (two views or more).
+    method : {"contour"}
+        Silhouette-based registration (the only method implemented).
+    n_modes : int, optional
+        Fit the first ``n_modes`` modes (default: all).
+    pose : {"similarity", "rigid", None}
+        The pose fitted with the shape (None: ``init`` is kept).
+    regularization : float
+        ``σ²`` (mm²) of the shape update: larger keeps the shape nearer the mean.
+    pose_iterations, max_iter : int
+        Iterations with the pose only, and in all.
+    tolerance : float
+        Stop when the vertices move less than this (mean, mm) in an iteration.
+    n_nodes, search, step, smoothness, polarity, sweeps, sigma
+        Contour extraction in each view (:func:`extract_contour`).
+    min_confidence : float
+        Extracted nodes with a lower confidence are not used.
+
+    Returns
+    -------
+    XrayReconstruction
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import shapeatlas as sa
+    >>> pop = sa.synth.femur_population(12, seed=3)
+    >>> model = sa.ShapeModel.build(pop.meshes[1:])
+    >>> views = [sa.View.from_c_arm(1000.0, 700.0, 1.0, (300, 300), primary_angle=a,
+    ...          isocenter=pop.meshes[0].vertices.mean(axis=0)) for a in (0.0, 90.0)]
+    >>> images = [sa.project_mask(pop.meshes[0], v).astype(float) for v in views]
+    >>> res = sa.reconstruct_from_xrays(model, images, views)
+    >>> d = sa.Mesh(pop.meshes[0].vertices, pop.meshes[0].faces).closest_points(res.vertices)
+    >>> bool(res.converged and d.distance.mean() < 1.0)
+    True
+    """
+    if not isinstance(model, ShapeModel):
+        raise TypeError(
+            f"Expected `model` to be a shapeatlas.ShapeModel, got {type(model).__name__}"
+        )
+    if model.dim != 3 or model.faces is None:
+        raise ShapeatlasError(
+            "Expected `model` to be a surface model (3D points with faces): build it from "
+            "meshes, or load a mesh model"
+        )
+    if method != "contour":
+        raise ShapeatlasError(
+            f"Expected `method` to be 'contour' (intensity-based reconstruction is not "
+            f"implemented yet), got {method!r}"
+        )
+    if pose not in ("similarity", "rigid", None):
+        raise ShapeatlasError(f"Expected `pose` to be 'similarity', 'rigid' or None, got {pose!r}")
+    vs = _views(views)
+    if isinstance(images, np.ndarray) and images.ndim == 2:
+        images = [images]
+    ims = list(images)
+    if len(ims) != len(vs):
+        raise ShapeatlasError(
+            f"Expected one image per view: {len(vs)} views, got {len(ims)} images"
+        )
+    if not vs:
+        raise ShapeatlasError("Expected at least one image and its view, got none")
+    pix = [_image(im, f"images[{i}]", v) for i, (im, v) in enumerate(zip(ims, vs))]
+    if init is None:
+        t0 = _default_init(model, vs)
+    elif isinstance(init, SimilarityTransform):
+        if init.dim != 3:
+            raise ShapeatlasError(f"Expected a 3D `init`, got a {init.dim}D transform")
+        t0 = init
+    else:
+        raise TypeError(
+            f"Expected `init` to be a shapeatlas.SimilarityTransform or None, got "
+            f"{type(init).__name__}"
+        )
+    if n_modes is not None:
+        n_modes = check_positive_int(n_modes, "n_modes")
+    r = _core.reconstruct_from_contours(
+        model._core,
+        np.ascontiguousarray(model.faces, dtype=np.uint32),
+        pix,
+        [v._core for v in vs],
+        init_rotation=np.ascontiguousarray(t0.rotation),
+        init_scale=float(t0.scale),
+        init_translation=np.ascontiguousarray(t0.translation),
+        n_modes=n_modes,
+        pose="fixed" if pose is None else pose,
+        regularization=check_real(regularization, "regularization"),
+        pose_iterations=check_positive_int(pose_iterations, "pose_iterations", minimum=0),
+        max_iterations=check_positive_int(max_iter, "max_iter"),
+        tolerance=check_real(tolerance, "tolerance"),
+        sigma=check_real(sigma, "sigma"),
+        min_confidence=check_real(min_confidence, "min_confidence"),
+        **_extract_kwargs(n_nodes, search, step, smoothness, polarity, sweeps),
+    )
+    return XrayReconstruction(
+        vertices=np.ascontiguousarray(r["vertices"]),
+        faces=np.asarray(model.faces, dtype=np.int64),
+        transform=SimilarityTransform(r["rotation"], r["scale"], r["translation"]),
+        beta=np.asarray(r["beta"]),
+        model_points=np.ascontiguousarray(r["model_points"]),
+        contours=[_extracted(c) for c in r["contours"]],
+        residuals_px=[np.asarray(x) for x in r["residuals_px"]],
+        residuals_mm=[np.asarray(x) for x in r["residuals_mm"]],
+        history=np.asarray(r["history"]),
+        iterations=int(r["iterations"]),
+        converged=bool(r["converged"]),
+        extra={"init": t0},
+    )
+
+
+def read_image(path: Any) -> NDArray[np.float64]:
+    """An X-ray image as a float64 ``(H, W)`` array: PNG/TIFF/JPEG (colour converted to grey),
+    NumPy ``.npy``, or a 2D NIfTI (``.nii``, ``.nii.gz``; a singleton third axis is dropped;
+    NIfTI's first axis is taken as the column)."""
+    p = os.fspath(path)
+    low = p.lower()
+    if low.endswith(".npy"):
+        arr = np.load(p, allow_pickle=False)
+    elif low.endswith((".nii", ".nii.gz")):
+        import nibabel as nib
+
+        arr = np.asarray(nib.load(p).dataobj)
+        arr = np.squeeze(arr)
+        if arr.ndim == 2:
+            arr = arr.T
+    else:
+        from skimage import io as skio
+
+        arr = skio.imread(p)
+        if arr.ndim == 3:
+            rgb = arr[..., :3].astype(np.float64)
+            arr = rgb @ np.array([0.2125, 0.7154, 0.0721])
+    arr = np.asarray(arr, dtype=np.float64)
+    if arr.ndim != 2:
+        raise ShapeatlasError(f"Expected a 2D image in {p!r}, got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def write_report(path: Any, result: XrayReconstruction) -> None:
+    """The result's :meth:`~XrayReconstruction.report` as JSON, written atomically."""
+    text = json.dumps(result.report(), indent=2)
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text + "\n")
+    os.replace(tmp, path)

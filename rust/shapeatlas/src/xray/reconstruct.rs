@@ -1,0 +1,672 @@
+//! Non-rigid 2D/3D reconstruction of a bone from calibrated X-ray images by its statistical
+//! shape model (Zheng & Nolte 2006; Dong et al., Algorithms 2 and 3).
+//!
+//! Each iteration, for the current instance `T(μ + Φ β)`:
+//! 1. the outer silhouette of the instance in every view ([`silhouette`], `outer_only`) is
+//!    the template, and the image contour is extracted along it ([`extract_contour`]: each
+//!    extracted point stays linked to the mesh vertex its template node came from);
+//! 2. each extracted point is back-projected as a ray from the view's source; the point on
+//!    the ray closest to the linked vertex is that vertex's target, with the plane through
+//!    the ray and the contour's tangent as its point-to-plane normal (the vertex may slide
+//!    along the contour and along the ray, not across the contour);
+//! 3. the pose in closed form (Umeyama on the pairs) for the first iterations, then pose and
+//!    shape together by the Gauss–Newton step of [`crate::fitting`] on
+//!    `Σ w ρ(r) / σ² + ‖β‖²` — the regularized least squares `ρ Σ d² + (1 − ρ) Σ β²/λ` of
+//!    the seed with `σ²` for `(1 − ρ)/ρ`.
+//!
+//! It stops when the vertices move less than `tolerance` (mean, world units) between two
+//! iterations, i.e. when the contours stop moving.
+
+use super::{extract_contour, silhouette, ExtractOptions, ExtractedContour, ImageGradient, View};
+use crate::error::{Error, Result};
+use crate::fitting::{fit_pose, Observation, Phi, Pose};
+use crate::mesh::{TriMesh, P3};
+use crate::pca::PcaModel;
+use crate::procrustes::Similarity;
+
+/// One calibrated image: its view and its pixels (`(height, width)` row-major).
+#[derive(Debug, Clone, Copy)]
+pub struct XrayImage<'a> {
+    /// The view the image was taken from.
+    pub view: &'a View,
+    /// Pixels, `(view.height(), view.width())` row-major.
+    pub pixels: &'a [f64],
+}
+
+/// Options of [`reconstruct_from_contours`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReconstructOptions {
+    /// Use the first `n_modes` modes (`None`: all).
+    pub n_modes: Option<usize>,
+    /// Pose estimated with the shape.
+    pub pose: Pose,
+    /// `σ²` (squared world units) of the shape update: larger keeps the shape nearer the mean.
+    pub regularization: f64,
+    /// Iterations with the closed-form pose only, before the shape moves; they search twice
+    /// as far, in images smoothed twice as much (coarse to fine).
+    pub pose_iterations: usize,
+    /// Maximum number of iterations.
+    pub max_iterations: usize,
+    /// Stop when the vertices move less than this (mean, world units) in an iteration.
+    pub tolerance: f64,
+    /// Gaussian smoothing of the images before their gradient (pixels).
+    pub sigma: f64,
+    /// Nodes with a lower extraction confidence are not used.
+    pub min_confidence: f64,
+    /// Contour extraction.
+    pub extract: ExtractOptions,
+}
+
+impl Default for ReconstructOptions {
+    fn default() -> Self {
+        Self {
+            n_modes: None,
+            pose: Pose::Similarity,
+            regularization: 1.0,
+            pose_iterations: 10,
+            max_iterations: 40,
+            tolerance: 0.02,
+            sigma: 1.5,
+            min_confidence: 0.05,
+            extract: ExtractOptions::default(),
+        }
+    }
+}
+
+impl ReconstructOptions {
+    /// The options' domains.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] naming the first option out of its domain.
+    pub fn check(&self) -> Result<()> {
+        let bad = |name: &'static str, expected: &str, got: String| {
+            Err(Error::InvalidArgument {
+                name,
+                expected: expected.into(),
+                got,
+            })
+        };
+        if self.n_modes == Some(0) {
+            return bad("n_modes", "a positive integer", "0".into());
+        }
+        if !(self.regularization > 0.0 && self.regularization.is_finite()) {
+            return bad(
+                "regularization",
+                "a positive finite noise variance",
+                self.regularization.to_string(),
+            );
+        }
+        if self.max_iterations == 0 {
+            return bad("max_iterations", "a positive integer", "0".into());
+        }
+        if !(self.tolerance >= 0.0 && self.tolerance.is_finite()) {
+            return bad(
+                "tolerance",
+                "a finite distance ≥ 0",
+                self.tolerance.to_string(),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            return bad(
+                "min_confidence",
+                "a fraction in [0, 1]",
+                self.min_confidence.to_string(),
+            );
+        }
+        if !(self.sigma >= 0.0 && self.sigma.is_finite()) {
+            return bad(
+                "sigma",
+                "a finite smoothing width ≥ 0 (pixels)",
+                self.sigma.to_string(),
+            );
+        }
+        self.extract.check()
+    }
+}
+
+/// Result of [`reconstruct_from_contours`].
+#[derive(Debug, Clone)]
+pub struct XrayFit {
+    /// Model → world similarity.
+    pub transform: Similarity,
+    /// Standardized coefficients of the fitted modes, `(k,)`.
+    pub beta: Vec<f64>,
+    /// The fitted shape in model space, `(V, 3)`.
+    pub model_points: Vec<P3>,
+    /// The fitted shape in world space, `(V, 3)`.
+    pub vertices: Vec<P3>,
+    /// Per view: the contour extracted along the final silhouette.
+    pub contours: Vec<ExtractedContour>,
+    /// Per view, per extracted node: the distance (pixels) from the extracted point to the
+    /// projection of its linked vertex.
+    pub residuals_px: Vec<Vec<f64>>,
+    /// Per view, per extracted node: the distance (world units) from its linked vertex to
+    /// the back-projected ray of the extracted point.
+    pub residuals_mm: Vec<Vec<f64>>,
+    /// Mean ray-to-vertex distance (world units) of the used nodes, per iteration.
+    pub history: Vec<f64>,
+    /// Iterations performed.
+    pub iterations: usize,
+    /// Whether the vertices stopped moving (within `tolerance`).
+    pub converged: bool,
+}
+
+/// Weight of the point-to-point term of a contour point next to its across-contour term: the
+/// vertex may slide along the contour and along its ray (a small weight keeps the
+/// Gauss–Newton system determined where one view alone constrains a part).
+const RAY_POINT_WEIGHT: f64 = 0.01;
+
+/// The closest point to `y` on the ray from `s` along the unit `d`, and the unit normal of
+/// the plane through the ray and the contour tangent (the direction across the contour).
+fn ray_target(view: &View, px: [f64; 2], normal2: [f64; 2], y: P3) -> (P3, P3) {
+    let s = view.source();
+    let d = view.ray_direction(px);
+    let lam = (0..3).map(|i| (y[i] - s[i]) * d[i]).sum::<f64>().max(0.0);
+    let target = std::array::from_fn(|i| s[i] + lam * d[i]);
+    let d2 = view.ray_direction([px[0] + normal2[0], px[1] + normal2[1]]);
+    let along = (0..3).map(|i| d2[i] * d[i]).sum::<f64>();
+    let n: P3 = std::array::from_fn(|i| d2[i] - along * d[i]);
+    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    let n = if l > 0.0 { n.map(|v| v / l) } else { [0.0; 3] };
+    (target, n)
+}
+
+/// The similarity a fraction `f` of the way from `a` to `b` (rotation along the geodesic,
+/// scale geometrically, translation linearly).
+fn blend(a: &Similarity, b: &Similarity, f: f64) -> Similarity {
+    use nalgebra::{DMatrix, Matrix3, Rotation3};
+    if f >= 1.0 {
+        return b.clone();
+    }
+    let ra = Rotation3::from_matrix_unchecked(Matrix3::from_fn(|i, j| a.rotation[(i, j)]));
+    let rb = Rotation3::from_matrix_unchecked(Matrix3::from_fn(|i, j| b.rotation[(i, j)]));
+    let d = (rb * ra.inverse()).scaled_axis() * f;
+    let r = Rotation3::new(d) * ra;
+    Similarity {
+        rotation: DMatrix::from_fn(3, 3, |i, j| r[(i, j)]),
+        scale: a.scale * (b.scale / a.scale).powf(f),
+        translation: &a.translation + (&b.translation - &a.translation) * f,
+    }
+}
+
+fn distance(a: P3, b: P3) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Edges kept by [`ImageGradient::outer_edges`] relative to the strongest: weak enough to
+/// keep the faint outline of thin parts, strong enough to drop the noise.
+const EDGE_THRESHOLD: f64 = 0.15;
+
+/// An image's outer edge pixels with their outward directions, in a k-d tree.
+struct Edges {
+    tree: crate::spatial::KdTree,
+    out: Vec<[f64; 2]>,
+}
+
+impl Edges {
+    fn new(e: Vec<([f64; 2], [f64; 2])>) -> Self {
+        let tree = crate::spatial::KdTree::new(e.iter().map(|(p, _)| [p[0], p[1], 0.0]).collect());
+        Self {
+            tree,
+            out: e.into_iter().map(|(_, d)| d).collect(),
+        }
+    }
+}
+
+/// The template nodes `e` (extracted with no search) moved to their nearest edge whose
+/// outward direction is within 60° of the node's normal, within `radius` pixels; nodes with
+/// no such edge get zero confidence.
+fn nearest_edges(mut e: ExtractedContour, edges: &Edges, radius: f64) -> ExtractedContour {
+    for i in 0..e.len() {
+        let (c, n) = (e.template[i], e.normals[i]);
+        let hit = edges
+            .tree
+            .k_nearest([c[0], c[1], 0.0], 16)
+            .into_iter()
+            .find(|&(j, d2)| {
+                let o = edges.out[j];
+                d2 <= radius * radius && o[0] * n[0] + o[1] * n[1] >= 0.5
+            });
+        match hit {
+            Some((j, _)) => {
+                let p = edges.tree.points()[j];
+                e.points[i] = [p[0], p[1]];
+                e.confidence[i] = 1.0;
+            }
+            None => e.confidence[i] = 0.0,
+        }
+    }
+    e
+}
+
+/// The silhouettes of the instance `y` and the contours extracted along them, per view.
+fn extract_all(
+    y: &[P3],
+    faces: &[[u32; 3]],
+    images: &[XrayImage<'_>],
+    gradients: &[ImageGradient],
+    options: &ReconstructOptions,
+) -> Result<Vec<ExtractedContour>> {
+    let mesh = TriMesh::from_vec(y.to_vec(), faces.to_vec())?;
+    images
+        .iter()
+        .zip(gradients)
+        .map(|(im, g)| {
+            let templates = silhouette(&mesh, im.view, true);
+            extract_contour(g, &templates, &options.extract)
+        })
+        .collect()
+}
+
+/// Reconstructs the shape seen in calibrated `images` with `model` (points `(V, 3)`,
+/// point-interleaved) and its surface `faces`, from the pose `init`.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for a model that is not 3D points, faces out of range, bad
+/// options, an `init` that is not a similarity, no image, an image whose size is not its
+/// view's; [`Error::NonFinite`] for NaN pixels; [`Error::TooFew`] when the model in its
+/// initial pose is seen by no view (no contour to extract) or fewer than 6 contour points
+/// are found; [`Error::Numerical`] when the fit diverges.
+pub fn reconstruct_from_contours(
+    model: &PcaModel,
+    faces: &[[u32; 3]],
+    images: &[XrayImage<'_>],
+    init: &Similarity,
+    options: &ReconstructOptions,
+) -> Result<XrayFit> {
+    options.check()?;
+    Similarity::new(init.rotation.clone(), init.scale, init.translation.clone())?;
+    if init.dim() != 3 {
+        return Err(Error::InvalidArgument {
+            name: "init",
+            expected: "a 3D similarity".into(),
+            got: format!("a {}D one", init.dim()),
+        });
+    }
+    let p = model.dim();
+    if !p.is_multiple_of(3) {
+        return Err(Error::InvalidArgument {
+            name: "model",
+            expected: "a model of 3D points".into(),
+            got: format!("shape vectors of length {p}"),
+        });
+    }
+    let nv = p / 3;
+    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= nv)) {
+        return Err(Error::InvalidArgument {
+            name: "faces",
+            expected: format!("vertex indices in [0, {nv})"),
+            got: format!("{f:?}"),
+        });
+    }
+    if images.is_empty() {
+        return Err(Error::TooFew {
+            name: "images",
+            min: 1,
+            what: "images",
+            got: 0,
+        });
+    }
+    let gradients_at = |sigma: f64| -> Result<Vec<ImageGradient>> {
+        images
+            .iter()
+            .enumerate()
+            .map(|(i, im)| {
+                let (w, h) = (im.view.width(), im.view.height());
+                if im.pixels.len() != w * h {
+                    return Err(Error::InvalidArgument {
+                        name: "images",
+                        expected: format!("image {i} of its view's size ({h}, {w})"),
+                        got: format!("{} pixels", im.pixels.len()),
+                    });
+                }
+                ImageGradient::new(im.pixels, w, h, sigma)
+            })
+            .collect()
+    };
+    let gradients = gradients_at(options.sigma)?;
+    let coarse = if options.pose_iterations > 0 && options.pose != Pose::Fixed {
+        gradients_at(2.0 * options.sigma.max(1.0))?
+    } else {
+        Vec::new()
+    };
+    // the coarse stage: the silhouette's nodes matched to the nearest outer edge of the
+    // image in any direction (a larger capture range than the search along the normals)
+    let coarse_options = ReconstructOptions {
+        extract: ExtractOptions {
+            search: 0.0,
+            ..options.extract.clone()
+        },
+        ..options.clone()
+    };
+    let edges: Vec<Edges> = coarse
+        .iter()
+        .map(|g| Edges::new(g.outer_edges(options.extract.polarity, EDGE_THRESHOLD)))
+        .collect();
+    let k = options
+        .n_modes
+        .unwrap_or(model.n_modes())
+        .min(model.n_modes());
+    let phi = Phi::new(model, k);
+    let mut t = init.clone();
+    let mut beta = vec![0.0; k];
+    let mut history = Vec::new();
+    let mut converged = false;
+    let mut iterations = 0;
+    let sigma2 = options.regularization;
+    let mut relax: f64 = 1.0;
+    let mut x = phi.instance(&beta);
+    let mut y: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
+    while iterations < options.max_iterations {
+        iterations += 1;
+        let shape = iterations > options.pose_iterations || options.pose == Pose::Fixed;
+        let extracted = if shape {
+            extract_all(&y, faces, images, &gradients, options)?
+        } else {
+            let nodes = extract_all(&y, faces, images, &coarse, &coarse_options)?;
+            nodes
+                .into_iter()
+                .zip(&edges)
+                .map(|(e, ed)| nearest_edges(e, ed, 2.0 * options.extract.search))
+                .collect()
+        };
+        if iterations == 1 {
+            if let Some(i) = extracted.iter().position(|e| e.is_empty()) {
+                return Err(Error::InvalidArgument {
+                    name: "init",
+                    expected: "a pose in which every view sees the model".into(),
+                    got: format!("no silhouette of the model in view {i}"),
+                });
+            }
+        }
+        let mut obs = Vec::new();
+        let mut dsum = 0.0;
+        for (im, e) in images.iter().zip(&extracted) {
+            for i in 0..e.len() {
+                if e.confidence[i] < options.min_confidence {
+                    continue;
+                }
+                let v = e.vertices[i];
+                let (target, normal) =
+                    ray_target(im.view, e.points[i], e.normals[i], y[v as usize]);
+                dsum += distance(target, y[v as usize]);
+                obs.push(Observation {
+                    vertices: [v, v, v],
+                    barycentric: [1.0, 0.0, 0.0],
+                    target,
+                    weight: 1.0,
+                    normal,
+                    point_weight: RAY_POINT_WEIGHT,
+                });
+            }
+        }
+        if obs.len() < 6 {
+            return Err(Error::TooFew {
+                name: "images",
+                min: 6,
+                what: "confident contour points (is there an edge near the model's silhouette?)",
+                got: obs.len(),
+            });
+        }
+        history.push(dsum / obs.len() as f64);
+        if shape {
+            // a damped step once the residual stops decreasing (the silhouette's vertices
+            // switch as the surface moves, and the full step can cycle between two states)
+            let n = history.len();
+            if n >= 2 && iterations > options.pose_iterations + 1 && history[n - 1] > history[n - 2]
+            {
+                relax = (relax * 0.5).max(1.0 / 16.0);
+            }
+            let (nt, nb) = phi.joint_step(&t, &beta, &obs, sigma2, options.pose)?;
+            t = blend(&t, &nt, relax);
+            beta = beta
+                .iter()
+                .zip(&nb)
+                .map(|(a, b)| a + relax * (b - a))
+                .collect();
+        } else {
+            // rigid: the nearest edges of inner structures pull the outline inwards, which a
+            // free scale follows (the scale moves with the shape, in the joint stage)
+            let coarse_pose = if options.pose == Pose::Similarity {
+                Pose::Rigid
+            } else {
+                options.pose
+            };
+            t = fit_pose(&x, &obs, coarse_pose)?;
+        }
+        x = phi.instance(&beta);
+        let ny: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
+        if !ny.iter().flatten().all(|c| c.is_finite()) {
+            return Err(Error::Numerical {
+                what: "reconstruct_from_xrays",
+                detail: "the pose or shape became non-finite (the fit diverged)".into(),
+            });
+        }
+        let moved = y
+            .iter()
+            .zip(&ny)
+            .map(|(a, b)| distance(*a, *b))
+            .sum::<f64>()
+            / nv as f64;
+        y = ny;
+        if shape && moved < options.tolerance {
+            converged = true;
+            break;
+        }
+    }
+    let contours = extract_all(&y, faces, images, &gradients, options)?;
+    let mut residuals_px = Vec::with_capacity(images.len());
+    let mut residuals_mm = Vec::with_capacity(images.len());
+    for (im, e) in images.iter().zip(&contours) {
+        let (px, mm): (Vec<f64>, Vec<f64>) = (0..e.len())
+            .map(|i| {
+                let yv = y[e.vertices[i] as usize];
+                let (q, _) = im.view.project_point(yv);
+                let dp = ((q[0] - e.points[i][0]).powi(2) + (q[1] - e.points[i][1]).powi(2)).sqrt();
+                let (target, _) = ray_target(im.view, e.points[i], e.normals[i], yv);
+                (dp, distance(target, yv))
+            })
+            .unzip();
+        residuals_px.push(px);
+        residuals_mm.push(mm);
+    }
+    Ok(XrayFit {
+        transform: t,
+        beta,
+        model_points: x,
+        vertices: y,
+        contours,
+        residuals_px,
+        residuals_mm,
+        history,
+        iterations,
+        converged,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_meshes::sphere;
+    use crate::pca::PcaOptions;
+    use crate::xray::project_mask;
+    use faer::Mat;
+    use nalgebra::{DMatrix, DVector, Rotation3};
+
+    fn ellipsoid(base: &TriMesh, axes: P3) -> Vec<P3> {
+        base.vertices()
+            .iter()
+            .map(|v| [v[0] * axes[0], v[1] * axes[1], v[2] * axes[2]])
+            .collect()
+    }
+
+    /// A view from `source` looking at the origin.
+    fn look_at(source: P3) -> View {
+        let l = (source[0].powi(2) + source[1].powi(2) + source[2].powi(2)).sqrt();
+        let z = source.map(|v| -v / l);
+        let up = if z[2].abs() < 0.9 {
+            [0.0, 0.0, 1.0]
+        } else {
+            [1.0, 0.0, 0.0]
+        };
+        let x = crate::vec3::cross(z, up);
+        let xl = crate::vec3::norm(x);
+        let x = x.map(|v| v / xl);
+        let y = crate::vec3::cross(z, x);
+        let r = [x, y, z];
+        let t: P3 = [0, 1, 2].map(|k| -crate::vec3::dot(r[k], source));
+        View::from_intrinsics(
+            [[2000.0, 0.0, 127.5], [0.0, 2000.0, 127.5], [0.0, 0.0, 1.0]],
+            r,
+            t,
+            256,
+            256,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn recovers_an_ellipsoid_from_three_silhouette_images() {
+        let base = sphere(1.0, 3);
+        let nv = base.vertices().len();
+        // a population of ellipsoids → a 3-mode model
+        let mut rng = crate::random::Rng::new(7);
+        let n = 30;
+        let mut data = Mat::<f64>::zeros(n, 3 * nv);
+        for s in 0..n {
+            let axes = [0, 1, 2].map(|_| 20.0 + 3.0 * rng.normal());
+            for (i, v) in ellipsoid(&base, axes).iter().enumerate() {
+                for d in 0..3 {
+                    data[(s, 3 * i + d)] = v[d];
+                }
+            }
+        }
+        let model = PcaModel::fit(
+            data.as_ref(),
+            &PcaOptions {
+                n_modes: Some(3),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let truth = ellipsoid(&base, [24.0, 17.0, 21.0]);
+        let true_mesh = TriMesh::from_vec(truth.clone(), base.faces().to_vec()).unwrap();
+        // three views: two outlines leave a one-parameter family of quadrics (8 independent
+        // constraints for 9 unknowns)
+        let views = [
+            look_at([-480.0, -480.0, 150.0]),
+            look_at([480.0, -480.0, -150.0]),
+            look_at([0.0, 150.0, 680.0]),
+        ];
+        let pixels: Vec<Vec<f64>> = views
+            .iter()
+            .map(|v| {
+                project_mask(&true_mesh, v)
+                    .unwrap()
+                    .iter()
+                    .map(|&b| if b { 1.0 } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let images: Vec<XrayImage<'_>> = views
+            .iter()
+            .zip(&pixels)
+            .map(|(view, p)| XrayImage { view, pixels: p })
+            .collect();
+        let r = Rotation3::from_euler_angles(0.05, -0.04, 0.06);
+        let init = Similarity::new(
+            DMatrix::from_fn(3, 3, |i, j| r[(i, j)]),
+            1.0,
+            DVector::from_column_slice(&[3.0, -2.0, 4.0]),
+        )
+        .unwrap();
+        let opts = ReconstructOptions {
+            pose: Pose::Rigid,
+            regularization: 0.1,
+            ..Default::default()
+        };
+        let fit = reconstruct_from_contours(&model, base.faces(), &images, &init, &opts).unwrap();
+        let err = fit
+            .vertices
+            .iter()
+            .zip(&truth)
+            .map(|(a, b)| distance(*a, *b))
+            .sum::<f64>()
+            / nv as f64;
+        let start = ellipsoid(&base, [20.0; 3]);
+        let err0 = start
+            .iter()
+            .map(|q| init.apply_point(*q))
+            .zip(&truth)
+            .map(|(a, b)| distance(a, *b))
+            .sum::<f64>()
+            / nv as f64;
+        let rot = Rotation3::from_matrix(&nalgebra::Matrix3::from_fn(|i, j| {
+            fit.transform.rotation[(i, j)]
+        }));
+        let inst = model.instance(&fit.beta).unwrap();
+        eprintln!(
+            "angle {:?} t {:?} s {} hist {:?} v0 {:?} {:?}",
+            rot.euler_angles(),
+            fit.transform.translation.as_slice(),
+            fit.transform.scale,
+            fit.history,
+            &inst[..3],
+            truth[0]
+        );
+        assert!(fit.converged, "{:?}", fit.history);
+        assert!(err < 0.2, "mean vertex error {err} mm (start {err0})");
+        let rpx: Vec<f64> = fit.residuals_px.iter().flatten().copied().collect();
+        assert!(rpx.iter().sum::<f64>() / (rpx.len() as f64) < 0.5);
+    }
+
+    #[test]
+    fn a_view_that_does_not_see_the_model_is_named() {
+        let base = sphere(10.0, 2);
+        let nv = base.vertices().len();
+        let mean: Vec<f64> = base.vertices().iter().flatten().copied().collect();
+        let basis = Mat::<f64>::from_fn(3 * nv, 1, |i, _| if i == 0 { 1.0 } else { 0.0 });
+        let model = PcaModel::from_parts(mean, basis.as_ref(), vec![1.0], 1.0, 0.0).unwrap();
+        let view = look_at([0.0, -700.0, 0.0]);
+        let px = vec![0.0; 256 * 256];
+        let images = [XrayImage {
+            view: &view,
+            pixels: &px,
+        }];
+        // behind the source
+        let init = Similarity::new(
+            DMatrix::identity(3, 3),
+            1.0,
+            DVector::from_column_slice(&[0.0, -1400.0, 0.0]),
+        )
+        .unwrap();
+        let e = reconstruct_from_contours(
+            &model,
+            base.faces(),
+            &images,
+            &init,
+            &ReconstructOptions::default(),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(e, Error::InvalidArgument { name: "init", .. }),
+            "{e}"
+        );
+        let short = [XrayImage {
+            view: &view,
+            pixels: &px[..100],
+        }];
+        let e = reconstruct_from_contours(
+            &model,
+            base.faces(),
+            &short,
+            &Similarity::identity(3),
+            &ReconstructOptions::default(),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(e, Error::InvalidArgument { name: "images", .. }),
+            "{e}"
+        );
+    }
+}
