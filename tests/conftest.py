@@ -38,3 +38,31 @@ def require(path: pathlib.Path) -> pathlib.Path:
     if not path.exists():
         _missing(f"test data file not found: {path}")
     return path
+
+
+VERSE_SUBJECTS = ["010", "013", "016", "018", "022", "023", "024", "026", "030", "041"]
+
+
+@pytest.fixture(scope="session")
+def verse_fold0(data_dir):
+    """Leave-one-out fold 0 of the VerSe L1 vertebrae: ``(atlas of the other 9, the left-out
+    raw mesh as a shapeatlas.Mesh, its 10 landmarks (10, 3))`` — built once per session (the
+    atlas takes ~17 s on 2 cores)."""
+    import trimesh
+
+    import shapeatlas as sa
+
+    folder = data_dir / "verse-l1-vertebrae"
+    meshes = [require(folder / "raw" / f"sub-verse{s}_segment_20.ply") for s in VERSE_SUBJECTS]
+    lms = [require(m.with_suffix(".json")) for m in meshes]
+    keep = list(range(1, len(VERSE_SUBJECTS)))
+    atlas = sa.build_atlas(
+        [meshes[j] for j in keep],
+        require(folder / "ref_20.ply"),
+        require(folder / "ref_20.json"),
+        [lms[j] for j in keep],
+        progress=False,
+    )
+    raw = trimesh.load(meshes[0], process=False)
+    _, landmarks = sa.io.read_landmarks(lms[0])
+    return atlas, sa.Mesh(raw.vertices, raw.faces), np.asarray(landmarks)

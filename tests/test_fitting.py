@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import require
 
 import shapeatlas as sa
 
 trimesh = pytest.importorskip("trimesh")
 
-SUBJECTS = ["010", "013", "016", "018", "022", "023", "024", "026", "030", "041"]
-LEFT_OUT = 0
 
 
 def _symmetric_distance(vertices, faces, target):
@@ -30,21 +27,8 @@ def _symmetric_distance(vertices, faces, target):
 
 
 @pytest.fixture(scope="module")
-def fold(data_dir):
-    folder = data_dir / "verse-l1-vertebrae"
-    meshes = [require(folder / "raw" / f"sub-verse{s}_segment_20.ply") for s in SUBJECTS]
-    lms = [require(m.with_suffix(".json")) for m in meshes]
-    keep = [j for j in range(len(SUBJECTS)) if j != LEFT_OUT]
-    atlas = sa.build_atlas(
-        [meshes[j] for j in keep],
-        require(folder / "ref_20.ply"),
-        require(folder / "ref_20.json"),
-        [lms[j] for j in keep],
-        progress=False,
-    )
-    raw = trimesh.load(meshes[LEFT_OUT], process=False)
-    _, landmarks = sa.io.read_landmarks(lms[LEFT_OUT])
-    return atlas, sa.Mesh(raw.vertices, raw.faces), np.asarray(landmarks)
+def fold(verse_fold0):
+    return verse_fold0
 
 
 def test_full_surface_model_only_and_refined(fold):

@@ -114,7 +114,7 @@ def extract_contour(
     n_nodes: int = 200,
     search: float = 15.0,
     step: float = 1.0,
-    smoothness: float = 1.0,
+    smoothness: float = 0.3,
     polarity: str = "bright",
     sweeps: int = 4,
     sigma: float = 1.5,
@@ -315,6 +315,9 @@ class XrayReconstruction:
         Per view, per extracted node: the distance from the extracted point to its vertex's
         projection (pixels), and from the vertex to the point's back-projected ray (world
         units).
+    used : list of (M,) bool
+        Per view, the nodes confident enough to be used (``min_confidence``); the others found
+        no edge of the expected polarity within the search length.
     history : (n,) float64
         Mean ray-to-vertex distance of the used nodes at each iteration.
     iterations : int
@@ -330,6 +333,7 @@ class XrayReconstruction:
     contours: list[ExtractedContour]
     residuals_px: list[NDArray[np.float64]]
     residuals_mm: list[NDArray[np.float64]]
+    used: list[NDArray[np.bool_]]
     history: NDArray[np.float64]
     iterations: int
     converged: bool
@@ -341,13 +345,15 @@ class XrayReconstruction:
         return Mesh(self.vertices, self.faces)
 
     def report(self) -> dict[str, Any]:
-        """A JSON-ready summary: iterations, convergence, and per view the number of nodes and
-        the mean/max residuals (pixels and world units)."""
+        """A JSON-ready summary: iterations, convergence, and per view the number of nodes,
+        how many were used, and the mean/max residuals of those (pixels and world units)."""
         views = []
-        for c, rp, rm in zip(self.contours, self.residuals_px, self.residuals_mm):
+        for c, rp, rm, u in zip(self.contours, self.residuals_px, self.residuals_mm, self.used):
+            rp, rm = rp[u], rm[u]
             views.append(
                 {
                     "nodes": len(c),
+                    "used": int(u.sum()),
                     "mean_confidence": float(c.confidence.mean()) if len(c) else None,
                     "residual_px": {
                         "mean": float(rp.mean()) if len(rp) else None,
@@ -403,7 +409,7 @@ def reconstruct_from_xrays(
     n_nodes: int = 200,
     search: float = 15.0,
     step: float = 1.0,
-    smoothness: float = 1.0,
+    smoothness: float = 0.3,
     polarity: str = "bright",
     sweeps: int = 4,
     sigma: float = 1.5,
@@ -503,6 +509,7 @@ def reconstruct_from_xrays(
         )
     if n_modes is not None:
         n_modes = check_positive_int(n_modes, "n_modes")
+    min_confidence = check_real(min_confidence, "min_confidence")
     r = _core.reconstruct_from_contours(
         model._core,
         np.ascontiguousarray(model.faces, dtype=np.uint32),
@@ -518,7 +525,7 @@ def reconstruct_from_xrays(
         max_iterations=check_positive_int(max_iter, "max_iter"),
         tolerance=check_real(tolerance, "tolerance"),
         sigma=check_real(sigma, "sigma"),
-        min_confidence=check_real(min_confidence, "min_confidence"),
+        min_confidence=min_confidence,
         **_extract_kwargs(n_nodes, search, step, smoothness, polarity, sweeps),
     )
     return XrayReconstruction(
@@ -530,6 +537,7 @@ def reconstruct_from_xrays(
         contours=[_extracted(c) for c in r["contours"]],
         residuals_px=[np.asarray(x) for x in r["residuals_px"]],
         residuals_mm=[np.asarray(x) for x in r["residuals_mm"]],
+        used=[np.asarray(c["confidence"]) >= min_confidence for c in r["contours"]],
         history=np.asarray(r["history"]),
         iterations=int(r["iterations"]),
         converged=bool(r["converged"]),

@@ -47,7 +47,7 @@ impl Default for ExtractOptions {
             n_nodes: 200,
             search: 15.0,
             step: 1.0,
-            smoothness: 1.0,
+            smoothness: 0.3,
             polarity: Polarity::BrightInside,
             sweeps: 4,
             outer: true,
@@ -356,8 +356,9 @@ pub struct ExtractedContour {
     pub vertices: Vec<u32>,
     /// Which template contour the node belongs to, `(M,)`.
     pub contour: Vec<u32>,
-    /// Edge strength at the extracted point relative to the strongest candidate edge of the
-    /// image, in `[0, 1]` (0: no edge of the expected polarity there), `(M,)`.
+    /// Edge strength at the extracted point relative to the image's typical contour edge
+    /// (the 75th percentile of the nodes' strongest candidates), saturating at 1; 0: no edge of
+    /// the expected polarity there, `(M,)`.
     pub confidence: Vec<f64>,
 }
 
@@ -505,6 +506,9 @@ pub fn extract_contour(
     let kc = offsets.len();
     // where "just outside" an edge is sampled: beyond the smoothing's reach
     let out_d = (2.0 * gradient.sigma).max(2.0);
+    // the nodes and edge strengths of every loop first: the strengths are normalized over
+    // the whole image
+    let mut loops: Vec<(usize, Nodes, Vec<f64>)> = Vec::new();
     for (ci, c) in templates.iter().enumerate() {
         if lengths[ci] < 3.0 || c.points.len() < 2 {
             continue;
@@ -535,7 +539,6 @@ pub fn extract_contour(
         if m < 2 {
             continue;
         }
-        // unary: 1 − relative edge strength, normalized over the whole image below
         let mut strength = try_vec("n_nodes", checked_count("n_nodes", m, kc)?, 0.0)?;
         for i in 0..m {
             let (c0, n) = (nodes.centre[i], nodes.normal[i]);
@@ -556,12 +559,29 @@ pub fn extract_contour(
                 strength[i * kc + a] = e;
             }
         }
-        let emax = strength.iter().copied().fold(0.0, f64::max);
-        let rel: Vec<f64> = if emax > 0.0 {
-            strength.iter().map(|e| e / emax).collect()
+        loops.push((ci, nodes, strength));
+    }
+    // the edge scale: the 75th percentile of the nodes' strongest candidates, so that the
+    // faint outline of a thin part counts next to a strong edge elsewhere (relative strengths
+    // saturate at 1)
+    let mut best: Vec<f64> = loops
+        .iter()
+        .flat_map(|(_, _, st)| st.chunks(kc).map(|c| c.iter().copied().fold(0.0, f64::max)))
+        .collect();
+    let scale = if best.is_empty() {
+        0.0
+    } else {
+        let k = ((best.len() - 1) as f64 * EDGE_SCALE_QUANTILE).round() as usize;
+        *best.select_nth_unstable_by(k, f64::total_cmp).1
+    };
+    for (ci, nodes, strength) in loops {
+        let m = nodes.centre.len();
+        let rel: Vec<f64> = if scale > 0.0 {
+            strength.iter().map(|e| (e / scale).min(1.0)).collect()
         } else {
-            strength.clone()
+            vec![0.0; strength.len()]
         };
+        // unary: 1 − relative edge strength
         let unary: Vec<f64> = rel.iter().map(|r| 1.0 - r).collect();
         let choice = min_sum(&nodes, &offsets, &unary, options)?;
         for i in 0..m {
@@ -591,6 +611,10 @@ pub fn extract_contour(
     }
     Ok(out)
 }
+
+/// Quantile of the nodes' strongest candidate edges that sets the scale of the unary
+/// potentials.
+const EDGE_SCALE_QUANTILE: f64 = 0.75;
 
 /// Min-sum belief propagation on one loop (or chain) of nodes: the candidate index of each.
 fn min_sum(

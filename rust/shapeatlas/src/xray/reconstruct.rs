@@ -380,6 +380,7 @@ pub fn reconstruct_from_contours(
             }
         }
         let mut obs = Vec::new();
+        let mut conf = Vec::new();
         let mut dsum = 0.0;
         for (im, e) in images.iter().zip(&extracted) {
             for i in 0..e.len() {
@@ -390,6 +391,7 @@ pub fn reconstruct_from_contours(
                 let (target, normal) =
                     ray_target(im.view, e.points[i], e.normals[i], y[v as usize]);
                 dsum += distance(target, y[v as usize]);
+                conf.push(e.confidence[i]);
                 obs.push(Observation {
                     vertices: [v, v, v],
                     barycentric: [1.0, 0.0, 0.0],
@@ -409,6 +411,20 @@ pub fn reconstruct_from_contours(
             });
         }
         history.push(dsum / obs.len() as f64);
+        if shape {
+            // robust weights: the extraction's confidence, times Huber weights beyond twice
+            // the median distance (a node that latched onto another structure's edge)
+            let mut d: Vec<f64> = obs
+                .iter()
+                .map(|o| distance(o.target, y[o.vertices[0] as usize]))
+                .collect();
+            let mid = d.len() / 2;
+            let delta = (2.0 * *d.select_nth_unstable_by(mid, f64::total_cmp).1).max(1e-6);
+            for (o, c) in obs.iter_mut().zip(&conf) {
+                let r = distance(o.target, y[o.vertices[0] as usize]);
+                o.weight = c * if r > delta { delta / r } else { 1.0 };
+            }
+        }
         if shape {
             // a damped step once the residual stops decreasing (the silhouette's vertices
             // switch as the surface moves, and the full step can cycle between two states)

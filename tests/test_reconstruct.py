@@ -1,0 +1,229 @@
+"""Reconstruction from calibrated X-rays (``shapeatlas.reconstruct``): contour extraction,
+triangulation, and contour-based 2D/3D registration.
+
+Real data: the left-out VerSe L1 vertebra of fold 0 (the atlas of the other 9), voxelized into
+a CT-like phantom (cortical shell, cancellous bone, soft tissue), two DRRs (AP + lateral) with
+Poisson noise; starts 10 mm / 10° away from the model's best pose. Distances are checked with
+trimesh's closest points, not our BVH. Every fold is in ``benchmarks/bench_reconstruct.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import shapeatlas as sa
+
+trimesh = pytest.importorskip("trimesh")
+Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
+
+
+def _symmetric_distance(vertices, faces, target):
+    """Mean symmetric surface distance by trimesh."""
+    fitted = trimesh.Trimesh(vertices, faces, process=False)
+    true = trimesh.Trimesh(target.vertices, target.faces, process=False)
+    a = trimesh.proximity.closest_point(true, vertices)[1]
+    b = trimesh.proximity.closest_point(fitted, true.vertices)[1]
+    return 0.5 * (a.mean() + b.mean())
+
+
+def perturb(t: sa.SimilarityTransform, centre, seed: int, mm=10.0, deg=10.0):
+    """``t`` followed by a rotation of ``deg`` about a random axis through ``centre`` and a
+    shift of ``mm`` in a random direction."""
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=3)
+    r = Rotation.from_rotvec(np.deg2rad(deg) * axis / np.linalg.norm(axis)).as_matrix()
+    d = rng.normal(size=3)
+    d *= mm / np.linalg.norm(d)
+    return sa.SimilarityTransform(
+        r @ t.rotation, t.scale, r @ (t.translation - centre) + centre + d
+    )
+
+
+@pytest.fixture(scope="module")
+def xrays(verse_fold0):
+    atlas, target, landmarks = verse_fold0
+    best = sa.fit(atlas, target).transform  # the model's best pose for this vertebra
+    ct = sa.synth.ct_phantom(target, spacing=0.75)
+    centre = target.vertices.mean(axis=0)
+    views = [
+        sa.View.from_c_arm(1000.0, 700.0, 0.5, (256, 256), primary_angle=a, isocenter=centre)
+        for a in (0.0, 90.0)
+    ]
+    images = [sa.synth.poisson_noise(sa.drr(ct, v), 1e4, seed=i) for i, v in enumerate(views)]
+    return atlas, target, landmarks, best, views, images
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_two_views_from_a_perturbed_start(xrays, seed):
+    atlas, target, _, best, views, images = xrays
+    centre = best.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
+    init = perturb(best, centre, seed)
+    start = _symmetric_distance(init.apply(atlas.mean.reshape(-1, 3)), atlas.faces, target)
+    res = sa.reconstruct_from_xrays(atlas, images, views, init)
+    d = _symmetric_distance(res.vertices, atlas.faces, target)
+    # the issue's threshold (seed 000 reports 2.21 mm); the model's own limit on this fold,
+    # fitted to the whole true surface, is 1.08 mm
+    assert d < 1.5, (start, d)
+    assert start > 3.5
+    assert res.converged and res.iterations < 40
+    for c, rp, rm, u in zip(res.contours, res.residuals_px, res.residuals_mm, res.used):
+        assert len(c) > 150 and len(rp) == len(c) == len(rm) == len(u)
+        assert u.mean() > 0.5
+        # the model's own misfit on this fold is ~1 mm, i.e. ~2–3 px
+        assert np.median(rp[u]) < 3.0
+    report = res.report()
+    assert report["converged"] and len(report["views"]) == 2
+    np.testing.assert_allclose(res.mesh.vertices, res.vertices)
+
+
+def test_one_view_fits_its_own_projection(xrays):
+    """One view leaves the depth and the shape along the beam to the prior: the outline in
+    that view is matched, and the surface error is reported in BENCHMARKS.md."""
+    atlas, target, _, best, views, images = xrays
+    centre = best.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
+    init = perturb(best, centre, 0, mm=5.0, deg=5.0)
+    res = sa.reconstruct_from_xrays(atlas, images[:1], views[:1], init, pose="rigid")
+    assert np.isfinite(res.vertices).all()
+    assert np.median(res.residuals_px[0][res.used[0]]) < 3.0
+    # the projection of the result covers the true projection
+    a = sa.project_mask(res.mesh, views[0])
+    b = sa.project_mask(target, views[0])
+    assert (a & b).sum() / (a | b).sum() > 0.85
+
+
+def _polyline_distance(points, polylines):
+    """Distance of each point to the nearest segment of closed polylines."""
+    segs = []
+    for p in polylines:
+        q = np.vstack([p, p[:1]])
+        segs.append(np.stack([q[:-1], q[1:]], axis=1))
+    s = np.concatenate(segs)  # (S, 2, 2)
+    a, b = s[:, 0], s[:, 1]
+    ab = b - a
+    t = np.einsum("psk,sk->ps", points[:, None, :] - a[None], ab) / np.maximum(
+        np.einsum("sk,sk->s", ab, ab), 1e-12
+    )
+    t = np.clip(t, 0, 1)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - closest, axis=2).min(axis=1)
+
+
+def test_lbp_contour_beats_the_nearest_edge_under_clutter(xrays):
+    """A second bone (a rod) overlapping the vertebra, and noise: the contour extracted by
+    belief propagation stays closer to the true outline than the nearest Canny edge along
+    each node's normal (the baseline)."""
+    feature = pytest.importorskip("skimage.feature")
+    atlas, target, _, best, views, _ = xrays
+    view = views[0]
+    ct = sa.synth.ct_phantom(target, spacing=0.75, tissue_hu=-1000.0)
+    rod = trimesh.creation.cylinder(radius=6.0, height=160.0)
+    rod.apply_transform(trimesh.transformations.rotation_matrix(np.deg2rad(70), [0, 1, 0]))
+    rod.apply_translation(target.vertices.mean(axis=0) + [0.0, 30.0, -8.0])
+    rod_ct = sa.synth.ct_phantom(rod, spacing=0.75, tissue_hu=-1000.0)
+    line = sa.drr(ct, view) + sa.drr(rod_ct, view)
+    image = sa.synth.poisson_noise(line, 2e3, seed=3)
+    truth = [c.points for c in sa.silhouette(target, view, outer_only=True) if len(c) > 20]
+    # the template: the model's best fit, moved by 2 mm
+    moved = best.apply(atlas.mean.reshape(-1, 3)) + [2.0, 0.0, 1.5]
+    template = sa.silhouette(sa.Mesh(moved, atlas.faces), view, outer_only=True)
+    e = sa.extract_contour(image, view, template, n_nodes=200, search=12.0)
+    lbp = _polyline_distance(e.points, truth)
+    # baseline: the Canny edge nearest the node along its normal, within the same search
+    edges = feature.canny(image, sigma=1.5)
+    base = []
+    offs = np.arange(-12.0, 12.5, 0.5)
+    for c, n in zip(e.template, e.normals):
+        q = np.rint(c[None] + offs[:, None] * n[None]).astype(int)
+        ok = (q[:, 0] >= 0) & (q[:, 0] < view.width) & (q[:, 1] >= 0) & (q[:, 1] < view.height)
+        hit = np.zeros(len(q), bool)
+        hit[ok] = edges[q[ok, 1], q[ok, 0]]
+        if hit.any():
+            k = np.argmin(np.where(hit, np.abs(offs), np.inf))
+            base.append(c + offs[k] * n)
+        else:
+            base.append(c)
+    nearest = _polyline_distance(np.array(base), truth)
+    # 2.97 px against 4.04 (medians 1.00 and 1.17) when this test was written
+    assert lbp.mean() < 0.8 * nearest.mean(), (lbp.mean(), nearest.mean())
+    assert np.median(lbp) < np.median(nearest)
+    assert e.confidence.min() >= 0 and e.confidence.max() <= 1
+
+
+def test_landmarks_on_two_views_initialize_the_pose(xrays):
+    atlas, target, landmarks, best, views, images = xrays
+    rng = np.random.default_rng(0)
+    pixels = [v.project(landmarks) + rng.normal(scale=0.5, size=(len(landmarks), 2)) for v in views]
+    tri = sa.triangulate(pixels, views)
+    assert np.abs(tri - landmarks).max() < 1.0
+    init = sa.initialize_from_landmarks(atlas, atlas.landmark_vertices, pixels, views, scaling=True)
+    res = sa.reconstruct_from_xrays(atlas, images, views, init)
+    assert _symmetric_distance(res.vertices, atlas.faces, target) < 1.5
+
+
+def test_default_start_and_a_synthetic_femur():
+    """With no ``init``, the mean starts where the views' central rays meet."""
+    pop = sa.synth.femur_population(12, seed=3)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    truth = pop.meshes[0]
+    views = [
+        sa.View.from_c_arm(
+            1000.0, 700.0, 1.0, (300, 300), primary_angle=a, isocenter=truth.vertices.mean(axis=0)
+        )
+        for a in (0.0, 90.0)
+    ]
+    images = [sa.project_mask(truth, v).astype(float) for v in views]
+    res = sa.reconstruct_from_xrays(model, images, views)
+    assert res.converged
+    assert _symmetric_distance(res.vertices, model.faces, sa.Mesh(truth.vertices, truth.faces)) < 0.5
+
+
+@pytest.fixture(scope="module")
+def small():
+    pop = sa.synth.femur_population(6, seed=1)
+    model = sa.ShapeModel.build(pop.meshes)
+    c = pop.meshes[0].vertices.mean(axis=0)
+    views = [
+        sa.View.from_c_arm(1000.0, 700.0, 1.0, (200, 200), primary_angle=a, isocenter=c)
+        for a in (0.0, 90.0)
+    ]
+    images = [sa.project_mask(pop.meshes[0], v).astype(float) for v in views]
+    return model, views, images
+
+
+def test_errors_name_the_argument(small):
+    model, views, images = small
+    with pytest.raises(ValueError, match="one image per view"):
+        sa.reconstruct_from_xrays(model, images[:1], views)
+    with pytest.raises(ValueError, match=r"images\[1\]"):
+        sa.reconstruct_from_xrays(model, [images[0], images[1][:100]], views)
+    bad = images[0].copy()
+    bad[5, 7] = np.nan
+    with pytest.raises(ValueError, match=r"images\[0\].*finite"):
+        sa.reconstruct_from_xrays(model, [bad, images[1]], views)
+    with pytest.raises(ValueError, match="one view does not fix the depth"):
+        sa.reconstruct_from_xrays(model, images[:1], views[:1])
+    far = sa.SimilarityTransform(np.eye(3), 1.0, [0.0, -5000.0, 0.0])
+    with pytest.raises(ValueError, match="`init`.*sees the model"):
+        sa.reconstruct_from_xrays(model, images, views, far)
+    with pytest.raises(ValueError, match="method"):
+        sa.reconstruct_from_xrays(model, images, views, method="intensity")
+    with pytest.raises(ValueError, match="polarity"):
+        sa.reconstruct_from_xrays(model, images, views, polarity="up")
+    with pytest.raises(ValueError, match="search"):
+        sa.reconstruct_from_xrays(model, images, views, search=-1.0)
+    with pytest.raises(TypeError, match="View"):
+        sa.reconstruct_from_xrays(model, images, [views[0], "b"])
+    with pytest.raises(ValueError, match="surface model"):
+        sa.reconstruct_from_xrays(sa.ShapeModel.build(np.random.rand(5, 4, 3)), images, views)
+    blank = [np.zeros(v.shape) for v in views]
+    with pytest.raises(ValueError, match="confident contour points"):
+        sa.reconstruct_from_xrays(model, blank, views)
+    with pytest.raises(ValueError, match="parallel"):
+        sa.triangulate([[[10.0, 10.0]], [[10.0, 10.0]]], [views[0], views[0]])
+    with pytest.raises(ValueError, match="one .* per view"):
+        sa.triangulate([[[10.0, 10.0]]], views)
+    with pytest.raises(TypeError, match="Contour"):
+        sa.extract_contour(images[0], views[0], ["not a contour"])
+    with pytest.raises(ValueError, match="image"):
+        sa.extract_contour(images[0][:10], views[0], [])
