@@ -1903,6 +1903,209 @@ def _check_apply(out: Any, a: dict[str, Any]) -> None:
     _arr(out, (_rows(a, "points", 3), 3), "points")
 
 
+# --- X-ray reconstruction: contour extraction, triangulation, contour-based 2D/3D ---------
+
+
+@cache
+def _recon_views() -> tuple[Any, Any]:
+    m = _fit_model()
+    iso = tuple(float(x) for x in m.mean.reshape(-1, 3).mean(axis=0))
+    return tuple(
+        sa.View.from_c_arm(1000.0, 700.0, 2.0, (64, 64), primary_angle=a, isocenter=iso)
+        for a in (0.0, 90.0)
+    )
+
+
+@cache
+def _recon_images() -> tuple[np.ndarray, ...]:
+    m = _fit_model()
+    mesh = sa.Mesh(m.mean.reshape(-1, 3) + [1.0, -1.0, 0.5], m.faces)
+    return tuple(sa.project_mask(mesh, v).astype(np.float64) for v in _recon_views())
+
+
+def _recon_templates() -> list[Any]:
+    m = _fit_model()
+    cs = sa.silhouette(sa.Mesh(m.mean.reshape(-1, 3), m.faces), _recon_views()[0], True)
+    return [
+        (np.ascontiguousarray(c.points), np.ascontiguousarray(c.vertices, dtype=np.uint32), c.closed)
+        for c in cs
+    ]
+
+
+def _extract_kw() -> dict[str, Any]:
+    return {
+        "n_nodes": 40,
+        "search": 5.0,
+        "step": 1.0,
+        "smoothness": 0.3,
+        "polarity": "bright",
+        "sweeps": 2,
+    }
+
+
+def _base_extract() -> dict[str, Any]:
+    return {
+        "image": _recon_images()[0].copy(),
+        "templates": _recon_templates(),
+        **_extract_kw(),
+        "sigma": 1.0,
+    }
+
+
+def _check_extract(out: Any, a: dict[str, Any]) -> None:
+    k = len(out["points"])
+    for name, shape in [("points", (k, 2)), ("template", (k, 2)), ("normals", (k, 2))]:
+        _arr(out[name], shape, name)
+    for name in ("offsets", "vertices", "contour", "confidence"):
+        assert len(out[name]) == k, name
+    assert ((out["confidence"] >= 0) & (out["confidence"] <= 1)).all()
+
+
+def _extract_fp(out: Any) -> Any:
+    return (out["points"], out["confidence"])
+
+
+def _option_recipes() -> dict[str, Recipe]:
+    r: dict[str, Recipe] = {}
+    r.update(_uint_recipes("n_nodes"))
+    r["n_nodes_two"] = Recipe(_val("n_nodes", 2), RAISE)
+    r.update(_float_recipes("search", negative=RAISE, zero=OK))
+    r["search_huge"] = Recipe(_val("search", 1e9), RAISE)
+    r.update(_float_recipes("step", negative=RAISE, zero=RAISE))
+    r.update(_float_recipes("smoothness", negative=RAISE, zero=OK))
+    r["polarity_bad"] = Recipe(_val("polarity", "up"), RAISE)
+    r["polarity_dark"] = Recipe(_val("polarity", "dark"), OK)
+    r["polarity_any"] = Recipe(_val("polarity", "any"), OK)
+    r["polarity_none"] = Recipe(_val("polarity", None), RAISE)
+    r.update(_uint_recipes("sweeps"))
+    return r
+
+
+def _recipes_extract() -> dict[str, Recipe]:
+    r = _array_recipes(
+        "image", 2, {"1d": lambda a: a.reshape(-1), "3d": lambda a: a[..., None]}, empty=RAISE
+    )
+    r.update(_option_recipes())
+    r.update(_float_recipes("sigma", negative=RAISE, zero=OK))
+    r["templates_empty"] = Recipe(_val("templates", []), OK)
+    r["templates_none"] = Recipe(_val("templates", None), RAISE)
+    r["templates_bad_tuple"] = Recipe(_val("templates", [(1, 2)]), RAISE)
+    r["templates_vertex_count"] = Recipe(
+        _mod("templates", lambda t: [(p, v[:-1], c) for p, v, c in t]), RAISE
+    )
+    r["templates_nan"] = Recipe(
+        _mod("templates", lambda t: [(_poke(p, np.nan), v, c) for p, v, c in t]), RAISE
+    )
+    r["templates_open"] = Recipe(_mod("templates", lambda t: [(p, v, False) for p, v, c in t]), OK)
+    r.update(_extra_arg())
+    return r
+
+
+def _base_triangulate() -> dict[str, Any]:
+    views = _recon_views()
+    x = np.array([[3.0, -2.0, 5.0]]) + _fit_model().mean.reshape(-1, 3).mean(axis=0)
+    return {
+        "views": [v._core for v in views],
+        "pixels": np.ascontiguousarray(np.vstack([v.project(x) for v in views])),
+    }
+
+
+def _check_triangulate(out: Any, a: dict[str, Any]) -> None:
+    _arr(out, (3,), "point")
+
+
+def _recipes_triangulate() -> dict[str, Recipe]:
+    r = _points_recipes("pixels", 2)
+    r["pixels_one_row"] = Recipe(_mod("pixels", lambda a: np.ascontiguousarray(a[:1])), RAISE)
+    r["views_one"] = Recipe(_mod("views", lambda v: v[:1]), RAISE)
+    r["views_none"] = Recipe(_val("views", None), RAISE)
+    r["views_matrix"] = Recipe(_val("views", [_femur_matrix(), _femur_matrix()]), RAISE)
+    r["views_same"] = Recipe(_mod("views", lambda v: [v[0], v[0]]), RAISE)
+    r.update(_extra_arg())
+    return r
+
+
+def _base_reconstruct() -> dict[str, Any]:
+    m = _fit_model()
+    return {
+        "model": m._core,
+        "faces": np.ascontiguousarray(m.faces, dtype=np.uint32),
+        "images": [im.copy() for im in _recon_images()],
+        "views": [v._core for v in _recon_views()],
+        "init_rotation": np.eye(3),
+        "init_scale": 1.0,
+        "init_translation": np.zeros(3),
+        "n_modes": None,
+        "pose": "similarity",
+        "regularization": 1.0,
+        "pose_iterations": 2,
+        "max_iterations": 4,
+        "tolerance": 0.02,
+        "sigma": 1.0,
+        "min_confidence": 0.05,
+        **_extract_kw(),
+    }
+
+
+def _check_reconstruct(out: Any, a: dict[str, Any]) -> None:
+    v = _fit_model().n_points
+    _arr(out["vertices"], (v, 3), "vertices")
+    _arr(out["model_points"], (v, 3), "model_points")
+    _arr(out["rotation"], (3, 3), "rotation")
+    assert out["scale"] > 0 and 1 <= out["iterations"] <= a["max_iterations"]
+    assert len(out["contours"]) == len(a["images"]) == len(out["residuals_px"])
+    assert np.isfinite(out["history"]).all()
+
+
+def _reconstruct_fp(out: Any) -> Any:
+    return (out["vertices"], out["beta"])
+
+
+def _recipes_reconstruct() -> dict[str, Recipe]:
+    r: dict[str, Recipe] = {
+        "model_none": Recipe(_val("model", None), RAISE),
+        "model_2d": Recipe(
+            _set("model", lambda: sa.ShapeModel.build(_rng().normal(size=(4, 6, 2)))._core), RAISE
+        ),
+        "faces_out_of_range": Recipe(_mod("faces", lambda a: a + 100000), RAISE),
+        "faces_int64": Recipe(_mod("faces", lambda a: a.astype(np.int64)), RAISE),
+        "images_empty_list": Recipe(_many(images=lambda a: [], views=lambda a: []), RAISE),
+        "images_fewer": Recipe(_mod("images", lambda v: v[:1]), RAISE),
+        "images_wrong_size": Recipe(
+            _mod("images", lambda v: [np.ascontiguousarray(v[0][:10]), v[1]]), RAISE
+        ),
+        "images_nan": Recipe(_mod("images", lambda v: [_poke(v[0], np.nan), v[1]]), RAISE),
+        "images_inf": Recipe(_mod("images", lambda v: [_poke(v[0], np.inf), v[1]]), RAISE),
+        "images_blank": Recipe(_mod("images", lambda v: [np.zeros_like(x) for x in v]), RAISE),
+        "images_fortran": Recipe(_mod("images", lambda v: [_fortran(x) for x in v]), SAME),
+        "images_none": Recipe(_val("images", None), RAISE),
+        "views_matrix": Recipe(_mod("views", lambda v: [_femur_matrix(), v[1]]), RAISE),
+        "init_behind": Recipe(_val("init_translation", np.array([0.0, -5000.0, 0.0])), RAISE),
+        "init_rotation_not_a_rotation": Recipe(_mod("init_rotation", lambda a: 2.0 * a), RAISE),
+        "init_rotation_nan": Recipe(_mod("init_rotation", partial(_poke, value=np.nan)), RAISE),
+        "init_translation_2": Recipe(_val("init_translation", np.zeros(2)), RAISE),
+        "init_scale_zero": Recipe(_val("init_scale", 0.0), RAISE),
+        "init_scale_nan": Recipe(_val("init_scale", math.nan), RAISE),
+        "n_modes_zero": Recipe(_val("n_modes", 0), RAISE),
+        "n_modes_huge": Recipe(_val("n_modes", 10**6), OK),
+        "pose_rigid": Recipe(_val("pose", "rigid"), OK),
+        "pose_fixed": Recipe(_val("pose", "fixed"), OK),
+        "pose_bad": Recipe(_val("pose", "affine"), RAISE),
+        "max_iterations_zero": Recipe(_val("max_iterations", 0), RAISE),
+        "pose_iterations_zero": Recipe(_val("pose_iterations", 0), OK),
+        "min_confidence_two": Recipe(_val("min_confidence", 2.0), RAISE),
+        "min_confidence_nan": Recipe(_val("min_confidence", math.nan), RAISE),
+        "regularization_zero": Recipe(_val("regularization", 0.0), RAISE),
+        "regularization_nan": Recipe(_val("regularization", math.nan), RAISE),
+        "tolerance_negative": Recipe(_val("tolerance", -1.0), RAISE),
+        "tolerance_nan": Recipe(_val("tolerance", math.nan), RAISE),
+        "sigma_negative": Recipe(_val("sigma", -1.0), RAISE),
+    }
+    r.update(_option_recipes())
+    r.update(_extra_arg())
+    return r
+
+
 SPECS: dict[str, Spec] = {
     # SimilarityCore
     "SimilarityCore": Spec(
@@ -1966,6 +2169,11 @@ SPECS: dict[str, Spec] = {
         },
     ),
     "drr": Spec(_base_drr, _check_drr, _recipes_drr()),
+    "extract_contour": Spec(_base_extract, _check_extract, _recipes_extract(), _extract_fp),
+    "triangulate": Spec(_base_triangulate, _check_triangulate, _recipes_triangulate()),
+    "reconstruct_from_contours": Spec(
+        _base_reconstruct, _check_reconstruct, _recipes_reconstruct(), _reconstruct_fp
+    ),
     "ncc": Spec(_base_ncc, _check_similarity(-1.0, 1.0), _recipes_images(1, mask=True, extra={})),
     "gradient_correlation": Spec(
         _base_gc, _check_similarity(-1.0, 1.0), _recipes_images(2, mask=False, extra={})

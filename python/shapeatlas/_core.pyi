@@ -19,6 +19,7 @@ __all__ = [
     "ViewCore",
     "__version__",
     "drr",
+    "extract_contour",
     "farthest_point_sampling",
     "fit",
     "gpa",
@@ -31,7 +32,9 @@ __all__ = [
     "nonrigid_icp",
     "procrustes_fit",
     "project_mask",
+    "reconstruct_from_contours",
     "silhouette",
+    "triangulate",
 ]
 
 class ShapeatlasError(ValueError): ...
@@ -304,6 +307,43 @@ def drr(
     step: float = 1.0,
     mu_water: float | None = None,
 ) -> NDArray[np.float32]: ...
+def extract_contour(
+    image: _F64,
+    templates: list[tuple[_F64, NDArray[np.uint32], bool]],
+    *,
+    n_nodes: int,
+    search: float,
+    step: float,
+    smoothness: float,
+    polarity: str,
+    sweeps: int,
+    sigma: float,
+) -> dict[str, Any]: ...
+def triangulate(views: list[ViewCore], pixels: _F64) -> _F64: ...
+def reconstruct_from_contours(
+    model: PcaModel,
+    faces: NDArray[np.uint32],
+    images: list[_F64],
+    views: list[ViewCore],
+    *,
+    init_rotation: _F64,
+    init_scale: float,
+    init_translation: _F64,
+    n_modes: int | None,
+    pose: str,
+    regularization: float,
+    pose_iterations: int,
+    max_iterations: int,
+    tolerance: float,
+    sigma: float,
+    min_confidence: float,
+    n_nodes: int,
+    search: float,
+    step: float,
+    smoothness: float,
+    polarity: str,
+    sweeps: int,
+) -> dict[str, Any]: ...
 def ncc(a: _F64, b: _F64, mask: NDArray[np.bool_] | None = None) -> float: ...
 def gradient_correlation(a: _F64, b: _F64) -> float: ...
 def mutual_information(

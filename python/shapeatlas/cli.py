@@ -94,12 +94,81 @@ def cmd_demo(args: argparse.Namespace) -> int:
         "parameters": {k: [float(x) for x in v] for k, v in params.items()},
         "timing_s": {"population": t_pop, "atlas": t_atlas, "validation": t_val},
     }
+    t0 = time.perf_counter()
+    xray = _demo_xray(atlas, args.seed, out)
+    metrics["xray_reconstruction"] = xray
+    metrics["timing_s"]["xray"] = time.perf_counter() - t0
     _write_json_atomic(os.path.join(out, "metrics.json"), metrics)
     atlas.mesh().export(os.path.join(out, "mean.ply"))
     print(
-        f"wrote {png}, validation.png, validation.json, metrics.json, atlas.h5, mean.ply to {out}"
+        f"wrote {png}, validation.png, validation.json, metrics.json, atlas.h5, mean.ply, "
+        f"xray_ap.png, xray_lateral.png, xray_femur.ply to {out}"
     )
     return 0
+
+
+def _demo_xray(atlas: Any, seed: int, out: str) -> dict[str, Any]:
+    """A new synthetic femur (not in the atlas), placed off the C-arm's isocentre and
+    rotated, voxelized into a CT phantom; two noisy DRRs (AP, lateral); the atlas
+    reconstructed from them; overlays written."""
+    from . import synth
+    from .mesh import Mesh
+    from .procrustes import SimilarityTransform
+    from .reconstruct import reconstruct_from_xrays
+    from .xray import View, drr
+
+    femur = synth.femur_scans(1, seed=seed + 1000)[0][0]
+    # the C-arm is centred on the hip: the femur is 8° and 7 mm off its isocentre
+    a = np.deg2rad(8.0)
+    rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1.0, 0], [-np.sin(a), 0, np.cos(a)]])
+    iso = np.asarray(femur.vertices).mean(axis=0)
+    pose = SimilarityTransform(rot, 1.0, iso - rot @ iso + [4.0, -3.0, 5.0])
+    patient = Mesh(pose.apply(femur.vertices), femur.faces)
+    # soft tissue 40 mm around the bone (its box's edges stay out of the contour search)
+    ct = synth.ct_phantom(patient, spacing=2.0, margin=40.0, shell=2.0)
+    views = [
+        View.from_c_arm(1000.0, 700.0, 1.2, (256, 256), primary_angle=angle, isocenter=iso)
+        for angle in (0.0, 90.0)
+    ]
+    images = [synth.poisson_noise(drr(ct, v), 1e4, seed=i) for i, v in enumerate(views)]
+    t0 = time.perf_counter()
+    res = reconstruct_from_xrays(atlas, images, views)
+    seconds = time.perf_counter() - t0
+    d = 0.5 * (
+        patient.closest_points(res.vertices).distance.mean()
+        + res.mesh.closest_points(patient.vertices).distance.mean()
+    )
+    _write_xray_outputs(res, images, views, ["ap", "lateral"], os.path.join(out, "xray"))
+    from .io import write_mesh
+
+    write_mesh(os.path.join(out, "xray_femur.ply"), (res.vertices, res.faces))
+    print(
+        f"X-ray reconstruction of a new femur from two noisy DRRs (AP, lateral) in {seconds:.1f} s "
+        f"({res.iterations} iterations): mean surface distance {d:.2f} mm to the true surface"
+    )
+    return {"surface_distance_mm": float(d), "seconds": seconds, **res.report()}
+
+
+def _write_xray_outputs(
+    res: Any, images: Sequence[Any], views: Sequence[Any], names: Sequence[str], base: str
+) -> list[str]:
+    """One overlay PNG per view, ``{base}_{name}.png``: the image, the final silhouette and the
+    extracted contour (coloured by confidence), titled with the residuals."""
+    from .plots import plot_xray_overlay
+
+    written = []
+    for i, (img, v, name) in enumerate(zip(images, views, names, strict=True)):
+        rp = res.residuals_px[i][res.used[i]]
+        title = (
+            f"{name}: {int(res.used[i].sum())}/{len(res.used[i])} contour points used, "
+            f"median residual {np.median(rp) if len(rp) else float('nan'):.2f} px"
+        )
+        written.append(
+            plot_xray_overlay(
+                img, v, res.vertices, res.faces, f"{base}_{name}.png", res.contours[i], title
+            )
+        )
+    return written
 
 
 _MESH_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb", ".vtk", ".vtu", ".vtp")
@@ -337,6 +406,65 @@ def cmd_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reconstruct(args: argparse.Namespace) -> int:
+    """Reconstruct a bone from calibrated X-ray images with an atlas: the mesh, a JSON report
+    and one overlay PNG per view."""
+    from .atlas import Atlas
+    from .io import write_mesh
+    from .procrustes import SimilarityTransform
+    from .reconstruct import read_image, reconstruct_from_xrays
+    from .xray import View
+
+    if len(args.view) != len(args.image):
+        raise ShapeatlasError(
+            f"Expected one --image per --view: {len(args.view)} views, {len(args.image)} images"
+        )
+    atlas = Atlas.load(args.model)
+    if atlas.faces is None:
+        raise ShapeatlasError(f"the model in {args.model!r} has no faces: it cannot be fitted")
+    views = [View.from_json(p) for p in args.view]
+    images = [read_image(p) for p in args.image]
+    init = None
+    if args.init:
+        with open(args.init, encoding="utf-8") as f:
+            m = np.asarray(json.load(f), dtype=np.float64)
+        if m.shape != (4, 4):
+            raise ShapeatlasError(f"Expected a 4 × 4 matrix in {args.init!r}, got {m.shape}")
+        init = SimilarityTransform.from_matrix(m)
+    t0 = time.perf_counter()
+    res = reconstruct_from_xrays(
+        atlas,
+        images,
+        views,
+        init,
+        n_modes=args.n_modes,
+        regularization=args.regularization,
+        search=args.search,
+        polarity=args.polarity,
+    )
+    seconds = time.perf_counter() - t0
+    write_mesh(args.output, (res.vertices, res.faces))
+    base = os.path.splitext(args.output)[0]
+    names = [os.path.splitext(os.path.basename(p))[0] for p in args.image]
+    if len(set(names)) != len(names):
+        names = [f"view{i}" for i in range(len(names))]
+    pngs = _write_xray_outputs(res, images, views, names, base)
+    report = {
+        "model": str(args.model),
+        "views": [str(p) for p in args.view],
+        "images": [str(p) for p in args.image],
+        "seconds": seconds,
+        **res.report(),
+    }
+    _write_json_atomic(base + "_reconstruct.json", report)
+    state = "converged" if res.converged else "did NOT converge"
+    print(
+        f"reconstructed in {seconds:.2f} s ({res.iterations} iterations, {state}); wrote "
+        f"{args.output}, {base}_reconstruct.json and {', '.join(pngs)}"
+    )
+    return 0
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     """What is in a model file."""
     from .atlas import Atlas
@@ -427,6 +555,36 @@ def build_parser() -> argparse.ArgumentParser:
         "--regularization", type=float, default=1.0, help="noise variance, mm² (default: 1)"
     )
     ft.set_defaults(func=cmd_fit)
+
+    r = sub.add_parser(
+        "reconstruct", help="reconstruct a bone from calibrated X-ray images with an atlas"
+    )
+    r.add_argument("model", help="atlas / model file (.h5 or .npz)")
+    r.add_argument(
+        "--view", action="append", required=True, help="a view JSON (View.to_json); repeat"
+    )
+    r.add_argument(
+        "--image",
+        action="append",
+        required=True,
+        help="its image (PNG/TIFF, .npy, 2D NIfTI), in the order of the views; repeat",
+    )
+    r.add_argument("-o", "--output", required=True, help="reconstructed mesh (e.g. bone.ply)")
+    r.add_argument("--init", help="JSON 4 × 4 model → world matrix (default: centred in the views)")
+    r.add_argument("--n-modes", type=int, default=None, help="fit at most this many modes")
+    r.add_argument(
+        "--regularization", type=float, default=1.0, help="noise variance, mm² (default: 1)"
+    )
+    r.add_argument(
+        "--search", type=float, default=15.0, help="contour search length, pixels (default: 15)"
+    )
+    r.add_argument(
+        "--polarity",
+        choices=["bright", "dark", "any"],
+        default="bright",
+        help="bone brighter (default, DRRs and displayed radiographs) or darker than around it",
+    )
+    r.set_defaults(func=cmd_reconstruct)
 
     i = sub.add_parser("info", help="what is in a model file")
     i.add_argument("model", help="model file")

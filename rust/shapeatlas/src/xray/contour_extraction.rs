@@ -255,7 +255,8 @@ impl ImageGradient {
     /// The image's edge pixels for an outer contour: local maxima of the gradient magnitude
     /// along the gradient direction (non-maximum suppression), of the given polarity, weighted
     /// by how much the image just outside looks like background, and kept above `threshold`
-    /// times the 99th percentile of those weights: pixel centres `(u, v)` with the unit
+    /// times the 99th percentile of those weights or above 4 times their median (the noise's
+    /// maxima), whichever is lower: pixel centres `(u, v)` with the unit
     /// direction pointing out of the bone (for `Polarity::Any`, along the gradient).
     pub fn outer_edges(&self, polarity: Polarity, threshold: f64) -> Vec<([f64; 2], [f64; 2])> {
         let (w, h) = (self.width, self.height);
@@ -299,14 +300,23 @@ impl ImageGradient {
         }
         let mut ws: Vec<f64> = cand.iter().map(|c| c.2).collect();
         let k = ((ws.len() - 1) as f64 * 0.99).round() as usize;
-        let (_, q, _) = ws.select_nth_unstable_by(k, f64::total_cmp);
-        let cut = threshold * *q;
+        let q99 = *ws.select_nth_unstable_by(k, f64::total_cmp).1;
+        let k = (ws.len() - 1) / 2;
+        let median = *ws.select_nth_unstable_by(k, f64::total_cmp).1;
+        // relative to the strongest edges, or well above the noise's local maxima (a much
+        // stronger edge elsewhere, such as the border of the patient, must not hide the
+        // bone's)
+        let cut = (threshold * q99).min(NOISE_FACTOR * median);
         cand.into_iter()
             .filter(|c| c.2 >= cut)
             .map(|c| (c.0, c.1))
             .collect()
     }
 }
+
+/// An edge pixel is kept when its weight exceeds this many times the median weight of all the
+/// local maxima (most of which are noise), whatever the strongest edges.
+const NOISE_FACTOR: f64 = 4.0;
 
 /// Separable Gaussian blur (kernel truncated at 3σ, edges clamped).
 fn gaussian_blur(image: &[f64], w: usize, h: usize, sigma: f64) -> Result<Vec<f64>> {

@@ -59,6 +59,21 @@ pub fn triangulate(views: &[&View], pixels: &[[f64; 2]]) -> Result<P3> {
         got: "a singular system".into(),
     })?;
     let x = [x[0], x[1], x[2]];
+    // rays from one source meet only at that source
+    let scale = views
+        .iter()
+        .map(|v| crate::vec3::norm(v.source()))
+        .fold(1.0, f64::max);
+    if let Some(i) = views
+        .iter()
+        .position(|v| crate::vec3::norm(crate::vec3::sub(x, v.source())) <= 1e-6 * scale)
+    {
+        return Err(Error::InvalidArgument {
+            name: "views",
+            expected: "views whose rays through the pixels intersect at an angle".into(),
+            got: format!("rays that meet at the source of view {i} (the same source twice?)"),
+        });
+    }
     if let Some(i) = views.iter().position(|v| v.project_point(x).1 <= 0.0) {
         return Err(Error::InvalidArgument {
             name: "pixels",
