@@ -13,7 +13,7 @@ use pyo3::types::PyDict;
 use shapeatlas::fitting::Pose;
 use shapeatlas::xray::{
     self, Attenuation, Contour, DrrMethod, DrrOptions, ExtractOptions, ExtractedContour,
-    ImageGradient, Polarity, ReconstructOptions, View, XrayImage,
+    ImageGradient, Orientation, Polarity, ReconstructOptions, View, XrayImage,
 };
 
 /// A calibrated view (`shapeatlas::xray::View`), validated once; `shapeatlas.View` wraps it.
@@ -28,12 +28,37 @@ fn flat3(m: [[f64; 3]; 3]) -> Vec<f64> {
 
 #[pymethods]
 impl ViewCore {
-    /// A view from its `(3, 4)` projection matrix and image size.
+    /// A view from its `(3, 4)` projection matrix and image size; `mirrored` (a bool) or
+    /// `front` (a `(3,)` point in front of the source) chooses the sign of the matrix (default:
+    /// a standard, unmirrored camera).
     #[new]
-    fn new(matrix: PyReadonlyArray2<'_, f64>, width: usize, height: usize) -> PyResult<Self> {
+    #[pyo3(signature = (matrix, width, height, *, mirrored=None, front=None))]
+    fn new(
+        matrix: PyReadonlyArray2<'_, f64>,
+        width: usize,
+        height: usize,
+        mirrored: Option<bool>,
+        front: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Self> {
         let p = fixed2::<3, 4>(&matrix, "matrix")?;
-        let inner = View::new(p, width, height).map_err(to_py_err)?;
+        let orientation = match (mirrored, &front) {
+            (Some(_), Some(_)) => {
+                return Err(err(
+                    "Expected `mirrored` or `front`, not both (`front` detects the orientation)",
+                ))
+            }
+            (Some(true), None) => Orientation::Mirrored,
+            (Some(false), None) | (None, None) => Orientation::Standard,
+            (None, Some(x)) => Orientation::InFront(fixed1::<3>(x, "front")?),
+        };
+        let inner = View::with_orientation(p, width, height, orientation).map_err(to_py_err)?;
         Ok(Self { inner })
+    }
+
+    /// Whether the image is mirrored (`det P[:, :3] < 0` with positive depth in front).
+    #[getter]
+    fn mirrored(&self) -> bool {
+        self.inner.mirrored()
     }
 
     /// `P = K [R | t]` from intrinsics `K (3, 3)`, a rotation `R (3, 3)` and `t (3,)`.
@@ -141,7 +166,7 @@ fn silhouette<'py>(
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let v = &view.inner;
     let inner = &mesh.inner;
-    let contours = detached(py, || Ok(xray::silhouette(inner, v, outer_only)))?;
+    let contours = detached(py, || xray::silhouette(inner, v, outer_only))?;
     contours
         .into_iter()
         .map(|c| {

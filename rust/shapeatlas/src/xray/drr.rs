@@ -98,6 +98,13 @@ pub fn drr(
             });
         }
     }
+    // a volume wholly behind the source renders nothing: say so rather than return zeros
+    let [n0, n1, n2] = grid.shape();
+    let corners = (0..8).map(|c| {
+        let e = |bit: usize, n: usize| if c & bit != 0 { n as f64 - 0.5 } else { -0.5 };
+        grid.index_to_world([e(1, n0), e(2, n1), e(4, n2)])
+    });
+    view.check_sees("view", corners)?;
     // attenuation read on the fly along each ray, in the data's own type and memory order
     // (no per-call copy of the volume)
     let strides = data.strides();

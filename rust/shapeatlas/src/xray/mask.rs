@@ -10,8 +10,10 @@ use rayon::prelude::*;
 /// are skipped.
 ///
 /// # Errors
-/// [`crate::Error::TooLarge`] when the image cannot be allocated.
+/// [`crate::Error::TooLarge`] when the image cannot be allocated;
+/// [`crate::Error::InvalidArgument`] naming `view` when the whole mesh lies behind the source.
 pub fn project_mask(mesh: &TriMesh, view: &View) -> crate::Result<Vec<bool>> {
+    view.check_sees("view", mesh.vertices().iter().copied())?;
     let (w, h) = (view.width(), view.height());
     let proj: Vec<([f64; 2], f64)> = mesh
         .vertices()

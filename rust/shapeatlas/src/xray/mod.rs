@@ -22,4 +22,4 @@ pub use reconstruct::{reconstruct_from_contours, ReconstructOptions, XrayFit, Xr
 pub use silhouette::{silhouette, Contour};
 pub use similarity::{gradient_correlation, mutual_information, normalized_cross_correlation};
 pub use triangulate::triangulate;
-pub use view::View;
+pub use view::{Orientation, View};

@@ -252,7 +252,10 @@ fn extract_all(
         .iter()
         .zip(gradients)
         .map(|(im, g)| {
-            let templates = silhouette(&mesh, im.view, true);
+            let templates = silhouette(&mesh, im.view, true).map_err(|_| Error::Numerical {
+                what: "reconstruct_from_xrays",
+                detail: "the model moved behind a view's source (the fit diverged)".into(),
+            })?;
             extract_contour(g, &templates, &options.extract)
         })
         .collect()
@@ -354,6 +357,16 @@ pub fn reconstruct_from_contours(
     let mut converged = false;
     let mut iterations = 0;
     let sigma2 = options.regularization;
+    for (i, im) in images.iter().enumerate() {
+        let start = phi.instance(&beta).into_iter().map(|q| init.apply_point(q));
+        im.view
+            .check_sees("init", start)
+            .map_err(|_| Error::InvalidArgument {
+                name: "init",
+                expected: "a pose in which every view sees the model".into(),
+                got: format!("the model wholly behind the source of view {i}"),
+            })?;
+    }
     let mut relax: f64 = 1.0;
     let mut x = phi.instance(&beta);
     let mut y: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();

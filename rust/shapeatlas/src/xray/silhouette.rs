@@ -38,9 +38,14 @@ pub struct Contour {
 ///   next to which a ray from the source misses the mesh), chained and closed across the
 ///   crossings of the projected contour curves — the outer contour templates of 2D/3D femur reconstruction (Dong et al.).
 ///
-/// Edges with an end behind the source are ignored: a view that does not see the mesh gives
-/// no contours.
-pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour> {
+/// Edges with an end behind the source are ignored: a view that sees the mesh outside its
+/// image still gives its contours (in pixels beyond the image).
+///
+/// # Errors
+/// [`crate::Error::InvalidArgument`] naming `view` when the whole mesh lies behind the
+/// source (see [`View::check_sees`]).
+pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> crate::Result<Vec<Contour>> {
+    view.check_sees("view", mesh.vertices().iter().copied())?;
     let s = view.source();
     let verts = mesh.vertices();
     // Faces patches with normal cones: a patch that wholly faces the source (or wholly faces
@@ -118,7 +123,7 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
     if outer_only {
         chains = close_gaps(chains, &px);
     }
-    chains
+    Ok(chains
         .into_iter()
         .map(|(vs, closed, kinds)| {
             let m = vs.len();
@@ -145,7 +150,7 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> Vec<Contour>
                 gap: kinds.iter().map(|k| *k == Seg::Gap).collect(),
             }
         })
-        .collect()
+        .collect())
 }
 
 /// Whether a ray from the source just beside the projected edge misses the mesh on one side.
@@ -411,6 +416,7 @@ mod tests {
             )
             .unwrap();
             let got: HashSet<[u32; 2]> = silhouette(&mesh, &view, false)
+                .unwrap()
                 .iter()
                 .flat_map(|c| {
                     let n = if c.closed {

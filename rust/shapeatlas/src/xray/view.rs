@@ -15,6 +15,23 @@ pub struct View {
     /// `P[:, :3]⁻¹`
     m_inv: [[f64; 3]; 3],
     source: P3,
+    mirrored: bool,
+}
+
+/// Which way a projection matrix's sign is chosen (points in front of the source must have a
+/// positive homogeneous depth `w`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Orientation {
+    /// The usual camera: `det P[:, :3] > 0` once normalized (`P = K [R | t]` with `K`'s
+    /// diagonal positive and `R` a rotation).
+    Standard,
+    /// A mirrored image: `det P[:, :3] < 0` once normalized — pixels in `(row, column)`
+    /// order, or an image seen from the detector's other side (a `P` fitted by DLT to a
+    /// phantom, or exported by another tool).
+    Mirrored,
+    /// The sign that puts this world point in front of the source (`w > 0`), which also tells
+    /// whether the view is mirrored.
+    InFront(P3),
 }
 
 impl View {
@@ -27,6 +44,20 @@ impl View {
     /// [`Error::InvalidArgument`] for non-finite entries, a rank-deficient `P[:, :3]` (no
     /// finite source), or a zero image size.
     pub fn new(p: [[f64; 4]; 3], width: usize, height: usize) -> Result<Self> {
+        Self::with_orientation(p, width, height, Orientation::Standard)
+    }
+
+    /// A view from its projection matrix, image size and [`Orientation`].
+    ///
+    /// # Errors
+    /// As [`new`](Self::new); [`Error::InvalidArgument`] naming `front` when the point of
+    /// [`Orientation::InFront`] is not finite or lies on the source's focal plane (`w = 0`).
+    pub fn with_orientation(
+        p: [[f64; 4]; 3],
+        width: usize,
+        height: usize,
+        orientation: Orientation,
+    ) -> Result<Self> {
         if !p.iter().flatten().all(|v| v.is_finite()) {
             return Err(Error::InvalidArgument {
                 name: "matrix",
@@ -67,14 +98,33 @@ impl View {
                 got: format!("determinant {d:e}"),
             });
         }
-        // positive depth in front: det(M) > 0 makes w = depth along the viewing direction
-        if d < 0.0 {
+        // positive depth in front: for a standard camera det(M) > 0 makes w the depth along
+        // the viewing direction; a mirrored one has det(M) < 0 with w > 0 in front
+        let flip = match orientation {
+            Orientation::Standard => d < 0.0,
+            Orientation::Mirrored => d > 0.0,
+            Orientation::InFront(x) => {
+                let w = p[2][0] * x[0] + p[2][1] * x[1] + p[2][2] * x[2] + p[2][3];
+                let scale_w = p[2].iter().map(|v| v.abs()).fold(0.0, f64::max)
+                    * (1.0 + x.iter().map(|v| v.abs()).fold(0.0, f64::max));
+                if !(x.iter().all(|v| v.is_finite()) && w.abs() > 1e-12 * scale_w) {
+                    return Err(Error::InvalidArgument {
+                        name: "front",
+                        expected: "a finite point in front of (or behind) the source, off its focal plane".into(),
+                        got: format!("{x:?} (w = {w:e})"),
+                    });
+                }
+                w < 0.0
+            }
+        };
+        if flip {
             for row in p.iter_mut() {
                 for v in row.iter_mut() {
                     *v = -*v;
                 }
             }
         }
+        let mirrored = (d < 0.0) != flip;
         let m = [
             [p[0][0], p[0][1], p[0][2]],
             [p[1][0], p[1][1], p[1][2]],
@@ -88,6 +138,7 @@ impl View {
             height,
             m_inv,
             source: [-s[0], -s[1], -s[2]],
+            mirrored,
         })
     }
 
@@ -149,6 +200,37 @@ impl View {
         self.source
     }
 
+    /// Whether the image is mirrored (`det P[:, :3] < 0` with positive depth in front).
+    pub fn mirrored(&self) -> bool {
+        self.mirrored
+    }
+
+    /// `Ok` when some of `points` lie in front of the source.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] naming `what` when every point (there is at least one) lies
+    /// at or behind the source: the view cannot see it (often a mirrored projection matrix
+    /// read as a standard one).
+    pub fn check_sees(&self, what: &'static str, points: impl IntoIterator<Item = P3>) -> Result<()> {
+        let mut n = 0usize;
+        for x in points {
+            if self.project_point(x).1 > 0.0 {
+                return Ok(());
+            }
+            n += 1;
+        }
+        if n == 0 {
+            return Ok(());
+        }
+        Err(Error::InvalidArgument {
+            name: what,
+            expected: "something in front of the view's source".into(),
+            got: format!(
+                "all {n} points behind the source (is the projection matrix mirrored? a (row, column) pixel order or an image seen from the detector side has det P[:, :3] < 0: build the view with mirrored=True, or give a point known to be in front)"
+            ),
+        })
+    }
+
     /// Pixel `(u, v)` and depth `w` of a world point; `w ≤ 0` behind the source.
     #[inline]
     pub fn project_point(&self, x: P3) -> ([f64; 2], f64) {
@@ -167,7 +249,8 @@ impl View {
     }
 
     /// `(K, R, t)` with `P ∝ K [R | t]`, `K` upper triangular with positive diagonal and
-    /// `K[2][2] = 1`, `R` a rotation (RQ decomposition of `P[:, :3]`).
+    /// `K[2][2] = 1`, `R` a rotation (RQ decomposition of `P[:, :3]`); for a
+    /// [`mirrored`](Self::mirrored) view `R` is a reflection (determinant −1).
     pub fn decompose(&self) -> ([[f64; 3]; 3], [[f64; 3]; 3], P3) {
         use nalgebra::Matrix3;
         let p = &self.p;
@@ -266,6 +349,25 @@ mod tests {
         }
         let vn = View::new(pn, 512, 500).unwrap();
         assert_eq!(vn.matrix(), v.matrix());
+        // a mirrored copy: (row, column) pixel order
+        let mut pm = v.matrix();
+        pm.swap(0, 1);
+        let std = View::new(pm, 500, 512).unwrap();
+        let x = [1.0, 2.0, 3.0];
+        assert!(!std.mirrored() && std.project_point(x).1 < 0.0);
+        assert!(std.check_sees("mesh", [x]).is_err());
+        let mir = View::with_orientation(pm, 500, 512, Orientation::Mirrored).unwrap();
+        let det = View::with_orientation(pm, 500, 512, Orientation::InFront(x)).unwrap();
+        assert!(mir.mirrored() && det.mirrored());
+        assert_eq!(mir.matrix(), det.matrix());
+        let (a, _) = v.project_point(x);
+        let (b, w) = mir.project_point(x);
+        assert!(w > 0.0 && (a[0] - b[1]).abs() < 1e-9 && (a[1] - b[0]).abs() < 1e-9);
+        assert_eq!(mir.source(), v.source());
+        assert!(mir.check_sees("mesh", [x]).is_ok());
+        let d = mir.ray_direction(b);
+        let dv = v.ray_direction(a);
+        assert!((0..3).all(|i| (d[i] - dv[i]).abs() < 1e-12));
         assert!(View::new(
             [
                 [1.0, 0.0, 0.0, 0.0],
