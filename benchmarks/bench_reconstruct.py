@@ -48,7 +48,9 @@ def perturb(t: sa.SimilarityTransform, centre, seed: int, mm=10.0, deg=10.0):
     r = Rotation.from_rotvec(np.deg2rad(deg) * axis / np.linalg.norm(axis)).as_matrix()
     d = rng.normal(size=3)
     d *= mm / np.linalg.norm(d)
-    return sa.SimilarityTransform(r @ t.rotation, t.scale, r @ (t.translation - centre) + centre + d)
+    return sa.SimilarityTransform(
+        r @ t.rotation, t.scale, r @ (t.translation - centre) + centre + d
+    )
 
 
 def main() -> None:

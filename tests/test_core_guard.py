@@ -996,7 +996,7 @@ def _base_nonrigid() -> dict[str, Any]:
 
 
 def _base_view_new() -> dict[str, Any]:
-    return {"matrix": _femur_matrix(), "width": W, "height": H}
+    return {"matrix": _femur_matrix(), "width": W, "height": H, "mirrored": None, "front": None}
 
 
 def _base_from_intrinsics() -> dict[str, Any]:
@@ -1730,6 +1730,15 @@ def _recipes_view_new() -> dict[str, Recipe]:
     for side in ("width", "height"):
         r.update(_uint_recipes(side))
     r["width_2pow40"] = Recipe(_val("width", 2**40), OK)
+    r["mirrored_true"] = Recipe(_val("mirrored", True), OK)
+    r["mirrored_false"] = Recipe(_val("mirrored", False), SAME)
+    r["mirrored_str"] = Recipe(_val("mirrored", "yes"), RAISE)
+    iso = np.array(_femur_iso())
+    r["front_iso"] = Recipe(_val("front", iso), SAME)
+    r["front_and_mirrored"] = Recipe(_many(front=lambda a: iso, mirrored=lambda a: True), RAISE)
+    r["front_nan"] = Recipe(_val("front", np.array([np.nan, 0.0, 0.0])), RAISE)
+    r["front_2"] = Recipe(_val("front", np.zeros(2)), RAISE)
+    r["front_source"] = Recipe(_set("front", lambda: np.asarray(_femur_view().source)), RAISE)
     return r
 
 
@@ -1927,7 +1936,11 @@ def _recon_templates() -> list[Any]:
     m = _fit_model()
     cs = sa.silhouette(sa.Mesh(m.mean.reshape(-1, 3), m.faces), _recon_views()[0], True)
     return [
-        (np.ascontiguousarray(c.points), np.ascontiguousarray(c.vertices, dtype=np.uint32), c.closed)
+        (
+            np.ascontiguousarray(c.points),
+            np.ascontiguousarray(c.vertices, dtype=np.uint32),
+            c.closed,
+        )
         for c in cs
     ]
 

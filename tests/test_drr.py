@@ -115,12 +115,12 @@ def test_siddon_box_source_inside_integrates_from_the_source():
     assert length[16, 16] < full
 
 
-def test_box_behind_the_source_renders_zero():
+def test_box_behind_the_source_is_an_error():
     vol = sa.Volume(np.ones((10, 10, 10)), 1.0, (0, 0, 0))
     view = sa.View.from_c_arm(1000, 600, 0.5, (32, 32), primary_angle=180, isocenter=(5, -900, 5))
     assert (view.depth(vol.voxel_centres()) < 0).all()
-    img = sa.drr(vol, view, attenuation=None)
-    assert not img.any()
+    with pytest.raises(ValueError, match="behind the source"):
+        sa.drr(vol, view, attenuation=None)
 
 
 @pytest.mark.parametrize(

@@ -16,7 +16,6 @@ import shapeatlas as sa
 trimesh = pytest.importorskip("trimesh")
 
 
-
 def _symmetric_distance(vertices, faces, target):
     """Mean symmetric surface distance by trimesh (not our BVH)."""
     fitted = trimesh.Trimesh(vertices, faces, process=False)

@@ -67,7 +67,9 @@ def test_two_views_from_a_perturbed_start(xrays, seed):
     assert d < 1.5, (start, d)
     assert start > 3.5
     assert res.converged and res.iterations < 40
-    for c, rp, rm, u in zip(res.contours, res.residuals_px, res.residuals_mm, res.used):
+    for c, rp, rm, u in zip(
+        res.contours, res.residuals_px, res.residuals_mm, res.used, strict=True
+    ):
         assert len(c) > 150 and len(rp) == len(c) == len(rm) == len(u)
         assert u.mean() > 0.5
         # the model's own misfit on this fold is ~1 mm, i.e. ~2–3 px
@@ -133,7 +135,7 @@ def test_lbp_contour_beats_the_nearest_edge_under_clutter(xrays):
     edges = feature.canny(image, sigma=1.5)
     base = []
     offs = np.arange(-12.0, 12.5, 0.5)
-    for c, n in zip(e.template, e.normals):
+    for c, n in zip(e.template, e.normals, strict=True):
         q = np.rint(c[None] + offs[:, None] * n[None]).astype(int)
         ok = (q[:, 0] >= 0) & (q[:, 0] < view.width) & (q[:, 1] >= 0) & (q[:, 1] < view.height)
         hit = np.zeros(len(q), bool)
@@ -175,7 +177,9 @@ def test_default_start_and_a_synthetic_femur():
     images = [sa.project_mask(truth, v).astype(float) for v in views]
     res = sa.reconstruct_from_xrays(model, images, views)
     assert res.converged
-    assert _symmetric_distance(res.vertices, model.faces, sa.Mesh(truth.vertices, truth.faces)) < 0.5
+    assert (
+        _symmetric_distance(res.vertices, model.faces, sa.Mesh(truth.vertices, truth.faces)) < 0.5
+    )
 
 
 @pytest.fixture(scope="module")
@@ -215,7 +219,9 @@ def test_errors_name_the_argument(small):
     with pytest.raises(TypeError, match="View"):
         sa.reconstruct_from_xrays(model, images, [views[0], "b"])
     with pytest.raises(ValueError, match="surface model"):
-        sa.reconstruct_from_xrays(sa.ShapeModel.build(np.random.rand(5, 4, 3)), images, views)
+        sa.reconstruct_from_xrays(
+            sa.ShapeModel.build(np.random.default_rng(0).random((5, 4, 3))), images, views
+        )
     blank = [np.zeros(v.shape) for v in views]
     with pytest.raises(ValueError, match="confident contour points"):
         sa.reconstruct_from_xrays(model, blank, views)

@@ -1,5 +1,6 @@
-"""Bad input to the X-ray engines (issue 4, item 7): clear errors that name the argument, and
-the cases that are not errors (a view that does not see the mesh, points behind the source).
+"""Bad input to the X-ray engines (issue 4, item 7; issue 11, item 7): clear errors that name
+the argument — a view that sees nothing of the mesh or volume among them — and the cases that
+are not errors (a mesh outside the image, points behind the source), and mirrored views.
 """
 
 from __future__ import annotations
@@ -31,22 +32,70 @@ def _p() -> np.ndarray:
     return sa.View.from_c_arm(1000.0, 600.0, 0.5, (48, 40)).matrix.copy()
 
 
-# ---------------------------------------------------------------- not errors
-def test_view_that_does_not_see_the_mesh(sphere):
-    # the sphere is behind the source
+# ---------------------------------------------------------------- a view that sees nothing
+def test_a_mesh_wholly_behind_the_source_is_an_error(sphere):
+    """An empty silhouette or an all-false mask would be a result users trust (issue 11,
+    item 7): a mesh wholly behind the source raises, naming the view."""
     behind = sa.View.from_c_arm(1000, 600, 0.5, (64, 64), primary_angle=180, isocenter=(0, -900, 0))
     assert (behind.depth(sphere.vertices) < 0).all()
-    assert sa.silhouette(sphere, behind) == []
-    assert sa.silhouette(sphere, behind, outer_only=True) == []
-    assert not sa.project_mask(sphere, behind).any()
+    for call in (
+        lambda: sa.silhouette(sphere, behind),
+        lambda: sa.silhouette(sphere, behind, outer_only=True),
+        lambda: sa.project_mask(sphere, behind),
+    ):
+        with pytest.raises(ValueError, match=r"`view`.*behind the source.*mirrored"):
+            call()
+    # projecting points is not an error: rows of NaN flag the points behind
     uv = behind.project(sphere.vertices)
     assert uv.shape == (len(sphere.vertices), 2) and np.isnan(uv).all()
 
 
-def test_drr_of_a_volume_the_view_does_not_see(vol):
+def test_a_mesh_in_front_but_outside_the_image_is_not_an_error(sphere):
+    aside = sa.View.from_c_arm(1000, 600, 0.5, (64, 64), isocenter=(300.0, 0.0, 0.0))
+    cs = sa.silhouette(sphere, aside, outer_only=True)
+    assert cs and all((c.points[:, 0] < 0).all() for c in cs)
+    assert not sa.project_mask(sphere, aside).any()
+
+
+def test_drr_of_a_volume_wholly_behind_the_source_is_an_error(vol):
     behind = sa.View.from_c_arm(1000, 600, 0.5, (16, 16), primary_angle=180, isocenter=(0, -900, 0))
-    img = sa.drr(vol.with_data(np.ones(vol.shape)), behind, attenuation=None)
-    assert img.shape == (16, 16) and not img.any()
+    with pytest.raises(ValueError, match=r"`view`.*behind the source"):
+        sa.drr(vol.with_data(np.ones(vol.shape)), behind, attenuation=None)
+
+
+def test_mirrored_views_render_what_the_standard_view_renders(sphere, vol):
+    """A P in (row, column) pixel order (a DLT fit, DiffDRR's rays): read as a standard camera
+    it puts the scene behind the source (an error now, an all-zero DRR before); declared
+    mirrored, or detected from a point in front, it renders the transposed images."""
+    std = sa.View.from_c_arm(1000.0, 600.0, 0.5, (48, 40))
+    rc = std.matrix[[1, 0, 2]]
+    as_standard = sa.View(rc, 40, 48)
+    assert not as_standard.mirrored
+    with pytest.raises(ValueError, match="mirrored"):
+        sa.project_mask(sphere, as_standard)
+    for mirrored in (sa.View(rc, 40, 48, mirrored=True), sa.View(rc, 40, 48, front=[0, 0, 0])):
+        assert mirrored.mirrored
+        np.testing.assert_array_equal(
+            sa.project_mask(sphere, mirrored), sa.project_mask(sphere, std).T
+        )
+        ct = vol.with_data(np.ones(vol.shape))
+        np.testing.assert_allclose(
+            sa.drr(ct, mirrored, attenuation=None), sa.drr(ct, std, attenuation=None).T, rtol=1e-5
+        )
+        a = sa.silhouette(sphere, mirrored, outer_only=True)[0].points
+        b = sa.silhouette(sphere, std, outer_only=True)[0].points
+        assert len(a) == len(b) and np.abs(np.sort(a[:, 0]) - np.sort(b[:, 1])).max() < 1e-9
+        back = sa.View.from_json(mirrored.to_json())
+        assert back.mirrored and np.allclose(back.matrix, mirrored.matrix)
+        import pickle
+
+        assert pickle.loads(pickle.dumps(mirrored)).mirrored
+    with pytest.raises(ValueError, match="not both"):
+        sa.View(rc, 40, 48, mirrored=True, front=[0, 0, 0])
+    with pytest.raises(ValueError, match="front"):
+        sa.View(rc, 40, 48, front=std.source)
+    with pytest.raises(TypeError, match="mirrored"):
+        sa.View(rc, 40, 48, mirrored="yes")
 
 
 def test_points_behind_the_source_are_flagged_not_projected(view):

@@ -34,6 +34,7 @@ from .fitting import FitResult, complete, fit
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
+from .rbf import KERNELS, RbfWarp, ThinPlateSpline
 from .reconstruct import (
     ExtractedContour,
     XrayReconstruction,
@@ -42,7 +43,6 @@ from .reconstruct import (
     reconstruct_from_xrays,
     triangulate,
 )
-from .rbf import KERNELS, RbfWarp, ThinPlateSpline
 from .registration import IcpResult, NonrigidResult, icp, nonrigid_icp
 from .spatial import farthest_point_sampling
 from .volume import (

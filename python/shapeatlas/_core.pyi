@@ -257,7 +257,17 @@ def nonrigid_default_schedule() -> list[tuple[float, float, int]]: ...
 
 @final
 class ViewCore:
-    def __new__(cls, matrix: _F64, width: int, height: int) -> ViewCore: ...
+    def __new__(
+        cls,
+        matrix: _F64,
+        width: int,
+        height: int,
+        *,
+        mirrored: bool | None = None,
+        front: _F64 | None = None,
+    ) -> ViewCore: ...
+    @property
+    def mirrored(self) -> bool: ...
     @staticmethod
     def from_intrinsics(K: _F64, R: _F64, t: _F64, width: int, height: int) -> ViewCore: ...  # noqa: N803
     @property

@@ -348,7 +348,9 @@ class XrayReconstruction:
         """A JSON-ready summary: iterations, convergence, and per view the number of nodes,
         how many were used, and the mean/max residuals of those (pixels and world units)."""
         views = []
-        for c, rp, rm, u in zip(self.contours, self.residuals_px, self.residuals_mm, self.used):
+        for c, rp, rm, u in zip(
+            self.contours, self.residuals_px, self.residuals_mm, self.used, strict=True
+        ):
             rp, rm = rp[u], rm[u]
             views.append(
                 {
@@ -495,7 +497,7 @@ def reconstruct_from_xrays(
         )
     if not vs:
         raise ShapeatlasError("Expected at least one image and its view, got none")
-    pix = [_image(im, f"images[{i}]", v) for i, (im, v) in enumerate(zip(ims, vs))]
+    pix = [_image(im, f"images[{i}]", v) for i, (im, v) in enumerate(zip(ims, vs, strict=True))]
     if init is None:
         t0 = _default_init(model, vs)
     elif isinstance(init, SimilarityTransform):
@@ -556,7 +558,8 @@ def read_image(path: Any) -> NDArray[np.float64]:
     elif low.endswith((".nii", ".nii.gz")):
         import nibabel as nib
 
-        arr = np.asarray(nib.load(p).dataobj)
+        img: Any = nib.load(p)
+        arr = np.asarray(img.dataobj)
         arr = np.squeeze(arr)
         if arr.ndim == 2:
             arr = arr.T

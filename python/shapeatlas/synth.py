@@ -505,7 +505,7 @@ def ct_phantom(
         )
     lo = m.vertices.min(axis=0) - margin
     hi = m.vertices.max(axis=0) + margin
-    shape = tuple(int(np.ceil((h - lo_) / spacing)) + 1 for lo_, h in zip(lo, hi))
+    shape = tuple(int(np.ceil((h - lo_) / spacing)) + 1 for lo_, h in zip(lo, hi, strict=True))
     grid = Volume(np.zeros(shape, dtype=np.float32), spacing, lo)
     sd = m.signed_distance(grid.voxel_centres()).reshape(shape)
     hu = np.full(shape, tissue_hu, dtype=np.float32)

@@ -67,20 +67,58 @@ class View:
         Image size in pixels.
     pixel_spacing : (2,) float, optional
         Detector pixel size (mm), kept for the record (``to_json``).
+    mirrored : bool, optional
+        The image is mirrored: ``det P[:, :3] < 0`` with the scene in front — pixels in
+        ``(row, column)`` order, or an image seen from the detector's side, as a ``P`` fitted
+        by DLT to a phantom or exported by another tool may be. Default: a standard camera.
+    front : (3,) float, optional
+        Instead of ``mirrored``: a world point known to be in front of the source (the
+        phantom's centre); the matrix's sign and whether it is mirrored follow from it.
+
+    A view that sees nothing of a mesh or volume (all of it behind the source) makes
+    :func:`silhouette`, :func:`project_mask` and :func:`drr` raise rather than return an empty
+    result: a mirrored ``P`` read as a standard one puts everything behind the source.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import shapeatlas as sa
+    >>> v = sa.View.from_c_arm(1000.0, 700.0, 0.5, (256, 200))
+    >>> rc = v.matrix[[1, 0, 2]]                   # the same view, pixels as (row, column)
+    >>> w = sa.View(rc, 200, 256, front=[0.0, 0.0, 0.0])
+    >>> x = [[10.0, 0.0, 5.0]]
+    >>> w.mirrored, np.allclose(w.project(x), v.project(x)[:, ::-1])
+    (True, True)
     """
 
     __slots__ = ("_core", "_matrix", "_source", "_pixel_spacing")
     _pixel_spacing: tuple[float, ...] | None
 
-    def __init__(self, matrix: Any, width: int, height: int, pixel_spacing: Any = None) -> None:
+    def __init__(
+        self,
+        matrix: Any,
+        width: int,
+        height: int,
+        pixel_spacing: Any = None,
+        *,
+        mirrored: bool | None = None,
+        front: Any = None,
+    ) -> None:
         m = as_array(matrix, "matrix")
         if m.ndim != 2:
             raise ShapeatlasError(f"Expected `matrix` to have shape (3, 4), got {m.shape}")
+        if mirrored is not None and not isinstance(mirrored, (bool, np.bool_)):
+            raise TypeError(
+                f"Expected `mirrored` to be a bool or None, got {type(mirrored).__name__}"
+            )
+        f = None if front is None else as_array(front, "front").reshape(-1)
         self._set(
             _core.ViewCore(
                 m,
                 check_positive_int(width, "width"),
                 check_positive_int(height, "height"),
+                mirrored=None if mirrored is None else bool(mirrored),
+                front=f,
             ),
             pixel_spacing,
         )
@@ -94,7 +132,10 @@ class View:
         )
 
     def __reduce__(self) -> Any:
-        return (View, (self._matrix, self.width, self.height, self._pixel_spacing))
+        return (
+            _view_from,
+            (self._matrix, self.width, self.height, self._pixel_spacing, self.mirrored),
+        )
 
     @classmethod
     def from_intrinsics(cls, K: Any, R: Any, t: Any, width: int, height: int) -> View:  # noqa: N803
@@ -222,6 +263,11 @@ class View:
         return self._source
 
     @property
+    def mirrored(self) -> bool:
+        """Whether the image is mirrored (``det P[:, :3] < 0`` with positive depth in front)."""
+        return bool(self._core.mirrored)
+
+    @property
     def pixel_spacing(self) -> tuple[float, ...] | None:
         """Detector pixel size (mm), if known."""
         return self._pixel_spacing
@@ -253,14 +299,15 @@ class View:
         return np.tile(self._source, (len(px), 1)), d
 
     def to_json(self, path: Any = None) -> str:
-        """The view as JSON (``matrix``, ``width``, ``height``, ``pixel_spacing``); written
-        atomically to ``path`` if given."""
+        """The view as JSON (``matrix``, ``width``, ``height``, ``pixel_spacing``,
+        ``mirrored``); written atomically to ``path`` if given."""
         text = json.dumps(
             {
                 "matrix": self._matrix.tolist(),
                 "width": self.width,
                 "height": self.height,
                 "pixel_spacing": None if self._pixel_spacing is None else list(self._pixel_spacing),
+                "mirrored": self.mirrored,
             },
             indent=2,
         )
@@ -280,7 +327,13 @@ class View:
                 text = f.read()
         try:
             d = json.loads(text)
-            return cls(d["matrix"], d["width"], d["height"], d.get("pixel_spacing"))
+            return cls(
+                d["matrix"],
+                d["width"],
+                d["height"],
+                d.get("pixel_spacing"),
+                mirrored=bool(d.get("mirrored", False)),
+            )
         except (KeyError, json.JSONDecodeError) as exc:
             raise ShapeatlasError(
                 f"Expected a view JSON with matrix, width and height: {exc}"
@@ -288,6 +341,10 @@ class View:
 
     def __repr__(self) -> str:
         return f"View({self.width}×{self.height}, source={np.round(self._source, 2).tolist()})"
+
+
+def _view_from(matrix: Any, width: int, height: int, pixel_spacing: Any, mirrored: bool) -> View:
+    return View(matrix, width, height, pixel_spacing, mirrored=mirrored)
 
 
 @dataclass(frozen=True)
@@ -334,7 +391,8 @@ def silhouette(mesh: Any, view: View, outer_only: bool = False) -> list[Contour]
     polylines (closed where the contour generator closes). ``outer_only=True`` keeps the
     outer boundary of the projected shape — the edges beside which a ray from the source
     misses the mesh — chained into closed loops (Dong et al.'s contour templates). A view that
-    does not see the mesh gives an empty list.
+    sees the mesh outside its image still gives its contours (pixels beyond the image); one
+    with the whole mesh behind its source raises.
     """
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")

@@ -41,16 +41,15 @@ impl ViewCore {
         front: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Self> {
         let p = fixed2::<3, 4>(&matrix, "matrix")?;
-        let orientation = match (mirrored, &front) {
-            (Some(_), Some(_)) => {
-                return Err(err(
+        let orientation =
+            match (mirrored, &front) {
+                (Some(_), Some(_)) => return Err(err(
                     "Expected `mirrored` or `front`, not both (`front` detects the orientation)",
-                ))
-            }
-            (Some(true), None) => Orientation::Mirrored,
-            (Some(false), None) | (None, None) => Orientation::Standard,
-            (None, Some(x)) => Orientation::InFront(fixed1::<3>(x, "front")?),
-        };
+                )),
+                (Some(true), None) => Orientation::Mirrored,
+                (Some(false), None) | (None, None) => Orientation::Standard,
+                (None, Some(x)) => Orientation::InFront(fixed1::<3>(x, "front")?),
+            };
         let inner = View::with_orientation(p, width, height, orientation).map_err(to_py_err)?;
         Ok(Self { inner })
     }

@@ -83,7 +83,7 @@ fn main() {
         let mut n = 0;
         for _ in 0..20 {
             let t = Instant::now();
-            let c = silhouette(&mesh, &view, outer);
+            let c = silhouette(&mesh, &view, outer).expect("the view sees the mesh");
             best = best.min(t.elapsed().as_secs_f64());
             n = c.iter().map(|c| c.points.len()).sum();
         }

@@ -802,7 +802,7 @@ mod tests {
             n_nodes: 60,
             ..Default::default()
         };
-        let smooth = extract_contour(&g, &[t.clone()], &opts).unwrap();
+        let smooth = extract_contour(&g, std::slice::from_ref(&t), &opts).unwrap();
         let none = extract_contour(
             &g,
             &[t],

@@ -110,7 +110,9 @@ impl View {
                 if !(x.iter().all(|v| v.is_finite()) && w.abs() > 1e-12 * scale_w) {
                     return Err(Error::InvalidArgument {
                         name: "front",
-                        expected: "a finite point in front of (or behind) the source, off its focal plane".into(),
+                        expected:
+                            "a finite point in front of (or behind) the source, off its focal plane"
+                                .into(),
                         got: format!("{x:?} (w = {w:e})"),
                     });
                 }
@@ -211,7 +213,11 @@ impl View {
     /// [`Error::InvalidArgument`] naming `what` when every point (there is at least one) lies
     /// at or behind the source: the view cannot see it (often a mirrored projection matrix
     /// read as a standard one).
-    pub fn check_sees(&self, what: &'static str, points: impl IntoIterator<Item = P3>) -> Result<()> {
+    pub fn check_sees(
+        &self,
+        what: &'static str,
+        points: impl IntoIterator<Item = P3>,
+    ) -> Result<()> {
         let mut n = 0usize;
         for x in points {
             if self.project_point(x).1 > 0.0 {
