@@ -828,14 +828,17 @@ def _check_ray_directions(out: Any, a: dict[str, Any]) -> None:
 
 
 def _check_silhouette(out: Any, a: dict[str, Any]) -> None:
-    assert isinstance(out, list)
+    assert isinstance(out, dict)
     nv = a["mesh"].n_vertices
-    for c in out:
-        k = len(c["vertices"])
-        _arr(c["points"], (k, 2), "points")
-        _arr(c["points3d"], (k, 3), "points3d")
-        _arr(c["mesh_edges"], (k, 2), "mesh_edges")
-        assert ((c["vertices"] >= 0) & (c["vertices"] < nv)).all()
+    k = len(out["vertices"])
+    n = len(out["closed"])
+    _arr(out["points"], (k, 2), "points")
+    _arr(out["points3d"], (k, 3), "points3d")
+    _arr(out["mesh_edges"], (k, 2), "mesh_edges")
+    assert len(out["offsets"]) == n + 1 and out["offsets"][-1] == k
+    assert len(out["segment_offsets"]) == n + 1
+    assert out["segment_offsets"][-1] == len(out["gap"]) == len(out["on_boundary"])
+    assert ((out["vertices"] >= 0) & (out["vertices"] < nv)).all()
 
 
 def _check_mask(out: Any, a: dict[str, Any]) -> None:

@@ -389,15 +389,35 @@ def test_cut_cylinder_contours(tmp_path):
 
 
 # ---------------------------------------------------------------- views that do not see the mesh
-def test_mesh_behind_the_source_gives_nothing(sphere_mesh):
+def test_mesh_behind_the_source_is_an_error(sphere_mesh):
     # source at y = −300 looking along −y (towards an isocentre at y = −900): the sphere,
-    # around y = −5, is behind it
+    # around y = −5, is behind it — an empty result would be trusted (issue 11, item 7)
     view = sa.View.from_c_arm(1000, 600, 0.5, (200, 200), primary_angle=180, isocenter=(0, -900, 0))
     assert (view.depth(sphere_mesh.vertices) < 0).all()
     for outer in (False, True):
-        assert sa.silhouette(sphere_mesh, view, outer_only=outer) == []
-    mask = sa.project_mask(sphere_mesh, view)
-    assert mask.shape == (200, 200) and not mask.any()
+        with pytest.raises(ValueError, match="behind the source"):
+            sa.silhouette(sphere_mesh, view, outer_only=outer)
+    with pytest.raises(ValueError, match="behind the source"):
+        sa.project_mask(sphere_mesh, view)
+
+
+def test_packed_silhouette_is_a_sequence_of_contours(sphere_mesh):
+    view = sa.View.from_c_arm(1000, 600, 0.5, (200, 200), isocenter=(0, 0, 0))
+    s = sa.silhouette(sphere_mesh, view)
+    assert isinstance(s, sa.Silhouette) and len(s) >= 1
+    assert s.offsets[-1] == len(s.points) == len(s.vertices) == len(s.points3d)
+    cs = list(s)
+    assert len(cs) == len(s) and len(s[:1]) == 1
+    np.testing.assert_array_equal(s[-1].vertices, cs[-1].vertices)
+    assert s[0].closed == bool(s.closed[0])
+    np.testing.assert_array_equal(np.concatenate([c.points for c in cs]), s.points)
+    assert sum(len(c.gap) for c in cs) == len(s.gap)
+    with pytest.raises(IndexError):
+        s[len(s)]
+    with pytest.raises(AttributeError):
+        s.points = None
+    with pytest.raises(ValueError):
+        s.points[0, 0] = 1.0
 
 
 def test_silhouette_bad_view_type(sphere_mesh):

@@ -55,6 +55,7 @@ from .volume import (
 )
 from .xray import (
     Contour,
+    Silhouette,
     View,
     drr,
     gradient_correlation,
@@ -107,6 +108,7 @@ __all__ = [
     "NonrigidResult",
     "View",
     "Contour",
+    "Silhouette",
     "silhouette",
     "project_mask",
     "drr",

@@ -10,9 +10,11 @@ homogeneous pixels, with the image size. Pixels: ``u`` is the column, ``v`` the 
 from __future__ import annotations
 
 import json
+import operator
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +28,7 @@ from .volume import Volume
 __all__ = [
     "View",
     "Contour",
+    "Silhouette",
     "silhouette",
     "project_mask",
     "drr",
@@ -383,7 +386,93 @@ class Contour:
         return int(self.points.shape[0])
 
 
-def silhouette(mesh: Any, view: View, outer_only: bool = False) -> list[Contour]:
+class Silhouette(Sequence[Contour]):
+    """The contours of a projected silhouette, packed: a sequence of :class:`Contour` made on
+    demand from flat arrays (thousands of fragments of a noisy surface cost a few arrays, not
+    an object each). Immutable.
+
+    Attributes
+    ----------
+    offsets : (n + 1,) int64
+        Contour ``i`` holds the points ``offsets[i]:offsets[i + 1]`` of the flat arrays.
+    points : (P, 2) float64
+    points3d : (P, 3) float64
+    vertices : (P,) int64
+    mesh_edges : (P, 2) int64
+        The flat arrays of every contour's points, in order (see :class:`Contour`).
+    closed : (n,) bool
+    segment_offsets : (n + 1,) int64
+        Contour ``i`` holds the segments ``segment_offsets[i]:segment_offsets[i + 1]`` of
+        ``on_boundary`` and ``gap``.
+    on_boundary, gap : (S,) bool
+    """
+
+    __slots__ = (
+        "offsets",
+        "points",
+        "points3d",
+        "vertices",
+        "mesh_edges",
+        "closed",
+        "segment_offsets",
+        "on_boundary",
+        "gap",
+    )
+    offsets: NDArray[np.int64]
+    points: NDArray[np.float64]
+    points3d: NDArray[np.float64]
+    vertices: NDArray[np.int64]
+    mesh_edges: NDArray[np.int64]
+    closed: NDArray[np.bool_]
+    segment_offsets: NDArray[np.int64]
+    on_boundary: NDArray[np.bool_]
+    gap: NDArray[np.bool_]
+
+    def __init__(self, packed: dict[str, Any]) -> None:
+        for name in self.__slots__:
+            a = np.asarray(packed[name])
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("Silhouette is immutable")
+
+    def __len__(self) -> int:
+        return int(self.closed.shape[0])
+
+    def _contour(self, i: int) -> Contour:
+        a, b = int(self.offsets[i]), int(self.offsets[i + 1])
+        sa_, sb = int(self.segment_offsets[i]), int(self.segment_offsets[i + 1])
+        return Contour(
+            points=self.points[a:b],
+            points3d=self.points3d[a:b],
+            vertices=self.vertices[a:b],
+            mesh_edges=self.mesh_edges[a:b],
+            closed=bool(self.closed[i]),
+            on_boundary=self.on_boundary[sa_:sb],
+            gap=self.gap[sa_:sb],
+        )
+
+    @overload
+    def __getitem__(self, index: int) -> Contour: ...
+    @overload
+    def __getitem__(self, index: slice) -> list[Contour]: ...
+    def __getitem__(self, index: int | slice) -> Contour | list[Contour]:
+        n = len(self)
+        if isinstance(index, slice):
+            return [self._contour(i) for i in range(*index.indices(n))]
+        i = operator.index(index)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"contour index {index} out of range for {n} contours")
+        return self._contour(i)
+
+    def __repr__(self) -> str:
+        return f"Silhouette({len(self)} contours, {len(self.points)} points)"
+
+
+def silhouette(mesh: Any, view: View, outer_only: bool = False) -> Silhouette:
     """The projected silhouette of ``mesh`` in ``view``.
 
     Contour edges are the mesh edges between a face that faces the source and one that faces
@@ -397,8 +486,7 @@ def silhouette(mesh: Any, view: View, outer_only: bool = False) -> list[Contour]
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
     m = as_mesh(mesh)
-    out = _core.silhouette(m._core, view._core, bool(outer_only))
-    return [Contour(**c) for c in out]
+    return Silhouette(_core.silhouette(m._core, view._core, bool(outer_only)))
 
 
 def project_mask(mesh: Any, view: View) -> NDArray[np.bool_]:

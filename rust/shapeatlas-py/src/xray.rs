@@ -155,48 +155,62 @@ impl ViewCore {
     }
 }
 
-/// Silhouette contours as a list of dicts.
+/// Silhouette contours, packed: one dict of flat arrays for all contours together —
+/// `offsets (n + 1,)` (contour `i` holds points `offsets[i]..offsets[i + 1]`), `vertices (P,)`,
+/// `points (P, 2)`, `points3d (P, 3)`, `mesh_edges (P, 2)`, `closed (n,)`, and per segment
+/// `segment_offsets (n + 1,)`, `on_boundary (S,)`, `gap (S,)` — so that thousands of contour
+/// fragments cost a handful of arrays, not a Python object each.
 #[pyfunction]
 fn silhouette<'py>(
     py: Python<'py>,
     mesh: &MeshCore,
     view: &ViewCore,
     outer_only: bool,
-) -> PyResult<Vec<Bound<'py, PyDict>>> {
+) -> PyResult<Bound<'py, PyDict>> {
     let v = &view.inner;
     let inner = &mesh.inner;
     let contours = detached(py, || xray::silhouette(inner, v, outer_only))?;
-    contours
-        .into_iter()
-        .map(|c| {
-            let d = PyDict::new(py);
-            let m = c.vertices.len();
-            d.set_item(
-                "vertices",
-                vec1_to_py(py, c.vertices.iter().map(|&x| i64::from(x)).collect()),
-            )?;
-            d.set_item(
-                "points",
-                vec2_to_py(py, c.points.into_iter().flatten().collect(), m, 2)?,
-            )?;
-            d.set_item(
-                "points3d",
-                vec2_to_py(py, c.points3d.into_iter().flatten().collect(), m, 3)?,
-            )?;
-            let e: Vec<i64> = c
-                .mesh_edges
+    let n_points: usize = contours.iter().map(|c| c.vertices.len()).sum();
+    let n_segments: usize = contours.iter().map(|c| c.on_boundary.len()).sum();
+    let mut offsets = Vec::with_capacity(contours.len() + 1);
+    let mut seg_offsets = Vec::with_capacity(contours.len() + 1);
+    let mut vertices = Vec::with_capacity(n_points);
+    let mut points = Vec::with_capacity(2 * n_points);
+    let mut points3d = Vec::with_capacity(3 * n_points);
+    let mut edges = Vec::with_capacity(2 * n_points);
+    let mut closed = Vec::with_capacity(contours.len());
+    let mut on_boundary = Vec::with_capacity(n_segments);
+    let mut gap = Vec::with_capacity(n_segments);
+    offsets.push(0i64);
+    seg_offsets.push(0i64);
+    for c in contours {
+        vertices.extend(c.vertices.iter().map(|&x| i64::from(x)));
+        points.extend(c.points.iter().flatten());
+        points3d.extend(c.points3d.iter().flatten());
+        edges.extend(
+            c.mesh_edges
                 .iter()
-                .flat_map(|x| [i64::from(x[0]), i64::from(x[1])])
-                .collect();
-            let ea = numpy::ndarray::Array2::from_shape_vec((m, 2), e)
-                .map_err(|e| crate::conv::err(e.to_string()))?;
-            d.set_item("mesh_edges", numpy::IntoPyArray::into_pyarray(ea, py))?;
-            d.set_item("closed", c.closed)?;
-            d.set_item("on_boundary", vec1_to_py(py, c.on_boundary))?;
-            d.set_item("gap", vec1_to_py(py, c.gap))?;
-            Ok(d)
-        })
-        .collect()
+                .flat_map(|e| [i64::from(e[0]), i64::from(e[1])]),
+        );
+        closed.push(c.closed);
+        on_boundary.extend(c.on_boundary);
+        gap.extend(c.gap);
+        offsets.push(vertices.len() as i64);
+        seg_offsets.push(on_boundary.len() as i64);
+    }
+    let d = PyDict::new(py);
+    d.set_item("offsets", vec1_to_py(py, offsets))?;
+    d.set_item("segment_offsets", vec1_to_py(py, seg_offsets))?;
+    d.set_item("vertices", vec1_to_py(py, vertices))?;
+    d.set_item("points", vec2_to_py(py, points, n_points, 2)?)?;
+    d.set_item("points3d", vec2_to_py(py, points3d, n_points, 3)?)?;
+    let ea = numpy::ndarray::Array2::from_shape_vec((n_points, 2), edges)
+        .map_err(|e| crate::conv::err(e.to_string()))?;
+    d.set_item("mesh_edges", numpy::IntoPyArray::into_pyarray(ea, py))?;
+    d.set_item("closed", vec1_to_py(py, closed))?;
+    d.set_item("on_boundary", vec1_to_py(py, on_boundary))?;
+    d.set_item("gap", vec1_to_py(py, gap))?;
+    Ok(d)
 }
 
 /// `(height, width)` mask of the projected triangles.
