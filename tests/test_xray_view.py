@@ -267,7 +267,8 @@ def test_json_round_trip_string_and_file(tmp_path, view0):
     for view in (view0, arm):
         text = view.to_json()
         d = json.loads(text)
-        assert set(d) == {"matrix", "width", "height", "pixel_spacing"}
+        assert set(d) == {"matrix", "width", "height", "pixel_spacing", "mirrored"}
+        assert d["mirrored"] is False
         back = sa.View.from_json(text)
         np.testing.assert_array_equal(back.matrix, view.matrix)
         assert (back.width, back.height, back.pixel_spacing) == (

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -322,7 +323,8 @@ class XrayReconstruction:
         Mean ray-to-vertex distance of the used nodes at each iteration.
     iterations : int
     converged : bool
-        Whether the contours stopped moving (vertices moved less than ``tolerance``).
+        Whether the contours stopped moving (vertices moved less than ``tolerance``); when
+        not, :func:`reconstruct_from_xrays` also warns.
     """
 
     vertices: NDArray[np.float64]
@@ -530,6 +532,14 @@ def reconstruct_from_xrays(
         min_confidence=min_confidence,
         **_extract_kwargs(n_nodes, search, step, smoothness, polarity, sweeps),
     )
+    if not r["converged"]:
+        warnings.warn(
+            f"the reconstruction did not converge in {r['iterations']} iterations (the contours "
+            f"still moved; mean ray distance {r['history'][-1]:.3g} mm): raise `max_iter`, or "
+            "check the start and the overlays",
+            UserWarning,
+            stacklevel=2,
+        )
     return XrayReconstruction(
         vertices=np.ascontiguousarray(r["vertices"]),
         faces=np.asarray(model.faces, dtype=np.int64),
