@@ -2060,6 +2060,8 @@ def _base_reconstruct() -> dict[str, Any]:
         "sigma": 1.0,
         "min_confidence": 0.05,
         **_extract_kw(),
+        "n_starts": 2,
+        "start_spread": (6.0, 4.0),
     }
 
 
@@ -2116,6 +2118,13 @@ def _recipes_reconstruct() -> dict[str, Recipe]:
         "tolerance_negative": Recipe(_val("tolerance", -1.0), RAISE),
         "tolerance_nan": Recipe(_val("tolerance", math.nan), RAISE),
         "sigma_negative": Recipe(_val("sigma", -1.0), RAISE),
+        "n_starts_zero": Recipe(_val("n_starts", 0), RAISE),
+        "n_starts_huge": Recipe(_val("n_starts", 1000), RAISE),
+        "n_starts_negative": Recipe(_val("n_starts", -1), RAISE, overflow=True),
+        "start_spread_nan": Recipe(_val("start_spread", (math.nan, 1.0)), RAISE),
+        "start_spread_negative": Recipe(_val("start_spread", (1.0, -1.0)), RAISE),
+        "start_spread_one": Recipe(_val("start_spread", (1.0,)), RAISE),
+        "start_spread_zero": Recipe(_val("start_spread", (0.0, 0.0)), OK),
     }
     r.update(_option_recipes())
     r.update(_extra_arg())

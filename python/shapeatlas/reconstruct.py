@@ -325,6 +325,9 @@ class XrayReconstruction:
     converged : bool
         Whether the contours stopped moving (vertices moved less than ``tolerance``); when
         not, :func:`reconstruct_from_xrays` also warns.
+    extra : dict
+        ``init`` (the start), ``start`` (which of the multi-start was kept, 0 = ``init``) and
+        ``start_scores`` (each start's final mean ray distance, None where it failed).
     """
 
     vertices: NDArray[np.float64]
@@ -378,6 +381,8 @@ class XrayReconstruction:
                 "translation": self.transform.translation.tolist(),
             },
             "beta": self.beta.tolist(),
+            "start": self.extra.get("start"),
+            "start_scores": self.extra.get("start_scores"),
             "views": views,
             "history": self.history.tolist(),
         }
@@ -418,6 +423,8 @@ def reconstruct_from_xrays(
     sweeps: int = 4,
     sigma: float = 1.5,
     min_confidence: float = 0.05,
+    n_starts: int = 1,
+    start_spread: tuple[float, float] = (6.0, 4.0),
 ) -> XrayReconstruction:
     """Reconstruct a bone from calibrated X-ray images with its shape model.
 
@@ -454,6 +461,15 @@ def reconstruct_from_xrays(
         Contour extraction in each view (:func:`extract_contour`).
     min_confidence : float
         Extracted nodes with a lower confidence are not used.
+    n_starts : int
+        The fit runs from ``init`` and from ``n_starts − 1`` jittered copies of it (in
+        parallel); the one whose contours end closest to their rays is kept. The coarse stage
+        can stop in a wrong pose, but a wrong pose can also fit the outlines as closely: on
+        the VerSe folds 4 starts improved some starts and worsened others (BENCHMARKS.md),
+        hence the default of 1.
+    start_spread : (float, float)
+        The jitter of the extra starts: degrees about a random axis through the model's
+        centre, and mm.
 
     Returns
     -------
@@ -531,6 +547,11 @@ def reconstruct_from_xrays(
         sigma=check_real(sigma, "sigma"),
         min_confidence=min_confidence,
         **_extract_kwargs(n_nodes, search, step, smoothness, polarity, sweeps),
+        n_starts=check_positive_int(n_starts, "n_starts"),
+        start_spread=(
+            check_real(start_spread[0], "start_spread"),
+            check_real(start_spread[1], "start_spread"),
+        ),
     )
     if not r["converged"]:
         warnings.warn(
@@ -553,7 +574,7 @@ def reconstruct_from_xrays(
         history=np.asarray(r["history"]),
         iterations=int(r["iterations"]),
         converged=bool(r["converged"]),
-        extra={"init": t0},
+        extra={"init": t0, "start": int(r["start"]), "start_scores": list(r["start_scores"])},
     )
 
 

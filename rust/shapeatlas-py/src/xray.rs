@@ -461,7 +461,7 @@ fn extract_contour<'py>(
 /// (`(H, W)` each) seen in `views`, from the pose `init`; returns a dict of the `XrayFit`
 /// fields (the transform as `rotation`, `scale`, `translation`).
 #[pyfunction]
-#[pyo3(signature = (model, faces, images, views, *, init_rotation, init_scale, init_translation, n_modes, pose, regularization, pose_iterations, max_iterations, tolerance, sigma, min_confidence, n_nodes, search, step, smoothness, polarity, sweeps))]
+#[pyo3(signature = (model, faces, images, views, *, init_rotation, init_scale, init_translation, n_modes, pose, regularization, pose_iterations, max_iterations, tolerance, sigma, min_confidence, n_nodes, search, step, smoothness, polarity, sweeps, n_starts, start_spread))]
 #[allow(clippy::too_many_arguments)]
 fn reconstruct_from_contours<'py>(
     py: Python<'py>,
@@ -486,6 +486,8 @@ fn reconstruct_from_contours<'py>(
     smoothness: f64,
     polarity: &str,
     sweeps: usize,
+    n_starts: usize,
+    start_spread: (f64, f64),
 ) -> PyResult<Bound<'py, PyDict>> {
     if faces.shape()[1] != 3 {
         return Err(err(format!(
@@ -531,6 +533,8 @@ fn reconstruct_from_contours<'py>(
         sigma,
         min_confidence,
         extract: extract_options(n_nodes, search, step, smoothness, polarity, sweeps)?,
+        n_starts,
+        start_spread,
     };
     let mut pix = Vec::with_capacity(images.len());
     for (i, (im, v)) in images.iter().zip(&views).enumerate() {
@@ -601,6 +605,8 @@ fn reconstruct_from_contours<'py>(
     out.set_item("history", vec1_to_py(py, res.history))?;
     out.set_item("iterations", res.iterations)?;
     out.set_item("converged", res.converged)?;
+    out.set_item("start", res.start)?;
+    out.set_item("start_scores", res.start_scores)?;
     Ok(out)
 }
 

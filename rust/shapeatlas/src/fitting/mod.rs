@@ -308,7 +308,7 @@ pub(crate) struct Phi {
     mean: Vec<P3>,
     /// `(3V, k)` row-major
     rows: Vec<f64>,
-    k: usize,
+    pub(crate) k: usize,
 }
 
 impl Phi {

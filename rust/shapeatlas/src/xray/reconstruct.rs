@@ -23,6 +23,7 @@ use crate::fitting::{fit_pose, Observation, Phi, Pose};
 use crate::mesh::{TriMesh, P3};
 use crate::pca::PcaModel;
 use crate::procrustes::Similarity;
+use rayon::prelude::*;
 
 /// One calibrated image: its view and its pixels (`(height, width)` row-major).
 #[derive(Debug, Clone, Copy)]
@@ -55,6 +56,14 @@ pub struct ReconstructOptions {
     pub min_confidence: f64,
     /// Contour extraction.
     pub extract: ExtractOptions,
+    /// Starts: the given pose and `n_starts − 1` jittered copies of it (run in parallel; the
+    /// fit whose contours end closest to their rays is kept). On the VerSe folds 4 starts
+    /// helped some starts and hurt others (a wrong pose can fit the outlines as closely), so the
+    /// default is 1.
+    pub n_starts: usize,
+    /// The jitter of the extra starts: a rotation (degrees) about a random axis through the
+    /// model's centre, and a shift (world units).
+    pub start_spread: (f64, f64),
 }
 
 impl Default for ReconstructOptions {
@@ -69,6 +78,8 @@ impl Default for ReconstructOptions {
             sigma: 1.5,
             min_confidence: 0.05,
             extract: ExtractOptions::default(),
+            n_starts: 1,
+            start_spread: (6.0, 4.0),
         }
     }
 }
@@ -120,6 +131,21 @@ impl ReconstructOptions {
                 self.sigma.to_string(),
             );
         }
+        if !(1..=64).contains(&self.n_starts) {
+            return bad(
+                "n_starts",
+                "an integer in [1, 64]",
+                self.n_starts.to_string(),
+            );
+        }
+        let (deg, mm) = self.start_spread;
+        if !(deg >= 0.0 && deg.is_finite() && mm >= 0.0 && mm.is_finite()) {
+            return bad(
+                "start_spread",
+                "finite (degrees, world units) ≥ 0",
+                format!("({deg}, {mm})"),
+            );
+        }
         self.extract.check()
     }
 }
@@ -149,6 +175,11 @@ pub struct XrayFit {
     pub iterations: usize,
     /// Whether the vertices stopped moving (within `tolerance`).
     pub converged: bool,
+    /// Which start of the multi-start was kept (0: the given pose).
+    pub start: usize,
+    /// The final mean ray-to-vertex distance of every start (`None` where it failed); the
+    /// lowest is kept.
+    pub start_scores: Vec<Option<f64>>,
 }
 
 /// Weight of the point-to-point term of a contour point next to its across-contour term: the
@@ -351,14 +382,9 @@ pub fn reconstruct_from_contours(
         .unwrap_or(model.n_modes())
         .min(model.n_modes());
     let phi = Phi::new(model, k);
-    let mut t = init.clone();
-    let mut beta = vec![0.0; k];
-    let mut history = Vec::new();
-    let mut converged = false;
-    let mut iterations = 0;
-    let sigma2 = options.regularization;
+    let mean = phi.instance(&vec![0.0; k]);
     for (i, im) in images.iter().enumerate() {
-        let start = phi.instance(&beta).into_iter().map(|q| init.apply_point(q));
+        let start = mean.iter().map(|q| init.apply_point(*q));
         im.view
             .check_sees("init", start)
             .map_err(|_| Error::InvalidArgument {
@@ -367,150 +393,271 @@ pub fn reconstruct_from_contours(
                 got: format!("the model wholly behind the source of view {i}"),
             })?;
     }
-    let mut relax: f64 = 1.0;
-    let mut x = phi.instance(&beta);
-    let mut y: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
-    while iterations < options.max_iterations {
-        iterations += 1;
-        let shape = iterations > options.pose_iterations || options.pose == Pose::Fixed;
-        let extracted = if shape {
-            extract_all(&y, faces, images, &gradients, options)?
-        } else {
-            let nodes = extract_all(&y, faces, images, &coarse, &coarse_options)?;
-            nodes
-                .into_iter()
-                .zip(&edges)
-                .map(|(e, ed)| nearest_edges(e, ed, 2.0 * options.extract.search))
-                .collect()
-        };
-        if iterations == 1 {
-            if let Some(i) = extracted.iter().position(|e| e.is_empty()) {
-                return Err(Error::InvalidArgument {
-                    name: "init",
-                    expected: "a pose in which every view sees the model".into(),
-                    got: format!("no silhouette of the model in view {i}"),
-                });
-            }
-        }
-        let mut obs = Vec::new();
-        let mut conf = Vec::new();
-        let mut dsum = 0.0;
-        for (im, e) in images.iter().zip(&extracted) {
-            for i in 0..e.len() {
-                if e.confidence[i] < options.min_confidence {
-                    continue;
-                }
-                let v = e.vertices[i];
-                let (target, normal) =
-                    ray_target(im.view, e.points[i], e.normals[i], y[v as usize]);
-                dsum += distance(target, y[v as usize]);
-                conf.push(e.confidence[i]);
-                obs.push(Observation {
-                    vertices: [v, v, v],
-                    barycentric: [1.0, 0.0, 0.0],
-                    target,
-                    weight: 1.0,
-                    normal,
-                    point_weight: RAY_POINT_WEIGHT,
-                });
-            }
-        }
-        if obs.len() < 6 {
-            return Err(Error::TooFew {
-                name: "images",
-                min: 6,
-                what: "confident contour points (is there an edge near the model's silhouette?)",
-                got: obs.len(),
-            });
-        }
-        history.push(dsum / obs.len() as f64);
-        if shape {
-            // robust weights: the extraction's confidence, times Huber weights beyond twice
-            // the median distance (a node that latched onto another structure's edge)
-            let mut d: Vec<f64> = obs
-                .iter()
-                .map(|o| distance(o.target, y[o.vertices[0] as usize]))
-                .collect();
-            let mid = d.len() / 2;
-            let delta = (2.0 * *d.select_nth_unstable_by(mid, f64::total_cmp).1).max(1e-6);
-            for (o, c) in obs.iter_mut().zip(&conf) {
-                let r = distance(o.target, y[o.vertices[0] as usize]);
-                o.weight = c * if r > delta { delta / r } else { 1.0 };
-            }
-        }
-        if shape {
-            // a damped step once the residual stops decreasing (the silhouette's vertices
-            // switch as the surface moves, and the full step can cycle between two states)
-            let n = history.len();
-            if n >= 2 && iterations > options.pose_iterations + 1 && history[n - 1] > history[n - 2]
-            {
-                relax = (relax * 0.5).max(1.0 / 16.0);
-            }
-            let (nt, nb) = phi.joint_step(&t, &beta, &obs, sigma2, options.pose)?;
-            t = blend(&t, &nt, relax);
-            beta = beta
-                .iter()
-                .zip(&nb)
-                .map(|(a, b)| a + relax * (b - a))
-                .collect();
-        } else {
-            // rigid: the nearest edges of inner structures pull the outline inwards, which a
-            // free scale follows (the scale moves with the shape, in the joint stage)
-            let coarse_pose = if options.pose == Pose::Similarity {
-                Pose::Rigid
+    // the given start, and jittered copies of it: the coarse stage can stop in a wrong pose,
+    // and the fit whose contours end closest to their rays is kept
+    let centre: P3 = {
+        let n = mean.len().max(1) as f64;
+        std::array::from_fn(|d| mean.iter().map(|q| init.apply_point(*q)[d]).sum::<f64>() / n)
+    };
+    let starts: Vec<Similarity> = (0..options.n_starts)
+        .map(|s| {
+            if s == 0 {
+                init.clone()
             } else {
-                options.pose
+                jitter(init, centre, s as u64, options.start_spread)
+            }
+        })
+        .collect();
+    let ctx = Context {
+        phi: &phi,
+        faces,
+        images,
+        gradients: &gradients,
+        coarse: &coarse,
+        coarse_options: &coarse_options,
+        edges: &edges,
+        options,
+        nv,
+    };
+    let fits: Vec<Result<XrayFit>> = starts.par_iter().map(|t0| ctx.fit_from(t0)).collect();
+    let scores: Vec<Option<f64>> = fits
+        .iter()
+        .map(|f| f.as_ref().ok().and_then(|f| f.history.last().copied()))
+        .collect();
+    let best = (0..fits.len())
+        .filter(|&i| scores[i].is_some())
+        .min_by(|&a, &b| {
+            scores[a]
+                .unwrap_or(f64::INFINITY)
+                .total_cmp(&scores[b].unwrap_or(f64::INFINITY))
+        });
+    let Some(best) = best else {
+        // every start failed: the given start's error
+        return fits.into_iter().next().unwrap_or(Err(Error::TooFew {
+            name: "n_starts",
+            min: 1,
+            what: "starts",
+            got: 0,
+        }));
+    };
+    let mut fit = fits
+        .into_iter()
+        .nth(best)
+        .expect("in range")
+        .expect("a scored start");
+    fit.start = best;
+    fit.start_scores = scores;
+    Ok(fit)
+}
+
+/// A rotation of `spread.0` degrees about a pseudo-random axis through `centre`, and a shift of
+/// `spread.1` world units in a pseudo-random direction, after `t` (start `seed` of a multi-start).
+fn jitter(t: &Similarity, centre: P3, seed: u64, spread: (f64, f64)) -> Similarity {
+    use nalgebra::{DMatrix, DVector, Rotation3, Vector3};
+    let mut rng = crate::random::Rng::new(0x5eed_0000 + seed);
+    let mut unit = || {
+        let v = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+        v / v.norm().max(1e-12)
+    };
+    let axis = unit();
+    let shift = unit() * spread.1;
+    let r = Rotation3::new(axis * spread.0.to_radians());
+    let rm = DMatrix::from_fn(3, 3, |i, j| r[(i, j)]);
+    let c = DVector::from_column_slice(&centre);
+    let translation =
+        &rm * (&t.translation - &c) + &c + DVector::from_column_slice(shift.as_slice());
+    Similarity {
+        rotation: &rm * &t.rotation,
+        scale: t.scale,
+        translation,
+    }
+}
+
+/// What every start of a multi-start reconstruction shares.
+struct Context<'a> {
+    phi: &'a Phi,
+    faces: &'a [[u32; 3]],
+    images: &'a [XrayImage<'a>],
+    gradients: &'a [ImageGradient],
+    coarse: &'a [ImageGradient],
+    coarse_options: &'a ReconstructOptions,
+    edges: &'a [Edges],
+    options: &'a ReconstructOptions,
+    nv: usize,
+}
+
+impl Context<'_> {
+    /// One reconstruction from the pose `init`.
+    fn fit_from(&self, init: &Similarity) -> Result<XrayFit> {
+        let Context {
+            phi,
+            faces,
+            images,
+            gradients,
+            coarse,
+            coarse_options,
+            edges,
+            options,
+            nv,
+        } = *self;
+        let k = phi.k;
+        let mut t = init.clone();
+        let mut beta = vec![0.0; k];
+        let mut history = Vec::new();
+        let mut converged = false;
+        let mut iterations = 0;
+        let sigma2 = options.regularization;
+        let mut relax: f64 = 1.0;
+        let mut x = phi.instance(&beta);
+        let mut y: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
+        while iterations < options.max_iterations {
+            iterations += 1;
+            let shape = iterations > options.pose_iterations || options.pose == Pose::Fixed;
+            let extracted = if shape {
+                extract_all(&y, faces, images, gradients, options)?
+            } else {
+                let nodes = extract_all(&y, faces, images, coarse, coarse_options)?;
+                nodes
+                    .into_iter()
+                    .zip(edges)
+                    .map(|(e, ed)| nearest_edges(e, ed, 2.0 * options.extract.search))
+                    .collect()
             };
-            t = fit_pose(&x, &obs, coarse_pose)?;
+            if iterations == 1 {
+                if let Some(i) = extracted.iter().position(|e| e.is_empty()) {
+                    return Err(Error::InvalidArgument {
+                        name: "init",
+                        expected: "a pose in which every view sees the model".into(),
+                        got: format!("no silhouette of the model in view {i}"),
+                    });
+                }
+            }
+            let mut obs = Vec::new();
+            let mut conf = Vec::new();
+            let mut dsum = 0.0;
+            for (im, e) in images.iter().zip(&extracted) {
+                for i in 0..e.len() {
+                    if e.confidence[i] < options.min_confidence {
+                        continue;
+                    }
+                    let v = e.vertices[i];
+                    let (target, normal) =
+                        ray_target(im.view, e.points[i], e.normals[i], y[v as usize]);
+                    dsum += distance(target, y[v as usize]);
+                    conf.push(e.confidence[i]);
+                    obs.push(Observation {
+                        vertices: [v, v, v],
+                        barycentric: [1.0, 0.0, 0.0],
+                        target,
+                        weight: 1.0,
+                        normal,
+                        point_weight: RAY_POINT_WEIGHT,
+                    });
+                }
+            }
+            if obs.len() < 6 {
+                return Err(Error::TooFew {
+                    name: "images",
+                    min: 6,
+                    what:
+                        "confident contour points (is there an edge near the model's silhouette?)",
+                    got: obs.len(),
+                });
+            }
+            history.push(dsum / obs.len() as f64);
+            if shape {
+                // robust weights: the extraction's confidence, times Huber weights beyond twice
+                // the median distance (a node that latched onto another structure's edge)
+                let mut d: Vec<f64> = obs
+                    .iter()
+                    .map(|o| distance(o.target, y[o.vertices[0] as usize]))
+                    .collect();
+                let mid = d.len() / 2;
+                let delta = (2.0 * *d.select_nth_unstable_by(mid, f64::total_cmp).1).max(1e-6);
+                for (o, c) in obs.iter_mut().zip(&conf) {
+                    let r = distance(o.target, y[o.vertices[0] as usize]);
+                    o.weight = c * if r > delta { delta / r } else { 1.0 };
+                }
+            }
+            if shape {
+                // a damped step once the residual stops decreasing (the silhouette's vertices
+                // switch as the surface moves, and the full step can cycle between two states)
+                let n = history.len();
+                if n >= 2
+                    && iterations > options.pose_iterations + 1
+                    && history[n - 1] > history[n - 2]
+                {
+                    relax = (relax * 0.5).max(1.0 / 16.0);
+                }
+                let (nt, nb) = phi.joint_step(&t, &beta, &obs, sigma2, options.pose)?;
+                t = blend(&t, &nt, relax);
+                beta = beta
+                    .iter()
+                    .zip(&nb)
+                    .map(|(a, b)| a + relax * (b - a))
+                    .collect();
+            } else {
+                // rigid: the nearest edges of inner structures pull the outline inwards, which a
+                // free scale follows (the scale moves with the shape, in the joint stage)
+                let coarse_pose = if options.pose == Pose::Similarity {
+                    Pose::Rigid
+                } else {
+                    options.pose
+                };
+                t = fit_pose(&x, &obs, coarse_pose)?;
+            }
+            x = phi.instance(&beta);
+            let ny: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
+            if !ny.iter().flatten().all(|c| c.is_finite()) {
+                return Err(Error::Numerical {
+                    what: "reconstruct_from_xrays",
+                    detail: "the pose or shape became non-finite (the fit diverged)".into(),
+                });
+            }
+            let moved = y
+                .iter()
+                .zip(&ny)
+                .map(|(a, b)| distance(*a, *b))
+                .sum::<f64>()
+                / nv as f64;
+            y = ny;
+            if shape && moved < options.tolerance {
+                converged = true;
+                break;
+            }
         }
-        x = phi.instance(&beta);
-        let ny: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
-        if !ny.iter().flatten().all(|c| c.is_finite()) {
-            return Err(Error::Numerical {
-                what: "reconstruct_from_xrays",
-                detail: "the pose or shape became non-finite (the fit diverged)".into(),
-            });
+        let contours = extract_all(&y, faces, images, gradients, options)?;
+        let mut residuals_px = Vec::with_capacity(images.len());
+        let mut residuals_mm = Vec::with_capacity(images.len());
+        for (im, e) in images.iter().zip(&contours) {
+            let (px, mm): (Vec<f64>, Vec<f64>) = (0..e.len())
+                .map(|i| {
+                    let yv = y[e.vertices[i] as usize];
+                    let (q, _) = im.view.project_point(yv);
+                    let dp =
+                        ((q[0] - e.points[i][0]).powi(2) + (q[1] - e.points[i][1]).powi(2)).sqrt();
+                    let (target, _) = ray_target(im.view, e.points[i], e.normals[i], yv);
+                    (dp, distance(target, yv))
+                })
+                .unzip();
+            residuals_px.push(px);
+            residuals_mm.push(mm);
         }
-        let moved = y
-            .iter()
-            .zip(&ny)
-            .map(|(a, b)| distance(*a, *b))
-            .sum::<f64>()
-            / nv as f64;
-        y = ny;
-        if shape && moved < options.tolerance {
-            converged = true;
-            break;
-        }
+        Ok(XrayFit {
+            transform: t,
+            beta,
+            model_points: x,
+            vertices: y,
+            contours,
+            residuals_px,
+            residuals_mm,
+            history,
+            iterations,
+            converged,
+            start: 0,
+            start_scores: Vec::new(),
+        })
     }
-    let contours = extract_all(&y, faces, images, &gradients, options)?;
-    let mut residuals_px = Vec::with_capacity(images.len());
-    let mut residuals_mm = Vec::with_capacity(images.len());
-    for (im, e) in images.iter().zip(&contours) {
-        let (px, mm): (Vec<f64>, Vec<f64>) = (0..e.len())
-            .map(|i| {
-                let yv = y[e.vertices[i] as usize];
-                let (q, _) = im.view.project_point(yv);
-                let dp = ((q[0] - e.points[i][0]).powi(2) + (q[1] - e.points[i][1]).powi(2)).sqrt();
-                let (target, _) = ray_target(im.view, e.points[i], e.normals[i], yv);
-                (dp, distance(target, yv))
-            })
-            .unzip();
-        residuals_px.push(px);
-        residuals_mm.push(mm);
-    }
-    Ok(XrayFit {
-        transform: t,
-        beta,
-        model_points: x,
-        vertices: y,
-        contours,
-        residuals_px,
-        residuals_mm,
-        history,
-        iterations,
-        converged,
-    })
 }
 
 #[cfg(test)]
