@@ -177,9 +177,15 @@ def test_default_start_and_a_synthetic_femur():
     images = [sa.project_mask(truth, v).astype(float) for v in views]
     res = sa.reconstruct_from_xrays(model, images, views)
     assert res.converged
-    assert (
-        _symmetric_distance(res.vertices, model.faces, sa.Mesh(truth.vertices, truth.faces)) < 0.5
-    )
+    true = sa.Mesh(truth.vertices, truth.faces)
+    assert _symmetric_distance(res.vertices, model.faces, true) < 0.5
+    # several starts: the kept one has the lowest score, and is as good here
+    multi = sa.reconstruct_from_xrays(model, images, views, n_starts=3)
+    scores = multi.extra["start_scores"]
+    assert len(scores) == 3 and all(s is not None for s in scores)
+    assert scores[multi.extra["start"]] == min(scores)
+    assert multi.report()["start"] == multi.extra["start"]
+    assert _symmetric_distance(multi.vertices, model.faces, true) < 0.5
 
 
 @pytest.fixture(scope="module")
