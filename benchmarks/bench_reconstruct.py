@@ -9,11 +9,14 @@ pixels, source–detector 1000 mm, source–isocentre 700 mm) with Poisson noise
 model's best pose (its fit to the true surface):
 - AP + lateral (90° apart);
 - a harder pair 30° apart;
-- AP alone (rigid pose; depth and the shape along the beam come from the prior).
+- AP alone (rigid pose; depth and the shape along the beam come from the prior);
+- with ``--chest``: AP + lateral of the vertebra placed inside the real LIDC chest CT
+  (``synth.ct_phantom(..., into=chest)``, 60 mm right of and 30 mm off the CT's centre, over
+  the ribs, heart and lung, the real spine in the lateral view): real anatomy as clutter.
 Errors: mean symmetric surface distance (mm) to the true raw mesh, by our BVH. Next to it:
 the model's own limit on the fold (its fit to the whole true surface). 2 cores.
 
-    python benchmarks/bench_reconstruct.py [--quick]
+    python benchmarks/bench_reconstruct.py [--quick] [--chest]
 """
 
 from __future__ import annotations
@@ -60,7 +63,12 @@ def main() -> None:
     meshes = [os.path.join(folder, "raw", f"sub-verse{s}_segment_20.ply") for s in SUBJECTS]
     lms = [m[:-4] + ".json" for m in meshes]
     folds = range(len(SUBJECTS)) if "--quick" not in sys.argv else range(1)
-    setups = {"AP+lateral": (0.0, 90.0), "30 deg pair": (0.0, 30.0), "AP only": (0.0,)}
+    chest = None
+    if "--chest" in sys.argv:
+        chest = sa.Volume.from_nifti(os.path.join(DATA, "lidc-chest-ct-diffdrr", "cxr.nii.gz"))
+        setups = {"AP+lateral in the chest CT": (0.0, 90.0)}
+    else:
+        setups = {"AP+lateral": (0.0, 90.0), "30 deg pair": (0.0, 30.0), "AP only": (0.0,)}
     rows: dict[str, list[float]] = {k: [] for k in setups}
     times: dict[str, list[float]] = {k: [] for k in setups}
     limits = []
@@ -74,11 +82,18 @@ def main() -> None:
             progress=False,
         )
         raw = sa.io.read_mesh(meshes[i])
-        target = sa.Mesh(raw.vertices, raw.faces)
+        v = np.asarray(raw.vertices)
+        if chest is not None:
+            c = chest.index_to_world([np.array(chest.shape) / 2 - 0.5])[0]
+            v = v - v.mean(axis=0) + c + [60.0, 30.0, 0.0]
+        target = sa.Mesh(v, raw.faces)
         best = sa.fit(atlas, target)
         limit = surface_distance(best.model_vertices, atlas.faces, target)
         limits.append(limit)
-        ct = sa.synth.ct_phantom(target, spacing=0.75)
+        if chest is not None:
+            ct = sa.synth.ct_phantom(target, into=chest)
+        else:
+            ct = sa.synth.ct_phantom(target, spacing=0.75)
         iso = target.vertices.mean(axis=0)
         centre = best.transform.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
         line = f"fold {SUBJECTS[i]}: model limit {limit:.2f} mm"

@@ -239,3 +239,22 @@ def test_errors_name_the_argument(small):
         sa.extract_contour(images[0], views[0], ["not a contour"])
     with pytest.raises(ValueError, match="image"):
         sa.extract_contour(images[0][:10], views[0], [])
+
+
+def test_ct_phantom_into_a_ct_keeps_the_ct_outside_the_bone():
+    ball = trimesh.creation.icosphere(3, radius=8.0)
+    ball.apply_translation([3.0, -2.0, 1.0])
+    rng = np.random.default_rng(0)
+    ct = sa.Volume(rng.normal(size=(30, 28, 26)) * 50.0, (1.0, 1.2, 1.5), (-14.0, -17.0, -18.0))
+    out = sa.synth.ct_phantom(ball, into=ct, shell=1.5)
+    assert out.shape == ct.shape and np.allclose(out.origin, ct.origin)
+    inside = sa.Mesh(ball.vertices, ball.faces).signed_distance(ct.voxel_centres()) <= 0
+    inside = inside.reshape(ct.shape)
+    data = np.asarray(out.data)
+    np.testing.assert_allclose(data[~inside], np.asarray(ct.data, dtype=np.float32)[~inside])
+    assert set(np.unique(data[inside])) <= {250.0, 1200.0}
+    assert (data[inside] == 1200.0).any() and (data[inside] == 250.0).any()
+    with pytest.raises(ValueError, match="no overlap"):
+        sa.synth.ct_phantom(ball.copy().apply_translation([500.0, 0, 0]), into=ct)
+    with pytest.raises(TypeError, match="into"):
+        sa.synth.ct_phantom(ball, into=np.zeros((3, 3, 3)))

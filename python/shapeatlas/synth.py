@@ -460,9 +460,10 @@ def ct_phantom(
     cancellous_hu: float = 250.0,
     shell: float = 1.0,
     tissue_hu: float = 40.0,
+    into: Any = None,
 ) -> Any:
     """A CT-like volume of a bone surface: a cortical shell and cancellous interior in a box of
-    soft tissue — the phantom of simulated X-ray studies.
+    soft tissue — the phantom of simulated X-ray studies — or placed inside a real CT.
 
     Parameters
     ----------
@@ -477,11 +478,15 @@ def ct_phantom(
         the bone inside it, and of the surroundings.
     shell : float
         Cortical thickness (mm).
+    into : Volume, optional
+        A CT (HU) to place the bone in, on its own grid (``spacing``, ``margin`` and
+        ``tissue_hu`` are then not used): the voxels inside the surface take the bone's values,
+        the others keep the CT's — the clutter of real anatomy around a known shape.
 
     Returns
     -------
     Volume
-        float32 HU, axis-aligned.
+        float32 HU: axis-aligned, or on the grid of ``into``.
 
     Examples
     --------
@@ -503,6 +508,29 @@ def ct_phantom(
             f"Expected `spacing` > 0, `margin` >= 0 and `shell` >= 0, got {spacing}, {margin}, "
             f"{shell}"
         )
+    if into is not None:
+        if not isinstance(into, Volume):
+            raise TypeError(f"Expected `into` to be a shapeatlas.Volume, got {type(into).__name__}")
+        # the bone's index box in the CT, then the signed distance there only
+        corners = np.array(
+            [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64
+        )
+        box = m.vertices.min(axis=0) + corners * np.ptp(m.vertices, axis=0)
+        idx = into.world_to_index(box)
+        lo_i = np.maximum(np.floor(idx.min(axis=0)).astype(int) - 1, 0)
+        hi_i = np.minimum(np.ceil(idx.max(axis=0)).astype(int) + 2, np.array(into.shape))
+        if np.any(hi_i <= lo_i):
+            raise ShapeatlasError("Expected the mesh to lie inside `into`'s grid, got no overlap")
+        sub = np.indices(tuple(hi_i - lo_i)).reshape(3, -1).T + lo_i
+        sd = m.signed_distance(into.index_to_world(sub.astype(np.float64)))
+        out = np.array(
+            into.data, dtype=np.float32, order="F" if into.data.flags.f_contiguous else "C"
+        )
+        region = out[lo_i[0] : hi_i[0], lo_i[1] : hi_i[1], lo_i[2] : hi_i[2]]
+        sdr = sd.reshape(region.shape)
+        region[sdr <= 0] = cancellous_hu
+        region[(sdr <= 0) & (sdr > -shell)] = cortical_hu
+        return into.with_data(out)
     lo = m.vertices.min(axis=0) - margin
     hi = m.vertices.max(axis=0) + margin
     shape = tuple(int(np.ceil((h - lo_) / spacing)) + 1 for lo_, h in zip(lo, hi, strict=True))

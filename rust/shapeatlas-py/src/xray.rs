@@ -169,35 +169,20 @@ fn silhouette<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let v = &view.inner;
     let inner = &mesh.inner;
-    let contours = detached(py, || xray::silhouette(inner, v, outer_only))?;
-    let n_points: usize = contours.iter().map(|c| c.vertices.len()).sum();
-    let n_segments: usize = contours.iter().map(|c| c.on_boundary.len()).sum();
-    let mut offsets = Vec::with_capacity(contours.len() + 1);
-    let mut seg_offsets = Vec::with_capacity(contours.len() + 1);
-    let mut vertices = Vec::with_capacity(n_points);
-    let mut points = Vec::with_capacity(2 * n_points);
-    let mut points3d = Vec::with_capacity(3 * n_points);
-    let mut edges = Vec::with_capacity(2 * n_points);
-    let mut closed = Vec::with_capacity(contours.len());
-    let mut on_boundary = Vec::with_capacity(n_segments);
-    let mut gap = Vec::with_capacity(n_segments);
-    offsets.push(0i64);
-    seg_offsets.push(0i64);
-    for c in contours {
-        vertices.extend(c.vertices.iter().map(|&x| i64::from(x)));
-        points.extend(c.points.iter().flatten());
-        points3d.extend(c.points3d.iter().flatten());
-        edges.extend(
-            c.mesh_edges
-                .iter()
-                .flat_map(|e| [i64::from(e[0]), i64::from(e[1])]),
-        );
-        closed.push(c.closed);
-        on_boundary.extend(c.on_boundary);
-        gap.extend(c.gap);
-        offsets.push(vertices.len() as i64);
-        seg_offsets.push(on_boundary.len() as i64);
-    }
+    let p = detached(py, || xray::silhouette_packed(inner, v, outer_only))?;
+    let n_points = p.vertices.len();
+    let to_i64 = |x: &[usize]| x.iter().map(|&o| o as i64).collect::<Vec<i64>>();
+    let offsets = to_i64(&p.offsets);
+    let seg_offsets = to_i64(&p.segment_offsets);
+    let vertices: Vec<i64> = p.vertices.iter().map(|&x| i64::from(x)).collect();
+    let points: Vec<f64> = p.points.iter().flatten().copied().collect();
+    let points3d: Vec<f64> = p.points3d.iter().flatten().copied().collect();
+    let edges: Vec<i64> = p
+        .mesh_edges
+        .iter()
+        .flat_map(|e| [i64::from(e[0]), i64::from(e[1])])
+        .collect();
+    let (closed, on_boundary, gap) = (p.closed, p.on_boundary, p.gap);
     let d = PyDict::new(py);
     d.set_item("offsets", vec1_to_py(py, offsets))?;
     d.set_item("segment_offsets", vec1_to_py(py, seg_offsets))?;

@@ -19,7 +19,7 @@ pub use contour_extraction::{
 pub use drr::{drr, Attenuation, DrrMethod, DrrOptions, MU_WATER};
 pub use mask::project_mask;
 pub use reconstruct::{reconstruct_from_contours, ReconstructOptions, XrayFit, XrayImage};
-pub use silhouette::{silhouette, Contour};
+pub use silhouette::{silhouette, silhouette_packed, Contour, PackedSilhouette};
 pub use similarity::{gradient_correlation, mutual_information, normalized_cross_correlation};
 pub use triangulate::triangulate;
 pub use view::{Orientation, View};

@@ -45,6 +45,18 @@ pub struct Contour {
 /// [`crate::Error::InvalidArgument`] naming `view` when the whole mesh lies behind the
 /// source (see [`View::check_sees`]).
 pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> crate::Result<Vec<Contour>> {
+    Ok(silhouette_packed(mesh, view, outer_only)?.contours())
+}
+
+/// [`silhouette`], packed into flat arrays ([`PackedSilhouette`]).
+///
+/// # Errors
+/// As [`silhouette`].
+pub fn silhouette_packed(
+    mesh: &TriMesh,
+    view: &View,
+    outer_only: bool,
+) -> crate::Result<PackedSilhouette> {
     view.check_sees("view", mesh.vertices().iter().copied())?;
     let s = view.source();
     let verts = mesh.vertices();
@@ -123,34 +135,107 @@ pub fn silhouette(mesh: &TriMesh, view: &View, outer_only: bool) -> crate::Resul
     if outer_only {
         chains = close_gaps(chains, &px);
     }
-    Ok(chains
-        .into_iter()
-        .map(|(vs, closed, kinds)| {
-            let m = vs.len();
-            let mesh_edges = (0..m)
-                .map(|i| {
-                    if i + 1 < m {
-                        [vs[i], vs[i + 1]]
-                    } else if closed {
-                        [vs[i], vs[0]]
-                    } else if m >= 2 {
-                        [vs[m - 2], vs[m - 1]]
-                    } else {
-                        [vs[0], vs[0]]
-                    }
-                })
-                .collect();
-            Contour {
-                points: vs.iter().map(|&v| px(v)).collect(),
-                points3d: vs.iter().map(|&v| verts[v as usize]).collect(),
-                vertices: vs,
-                mesh_edges,
-                closed,
-                on_boundary: kinds.iter().map(|k| *k == Seg::Boundary).collect(),
-                gap: kinds.iter().map(|k| *k == Seg::Gap).collect(),
+    // packed: every contour's points in flat arrays, with offsets
+    let n_points: usize = chains.iter().map(|c| c.0.len()).sum();
+    let n_segments: usize = chains.iter().map(|c| c.2.len()).sum();
+    let mut out = PackedSilhouette {
+        offsets: Vec::with_capacity(chains.len() + 1),
+        segment_offsets: Vec::with_capacity(chains.len() + 1),
+        vertices: Vec::with_capacity(n_points),
+        points: Vec::with_capacity(n_points),
+        points3d: Vec::with_capacity(n_points),
+        mesh_edges: Vec::with_capacity(n_points),
+        closed: Vec::with_capacity(chains.len()),
+        on_boundary: Vec::with_capacity(n_segments),
+        gap: Vec::with_capacity(n_segments),
+    };
+    out.offsets.push(0);
+    out.segment_offsets.push(0);
+    for (vs, closed, kinds) in chains {
+        let m = vs.len();
+        out.mesh_edges.extend((0..m).map(|i| {
+            if i + 1 < m {
+                [vs[i], vs[i + 1]]
+            } else if closed {
+                [vs[i], vs[0]]
+            } else if m >= 2 {
+                [vs[m - 2], vs[m - 1]]
+            } else {
+                [vs[0], vs[0]]
             }
-        })
-        .collect())
+        }));
+        out.points.extend(vs.iter().map(|&v| px(v)));
+        out.points3d.extend(vs.iter().map(|&v| verts[v as usize]));
+        out.vertices.extend_from_slice(&vs);
+        out.closed.push(closed);
+        out.on_boundary
+            .extend(kinds.iter().map(|k| *k == Seg::Boundary));
+        out.gap.extend(kinds.iter().map(|k| *k == Seg::Gap));
+        out.offsets.push(out.vertices.len());
+        out.segment_offsets.push(out.on_boundary.len());
+    }
+    Ok(out)
+}
+
+/// The contours of a silhouette in flat arrays (see [`Contour`] for the fields): contour `i`
+/// holds the points `offsets[i]..offsets[i + 1]` and the segments
+/// `segment_offsets[i]..segment_offsets[i + 1]` — thousands of fragments of a noisy surface
+/// cost a few vectors, not six each.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PackedSilhouette {
+    /// `(n + 1,)` point offsets.
+    pub offsets: Vec<usize>,
+    /// `(n + 1,)` segment offsets.
+    pub segment_offsets: Vec<usize>,
+    /// `(P,)` mesh vertex of each point.
+    pub vertices: Vec<u32>,
+    /// `(P, 2)` pixels.
+    pub points: Vec<[f64; 2]>,
+    /// `(P, 3)` world positions.
+    pub points3d: Vec<P3>,
+    /// `(P, 2)` the mesh edge from each point to the next.
+    pub mesh_edges: Vec<[u32; 2]>,
+    /// `(n,)` whether each contour is closed.
+    pub closed: Vec<bool>,
+    /// `(S,)` per segment: a mesh boundary edge.
+    pub on_boundary: Vec<bool>,
+    /// `(S,)` per segment: a bridge of the outer contour.
+    pub gap: Vec<bool>,
+}
+
+impl PackedSilhouette {
+    /// Number of contours.
+    pub fn len(&self) -> usize {
+        self.closed.len()
+    }
+
+    /// Whether there is no contour.
+    pub fn is_empty(&self) -> bool {
+        self.closed.is_empty()
+    }
+
+    /// Contour `i` as its own vectors.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn contour(&self, i: usize) -> Contour {
+        let (a, b) = (self.offsets[i], self.offsets[i + 1]);
+        let (sa, sb) = (self.segment_offsets[i], self.segment_offsets[i + 1]);
+        Contour {
+            vertices: self.vertices[a..b].to_vec(),
+            points: self.points[a..b].to_vec(),
+            points3d: self.points3d[a..b].to_vec(),
+            mesh_edges: self.mesh_edges[a..b].to_vec(),
+            closed: self.closed[i],
+            on_boundary: self.on_boundary[sa..sb].to_vec(),
+            gap: self.gap[sa..sb].to_vec(),
+        }
+    }
+
+    /// Every contour as its own vectors.
+    pub fn contours(&self) -> Vec<Contour> {
+        (0..self.len()).map(|i| self.contour(i)).collect()
+    }
 }
 
 /// Whether a ray from the source just beside the projected edge misses the mesh on one side.
@@ -203,13 +288,40 @@ fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
     // form a group; each end knows its group and the other end of its edge: walking is O(1)
     // per step, with no hashing.
     let n = edges.len();
-    let mut ends: Vec<u64> = Vec::with_capacity(2 * n);
-    for (i, (e, _)) in edges.iter().enumerate() {
-        for side in 0..2 {
-            ends.push(((e[side] as u64) << 32) | ((i as u64) << 1) | side as u64);
+    // sorted by vertex: a counting sort (O(V + E)) when the contour has many edges for the
+    // range of vertex ids (a noisy surface's thousands of fragments), else a comparison sort;
+    // within a vertex the ends stay in edge order, then side order — the packed keys' order
+    let key =
+        |i: usize, side: usize| ((edges[i].0[side] as u64) << 32) | ((i as u64) << 1) | side as u64;
+    let max_v = edges
+        .iter()
+        .map(|(e, _)| e[0].max(e[1]) as usize)
+        .max()
+        .unwrap_or(0);
+    let ends: Vec<u64> = if 16 * n >= max_v {
+        let mut start = vec![0u32; max_v + 2];
+        for (e, _) in edges {
+            start[e[0] as usize + 1] += 1;
+            start[e[1] as usize + 1] += 1;
         }
-    }
-    ends.sort_unstable();
+        for v in 0..=max_v {
+            start[v + 1] += start[v];
+        }
+        let mut ends = vec![0u64; 2 * n];
+        for (i, (e, _)) in edges.iter().enumerate() {
+            for side in 0..2 {
+                let slot = &mut start[e[side] as usize];
+                ends[*slot as usize] = key(i, side);
+                *slot += 1;
+            }
+        }
+        ends
+    } else {
+        let mut ends: Vec<u64> = (0..n).flat_map(|i| [key(i, 0), key(i, 1)]).collect();
+        ends.sort_unstable();
+        ends
+    };
+    debug_assert!(ends.windows(2).all(|w| w[0] < w[1]));
     let vertex = |k: usize| (ends[k] >> 32) as u32;
     let edge = |k: usize| ((ends[k] & 0xffff_ffff) >> 1) as usize;
     let mut group = vec![(0u32, 0u32); ends.len()]; // (first end, count) of each end's vertex
