@@ -258,3 +258,61 @@ def test_ct_phantom_into_a_ct_keeps_the_ct_outside_the_bone():
         sa.synth.ct_phantom(ball.copy().apply_translation([500.0, 0, 0]), into=ct)
     with pytest.raises(TypeError, match="into"):
         sa.synth.ct_phantom(ball, into=np.zeros((3, 3, 3)))
+
+
+def test_cli_reconstruct_writes_mesh_report_and_overlays(tmp_path, capsys):
+    """``shapeatlas reconstruct``: views as JSON, images as PNG and .npy, an atlas file."""
+    import json
+
+    from skimage import io as skio
+
+    from shapeatlas.cli import main
+
+    pop = sa.synth.femur_population(8, seed=2)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    atlas_path = tmp_path / "atlas.npz"
+    model.save(atlas_path)
+    truth = pop.meshes[0]
+    c = truth.vertices.mean(axis=0)
+    args = ["reconstruct", str(atlas_path)]
+    for i, a in enumerate((0.0, 90.0)):
+        v = sa.View.from_c_arm(1000.0, 700.0, 1.0, (240, 240), primary_angle=a, isocenter=c)
+        v.to_json(tmp_path / f"v{i}.json")
+        img = sa.project_mask(truth, v).astype(float)
+        if i == 0:
+            skio.imsave(
+                tmp_path / "ap.png", (img * 200 + 20).astype(np.uint8), check_contrast=False
+            )
+            args += ["--view", str(tmp_path / "v0.json"), "--image", str(tmp_path / "ap.png")]
+        else:
+            np.save(tmp_path / "lat.npy", img)
+            args += ["--view", str(tmp_path / "v1.json"), "--image", str(tmp_path / "lat.npy")]
+    out = tmp_path / "bone.ply"
+    assert main([*args, "-o", str(out)]) == 0
+    assert "reconstructed in" in capsys.readouterr().out
+    report = json.loads((tmp_path / "bone_reconstruct.json").read_text())
+    assert report["converged"] and len(report["views"]) == 2
+    assert (tmp_path / "bone_ap.png").stat().st_size > 0
+    assert (tmp_path / "bone_lat.png").stat().st_size > 0
+    mesh = trimesh.load(out, process=False)
+    d = sa.Mesh(truth.vertices, truth.faces).closest_points(mesh.vertices).distance
+    assert d.mean() < 1.0
+    # mismatched counts: an error naming the options, exit status 2
+    assert (
+        main(
+            [
+                "reconstruct",
+                str(atlas_path),
+                "--view",
+                str(tmp_path / "v0.json"),
+                "-o",
+                str(out),
+                "--image",
+                str(tmp_path / "ap.png"),
+                "--image",
+                str(tmp_path / "lat.npy"),
+            ]
+        )
+        == 2
+    )
+    assert "--image per --view" in capsys.readouterr().err
