@@ -316,3 +316,24 @@ def test_cli_reconstruct_writes_mesh_report_and_overlays(tmp_path, capsys):
         == 2
     )
     assert "--image per --view" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_synthetic_femur_from_noisy_drrs_converges(seed):
+    """A femur's outer contour crosses itself in the AP view (head, neck and trochanter):
+    the nodes are oriented by the projected surface normals, not the loop's area, which used
+    to flip every other iteration on this femur (seed 4: no convergence, 1.18 mm)."""
+    pop = sa.synth.femur_population(12, seed=seed)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    patient = pop.meshes[0]
+    c = patient.vertices.mean(axis=0)
+    views = [
+        sa.View.from_c_arm(1000, 700, 1.2, (256, 256), primary_angle=a, isocenter=c)
+        for a in (0.0, 90.0)
+    ]
+    ct = sa.synth.ct_phantom(patient, spacing=2.0, margin=40.0)
+    images = [sa.synth.poisson_noise(sa.drr(ct, v), 1e4, seed=i) for i, v in enumerate(views)]
+    res = sa.reconstruct_from_xrays(model, images, views)
+    assert res.converged
+    d = sa.Mesh(patient.vertices, patient.faces).closest_points(res.vertices).distance
+    assert d.mean() < 0.5

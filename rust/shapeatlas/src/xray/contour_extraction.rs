@@ -389,6 +389,8 @@ struct Nodes {
     centre: Vec<[f64; 2]>,
     normal: Vec<[f64; 2]>,
     vertex: Vec<u32>,
+    /// the template point of each node
+    index: Vec<usize>,
     closed: bool,
 }
 
@@ -476,6 +478,7 @@ fn sample_nodes(c: &Contour, count: usize, outward: f64) -> Nodes {
         centre: idx.iter().map(|&k| p[k]).collect(),
         normal,
         vertex: idx.iter().map(|&k| c.vertices[k]).collect(),
+        index: idx,
         closed: c.closed,
     }
 }
@@ -493,6 +496,45 @@ fn sample_nodes(c: &Contour, count: usize, outward: f64) -> Nodes {
 pub fn extract_contour(
     gradient: &ImageGradient,
     templates: &[Contour],
+    options: &ExtractOptions,
+) -> Result<ExtractedContour> {
+    extract(gradient, templates, None, options)
+}
+
+/// [`extract_contour`] with the outward direction known at every template point
+/// (`outward[i][k]`, a 2D direction pointing away from the bone at point `k` of template `i`,
+/// e.g. the projected surface normal of a silhouette vertex): each node's normal is oriented
+/// by it, which holds where the template loop crosses itself (an outer contour bridging
+/// crossing curves) and for open templates.
+///
+/// # Errors
+/// As [`extract_contour`]; [`Error::Shape`] naming `outward` when it does not hold one
+/// direction per template point.
+pub fn extract_contour_oriented(
+    gradient: &ImageGradient,
+    templates: &[Contour],
+    outward: &[Vec<[f64; 2]>],
+    options: &ExtractOptions,
+) -> Result<ExtractedContour> {
+    if outward.len() != templates.len()
+        || outward
+            .iter()
+            .zip(templates)
+            .any(|(o, c)| o.len() != c.points.len())
+    {
+        return Err(Error::Shape {
+            name: "outward",
+            expected: "one direction per template point".into(),
+            got: format!("{} lists for {} templates", outward.len(), templates.len()),
+        });
+    }
+    extract(gradient, templates, Some(outward), options)
+}
+
+fn extract(
+    gradient: &ImageGradient,
+    templates: &[Contour],
+    outward_hint: Option<&[Vec<[f64; 2]>]>,
     options: &ExtractOptions,
 ) -> Result<ExtractedContour> {
     options.check()?;
@@ -544,7 +586,20 @@ pub fn extract_contour(
         } else {
             (1.0, Polarity::Any)
         };
-        let nodes = sample_nodes(c, count, outward);
+        let mut nodes = sample_nodes(c, count, outward);
+        let polarity = match outward_hint {
+            Some(h) => {
+                // each node oriented by the known outward direction at its template point
+                for (n, &k) in nodes.normal.iter_mut().zip(&nodes.index) {
+                    let d = h[ci][k];
+                    if n[0] * d[0] + n[1] * d[1] < 0.0 {
+                        *n = [-n[0], -n[1]];
+                    }
+                }
+                options.polarity
+            }
+            None => polarity,
+        };
         let m = nodes.centre.len();
         if m < 2 {
             continue;

@@ -14,7 +14,8 @@ mod triangulate;
 mod view;
 
 pub use contour_extraction::{
-    extract_contour, ExtractOptions, ExtractedContour, ImageGradient, Polarity,
+    extract_contour, extract_contour_oriented, ExtractOptions, ExtractedContour, ImageGradient,
+    Polarity,
 };
 pub use drr::{drr, Attenuation, DrrMethod, DrrOptions, MU_WATER};
 pub use mask::project_mask;

@@ -17,7 +17,9 @@
 //! It stops when the vertices move less than `tolerance` (mean, world units) between two
 //! iterations, i.e. when the contours stop moving.
 
-use super::{extract_contour, silhouette, ExtractOptions, ExtractedContour, ImageGradient, View};
+use super::{
+    extract_contour_oriented, silhouette, ExtractOptions, ExtractedContour, ImageGradient, View,
+};
 use crate::error::{Error, Result};
 use crate::fitting::{fit_pose, Observation, Phi, Pose};
 use crate::mesh::{TriMesh, P3};
@@ -279,6 +281,7 @@ fn extract_all(
     options: &ReconstructOptions,
 ) -> Result<Vec<ExtractedContour>> {
     let mesh = TriMesh::from_vec(y.to_vec(), faces.to_vec())?;
+    let normals = mesh.vertex_normals();
     images
         .iter()
         .zip(gradients)
@@ -287,7 +290,25 @@ fn extract_all(
                 what: "reconstruct_from_xrays",
                 detail: "the model moved behind a view's source (the fit diverged)".into(),
             })?;
-            extract_contour(g, &templates, &options.extract)
+            // outward at each silhouette vertex: its surface normal, projected (on the
+            // contour generator the normal is across the ray)
+            let outward: Vec<Vec<[f64; 2]>> = templates
+                .iter()
+                .map(|c| {
+                    c.vertices
+                        .iter()
+                        .zip(&c.points)
+                        .map(|(&v, p)| {
+                            let (y0, n) = (y[v as usize], normals[v as usize]);
+                            let (q, _) = im
+                                .view
+                                .project_point(std::array::from_fn(|d| y0[d] + 0.5 * n[d]));
+                            [q[0] - p[0], q[1] - p[1]]
+                        })
+                        .collect()
+                })
+                .collect();
+            extract_contour_oriented(g, &templates, &outward, &options.extract)
         })
         .collect()
 }
