@@ -194,7 +194,7 @@ def test_statismo_09_layout(model, tmp_path):
         assert pts.dtype == np.float32 and pts.shape == (3, v)
         np.testing.assert_array_equal(pts[:], model.mean.T.astype(np.float32))
         cells = rep["cells"]
-        assert cells.dtype == np.uint32 and cells.shape == (3, N_FACES)
+        assert cells.dtype == np.int32 and cells.shape == (3, N_FACES)
         np.testing.assert_array_equal(cells[:], model.faces.T)
 
         assert "build-time" in h["modelinfo"]
@@ -666,7 +666,10 @@ def test_landmarks_hand_written_fcsv(tmp_path):
     )
     names, pts = read_landmarks(path)
     assert names == ["F-1", "Lat, epicondyle", "vtkMRMLMarkupsFiducialNode_2"]  # empty label: id
-    np.testing.assert_array_equal(pts, [[-12.5, 30.25, 7.0], [1e-3, -0.5, 120.125], [4, 5, 6]])
+    # CoordinateSystem = 0 is RAS: returned in LPS (x and y negated)
+    np.testing.assert_array_equal(
+        pts, [[12.5, -30.25, 7.0], [-1e-3, 0.5, 120.125], [-4, -5, 6]]
+    )
 
 
 def test_landmarks_csv_variants(tmp_path):

@@ -27,8 +27,16 @@ extract_contour, triangulate, initialize_from_landmarks, reconstruct_from_xrays
     A bone reconstructed from calibrated X-ray images with its shape model.
 """
 
+import numpy as _np
+
 from . import io, synth, validation
 from ._core import NumericalError, ShapeatlasError, __version__
+
+# A singular system is also numpy's LinAlgError (what scipy raises, so `except LinAlgError`
+# written for scipy.interpolate.RBFInterpolator or numpy.linalg catches it); the class is made
+# in the Rust module, which cannot name a Python base, so the base is added here.
+if not issubclass(NumericalError, _np.linalg.LinAlgError):
+    NumericalError.__bases__ = (ShapeatlasError, _np.linalg.LinAlgError)
 from .atlas import Atlas, RegistrationReport, build_atlas, register_template
 from .fitting import FitResult, complete, fit
 from .mesh import Mesh, as_mesh

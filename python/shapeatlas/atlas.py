@@ -258,7 +258,7 @@ class Atlas(ShapeModel):
         self.landmark_vertices = None if lv is None else np.asarray(lv, dtype=np.int64)
 
     def _extra_state(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in Atlas.__slots__}
+        return {**super()._extra_state(), **{k: getattr(self, k) for k in Atlas.__slots__}}
 
     def __repr__(self) -> str:
         return "Atlas" + super().__repr__()[len("ShapeModel") :] + f", {len(self.names)} shapes"

@@ -1,11 +1,14 @@
 """Reading and writing meshes, landmarks and shape models.
 
 - Meshes: PLY/STL/OBJ/OFF/GLB through trimesh, VTK/VTU through meshio (when installed).
-- Landmarks: Scalismo JSON (``[{"id", "coordinates"}, ...]``), 3D Slicer FCSV markups, CSV
-  (``name,x,y,z`` or ``x,y,z``).
-- Shape models: Statismo HDF5 (the 0.9 layout; Scalismo's reader does not open the files
-  written here yet, its cells dtype differs; 0.8 accepted when
-  reading) and ``.npz`` (no pickle) — see :meth:`shapeatlas.ShapeModel.save`.
+- Landmarks: Scalismo JSON (``[{"id", "coordinates"}, ...]``), 3D Slicer markups (``.mrk.json``,
+  Slicer 5's default, and FCSV), CSV (``name,x,y,z`` or ``x,y,z``). Coordinates are returned in
+  **LPS** (the system of ITK, Scalismo and DICOM): Slicer files declared RAS (and old FCSV
+  files, which declare nothing and are RAS) have x and y negated on read; Slicer files are
+  written declaring LPS.
+- Shape models: Statismo HDF5 (the 0.9 layout, cells as int32 as Scalismo writes them; 0.8
+  accepted when reading; a group of a file holding several models with ``group=``) and
+  ``.npz`` (no pickle) — see :meth:`shapeatlas.ShapeModel.save`.
 
 Every write is atomic: a temporary file next to the target, then a rename.
 """
@@ -16,6 +19,7 @@ import contextlib
 import csv
 import json
 import os
+import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -35,13 +39,41 @@ __all__ = [
 ]
 
 
+_HOST = socket.gethostname().replace(".", "_").replace("-", "_") or "host"
+
+
+def _remove_stale_temporaries(target: Path) -> None:
+    """Remove the temporary files of writes to ``target`` whose process died (a writer killed
+    with SIGKILL cannot clean up): ``.NAME.HOST-PID.XXXX.tmp`` of this host, PID not alive."""
+    prefix = f".{target.name}.{_HOST}-"
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(target.parent):
+            name = entry.name
+            if not (name.startswith(prefix) and name.endswith(".tmp")):
+                continue
+            pid_text = name[len(prefix) :].split(".", 1)[0]
+            if not pid_text.isdigit() or int(pid_text) == os.getpid():
+                continue
+            try:
+                os.kill(int(pid_text), 0)
+            except ProcessLookupError:
+                with contextlib.suppress(OSError):
+                    os.remove(entry.path)
+            except OSError:
+                pass  # alive, another user's
+
+
 @contextlib.contextmanager
 def atomic_path(path: Any) -> Iterator[str]:
     """A temporary path next to ``path``; renamed onto it when the block succeeds, removed
-    when it fails (so a failed write never leaves a truncated file behind)."""
+    when it fails (so a failed write never leaves a truncated file behind). Temporaries left
+    by killed writers of the same file on this host are removed first."""
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    _remove_stale_temporaries(target)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{target.name}.{_HOST}-{os.getpid()}.", suffix=".tmp", dir=target.parent
+    )
     os.close(fd)
     # mkstemp's file is private (0600): give it the mode a plain open() would (the target's
     # if it exists, else 0666 less the umask), so the rename does not change who can read it
@@ -130,11 +162,64 @@ def write_mesh(path: Any, mesh: Any) -> None:
             raise ShapeatlasError(f"Cannot write mesh {str(p)!r}: unknown suffix {suffix!r}")
 
 
-def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
-    """Landmark names and ``(L, 3)`` points from a Scalismo JSON, Slicer FCSV or CSV file.
+_RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
 
-    FCSV coordinates are returned as stored (their ``CoordinateSystem`` header says RAS or
-    LPS).
+
+def _coordinate_system(value: Any, where: str) -> str:
+    """``"RAS"`` or ``"LPS"`` from a Slicer declaration (a name, or 0 = RAS, 1 = LPS)."""
+    text = str(value).strip().upper()
+    system = {"0": "RAS", "RAS": "RAS", "1": "LPS", "LPS": "LPS"}.get(text)
+    if system is None:
+        raise ShapeatlasError(f"{where} declares coordinate system {value!r}: expected RAS or LPS")
+    return system
+
+
+def _read_fcsv(p: Path, names: list[str], pts: list[list[float]]) -> None:
+    system = "RAS"  # Slicer 3 / 4.0 files declare nothing: Slicer's world is RAS
+    columns = ["id", "x", "y", "z", "ow", "ox", "oy", "oz", "vis", "sel", "lock", "label"]
+    for line in p.read_text().splitlines():
+        if not line.strip():
+            continue
+        if line.startswith("#"):
+            key, _, value = line[1:].partition("=")
+            key = key.strip().lower()
+            if key == "coordinatesystem":
+                system = _coordinate_system(value, "the CoordinateSystem header")
+            elif key == "columns":
+                columns = [c.strip().lower() for c in value.split(",")]
+            continue
+        cols = next(csv.reader([line]))
+        at = {c: i for i, c in enumerate(columns)}
+        x, y, z = (float(cols[at[c]]) for c in ("x", "y", "z"))
+        label = cols[at["label"]] if "label" in at and at["label"] < len(cols) else ""
+        names.append(label or cols[0])
+        pts.append([x, y, z])
+    if system == "RAS":
+        pts[:] = [list(np.asarray(x) * _RAS_TO_LPS) for x in pts]
+
+
+def _read_mrk_json(data: Any, names: list[str], pts: list[list[float]]) -> None:
+    if not isinstance(data, dict) or not isinstance(data.get("markups"), list):
+        raise ShapeatlasError("expected a Slicer markups file ({'markups': [...]})")
+    for markup in data["markups"]:
+        system = _coordinate_system(markup.get("coordinateSystem", "LPS"), "a markup")
+        for i, cp in enumerate(markup.get("controlPoints", [])):
+            if cp.get("positionStatus", "defined") != "defined":
+                continue  # placeholders Slicer keeps for points not placed yet
+            xyz = [float(c) for c in cp["position"]]
+            if len(xyz) != 3:
+                raise ShapeatlasError(f"control point {i} has {len(xyz)} coordinates, expected 3")
+            names.append(str(cp.get("label") or cp.get("id") or len(names)))
+            pts.append(list(np.asarray(xyz) * (_RAS_TO_LPS if system == "RAS" else 1.0)))
+
+
+def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
+    """Landmark names and ``(L, 3)`` points, in LPS, from a Scalismo JSON, Slicer markups
+    (``.mrk.json`` or ``.fcsv``) or CSV file.
+
+    Slicer coordinates declared RAS (``"coordinateSystem": "RAS"``, ``# CoordinateSystem = 0``
+    or ``RAS``, and FCSV files without the header, which Slicer reads as RAS) are converted
+    to LPS (x and y negated); Scalismo JSON and CSV are returned as stored.
     """
     p = Path(path)
     if not p.is_file():
@@ -145,21 +230,21 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
     try:
         if suffix == ".json":
             data = json.loads(p.read_text())
-            if not isinstance(data, list):
+            if p.name.lower().endswith(".mrk.json") or isinstance(data, dict):
+                _read_mrk_json(data, names, pts)
+            elif not isinstance(data, list):
                 raise ShapeatlasError("expected a list of {id, coordinates}")
-            for i, item in enumerate(data):
-                names.append(str(item.get("id", i)))
-                xyz = [float(c) for c in item["coordinates"]]
-                if len(xyz) != 3:
-                    raise ShapeatlasError(f"landmark {i} has {len(xyz)} coordinates, expected 3")
-                pts.append(xyz)
+            else:
+                for i, item in enumerate(data):
+                    names.append(str(item.get("id", i)))
+                    xyz = [float(c) for c in item["coordinates"]]
+                    if len(xyz) != 3:
+                        raise ShapeatlasError(
+                            f"landmark {i} has {len(xyz)} coordinates, expected 3"
+                        )
+                    pts.append(xyz)
         elif suffix == ".fcsv":
-            for line in p.read_text().splitlines():
-                if not line.strip() or line.startswith("#"):
-                    continue
-                cols = next(csv.reader([line]))
-                pts.append([float(cols[1]), float(cols[2]), float(cols[3])])
-                names.append(cols[11] if len(cols) > 11 and cols[11] else cols[0])
+            _read_fcsv(p, names, pts)
         elif suffix in (".csv", ".txt"):
             with open(p, newline="", encoding="utf-8") as f:
                 for row in csv.reader(f):
@@ -177,7 +262,9 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
                     names.append(row[0] if len(row) > 3 else str(len(names)))
                     pts.append(vals)
         else:
-            raise ShapeatlasError(f"unknown suffix {suffix!r} (expected .json, .fcsv or .csv)")
+            raise ShapeatlasError(
+                f"unknown suffix {suffix!r} (expected .json, .mrk.json, .fcsv or .csv)"
+            )
     except (KeyError, IndexError, TypeError, AttributeError, ValueError, OSError) as exc:
         raise ShapeatlasError(f"Cannot read landmarks {str(p)!r}: {exc}") from None
     arr = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
@@ -189,7 +276,9 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
 
 
 def write_landmarks(path: Any, points: Any, names: Any = None) -> None:
-    """Write ``(L, 3)`` landmarks (with optional names) atomically as Scalismo JSON, FCSV or CSV."""
+    """Write ``(L, 3)`` landmarks in LPS (with optional names) atomically: Scalismo JSON
+    (``.json``), Slicer markups (``.mrk.json``, Slicer 5's format, or ``.fcsv``), both declaring
+    LPS, or CSV."""
     from ._checks import as_points
 
     pts = as_points(points, "points", dim=3)
@@ -199,7 +288,9 @@ def write_landmarks(path: Any, points: Any, names: Any = None) -> None:
     p = Path(path)
     suffix = p.suffix.lower()
     with atomic_path(p) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
-        if suffix == ".json":
+        if p.name.lower().endswith(".mrk.json"):
+            json.dump(_mrk_json(ids, pts), f, indent=2)
+        elif suffix == ".json":
             json.dump(
                 [
                     {
@@ -244,6 +335,41 @@ def write_landmarks(path: Any, points: Any, names: Any = None) -> None:
             raise ShapeatlasError(f"Cannot write landmarks {str(p)!r}: unknown suffix {suffix!r}")
 
 
+def _mrk_json(ids: list[str], pts: NDArray[np.float64]) -> dict[str, Any]:
+    """A Slicer 5 markups document (schema 1.0.3) of one fiducial list, in LPS."""
+    schema = (
+        "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/"
+        "Resources/Schema/markups-schema-v1.0.3.json#"
+    )
+    points = [
+        {
+            "id": str(i + 1),
+            "label": n,
+            "description": "",
+            "associatedNodeID": "",
+            "position": [float(c) for c in x],
+            "orientation": [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0],
+            "selected": True,
+            "locked": False,
+            "visibility": True,
+            "positionStatus": "defined",
+        }
+        for i, (n, x) in enumerate(zip(ids, pts, strict=True))
+    ]
+    markup = {
+        "type": "Fiducial",
+        "coordinateSystem": "LPS",
+        "coordinateUnits": "mm",
+        "locked": False,
+        "fixedNumberOfControlPoints": False,
+        "labelFormat": "%N-%d",
+        "lastUsedControlPointNumber": len(points),
+        "controlPoints": points,
+        "measurements": [],
+    }
+    return {"@schema": schema, "markups": [markup]}
+
+
 # ----------------------------------------------------------------------------- shape models
 def _model_arrays(model: Any) -> dict[str, Any]:
     return {
@@ -254,6 +380,7 @@ def _model_arrays(model: Any) -> dict[str, Any]:
         "total_variance": float(model.total_variance),
         "noise_variance": float(model.noise_variance),
         "scores": None if model.scores is None else np.asarray(model.scores, dtype=np.float64),
+        "reference": np.asarray(model.reference, dtype=np.float64),
     }
 
 
@@ -266,7 +393,8 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
     """Write a :class:`~shapeatlas.ShapeModel` atomically; the format from the suffix.
 
     ``.h5``/``.hdf5``: Statismo 0.9 (``/version``, ``/model/{mean, pcaBasis, pcaVariance,
-    noiseVariance}`` float32, ``/representer`` with ``points (3, V)`` and ``cells (3, F)``,
+    noiseVariance}`` float32, ``/representer`` with the reference ``points (3, V)`` float32 and
+    ``cells (3, F)`` int32 (as Scalismo writes them; Statismo reads them as unsigned),
     ``/modelinfo/{build-time, scores (K, N)}``); shapeatlas's own float64 copy and any
     ``extras`` go to ``/shapeatlas``, which Statismo and Scalismo ignore. ``.npz``: float64
     arrays, no pickle.
@@ -299,10 +427,12 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
             r = h.create_group("representer")
             r.attrs["name"] = _fixed("itkStandardMeshRepresenter")
             r.attrs["version"] = _fixed("0.1")
-            r.create_dataset("points", data=a["mean"].T.astype(np.float32))
+            r.create_dataset("points", data=a["reference"].T.astype(np.float32))
             if a["faces"] is not None and len(a["faces"]):
                 r.attrs["datasetType"] = _fixed("POLYGON_MESH")
-                r.create_dataset("cells", data=a["faces"].T.astype(np.uint32))
+                # int32, not uint32: Scalismo's HDF5 library hands unsigned 32-bit data back
+                # as 64-bit integers and its reader fails on them
+                r.create_dataset("cells", data=a["faces"].T.astype(np.int32))
             else:  # no faces: a point set (Scalismo reads POLYGON_MESH only with cells)
                 r.attrs["datasetType"] = _fixed("POINT_SET")
             info = h.create_group("modelinfo")
@@ -324,6 +454,7 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
             own.create_dataset("mean", data=a["mean"])
             own.create_dataset("basis", data=a["basis"])
             own.create_dataset("variance", data=a["variance"])
+            own.create_dataset("reference", data=a["reference"])
             own.attrs["total_variance"] = a["total_variance"]
             own.attrs["noise_variance"] = a["noise_variance"]
             own.attrs["has_faces"] = a["faces"] is not None
@@ -334,6 +465,8 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
                     own.create_dataset(k, data=np.asarray(val))
     elif suffix == ".npz":
         arrays = {k: v for k, v in a.items() if isinstance(v, np.ndarray)}
+        if np.array_equal(a["reference"], a["mean"]):
+            del arrays["reference"]
         arrays["total_variance"] = np.float64(a["total_variance"])
         arrays["noise_variance"] = np.float64(a["noise_variance"])
         arrays["format"] = np.array("shapeatlas-model-1")
@@ -348,20 +481,29 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
         )
 
 
-def load_model_arrays(path: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+def load_model_arrays(
+    path: Any, group: str | None = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """The arrays of a saved model (``mean (V, 3)``, ``basis``, ``variance``, ``faces``,
-    ``total_variance``, ``noise_variance``, ``scores``) and its extras.
+    ``total_variance``, ``noise_variance``, ``scores``, ``reference (V, 3)``) and its extras.
 
     Reads shapeatlas's own files and Statismo 0.9 / 0.8 HDF5 (0.8 stores the basis scaled by
-    ``sqrt(variance)``; Scalismo's 1-element ``noiseVariance`` is accepted).
+    ``sqrt(variance)``; Scalismo's 1-element ``noiseVariance`` and MATLAB's 1-element version
+    numbers are accepted; other format versions are refused, as Statismo and Scalismo do).
+    ``group`` names the HDF5 group holding ``model`` and ``representer`` in files with
+    several models (scalismo-faces: ``"/shape"``, ``"/color"``, ``"/expression"``).
     """
     p = Path(path)
     if not p.is_file():
         raise ShapeatlasError(f"Cannot load a model from {str(p)!r}: no such file")
     suffix = p.suffix.lower()
+    if group is not None and not isinstance(group, str):
+        raise TypeError(f"Expected `group` to be a string, got {type(group).__name__}")
     try:
         if suffix in (".h5", ".hdf5"):
-            return _load_h5(p)
+            return _load_h5(p, group)
+        if group is not None:
+            raise ShapeatlasError("`group` applies to HDF5 files only")
         if suffix == ".npz":
             with np.load(p, allow_pickle=False) as z:
                 if "format" not in z or "mean" not in z:
@@ -374,6 +516,7 @@ def load_model_arrays(path: Any) -> tuple[dict[str, Any], dict[str, Any]]:
                     "total_variance": float(z["total_variance"]),
                     "noise_variance": float(z["noise_variance"]),
                     "scores": z["scores"] if "scores" in z else None,
+                    "reference": z["reference"] if "reference" in z else z["mean"],
                 }
                 extras = {k[6:]: z[k] for k in z.files if k.startswith("extra_")}
             return a, extras
@@ -388,13 +531,71 @@ def load_model_arrays(path: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     )
 
 
-def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+_KNOWN_VERSIONS = {(0, 8), (0, 9)}
+
+
+def _scalar(ds: Any) -> Any:
+    """The one value of a dataset or attribute of any shape (``()``, ``(1,)``, ``(1, 1)``)."""
+    a = np.asarray(ds).reshape(-1)
+    if a.size != 1:
+        raise ShapeatlasError(f"expected one value, got {a.size}")
+    v = a[0]
+    return v.decode("ascii", "replace") if isinstance(v, bytes) else v
+
+
+def _version(h: Any) -> tuple[int, int]:
+    if "version" not in h:
+        return (0, 8)  # Statismo 0.8 wrote no version group
+    try:
+        major = int(float(_scalar(h["version"]["majorVersion"])))
+        minor = int(float(_scalar(h["version"]["minorVersion"])))
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ShapeatlasError(f"unreadable /version ({exc})") from None
+    if (major, minor) not in _KNOWN_VERSIONS:
+        raise ShapeatlasError(
+            f"Statismo format version {major}.{minor} is not supported (0.8 and 0.9 are)"
+        )
+    return major, minor
+
+
+def _load_h5(p: Path, group: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     import h5py
 
-    with h5py.File(p, "r") as h:
+    with h5py.File(p, "r") as f:
+        h = f
+        if group is not None:
+            if group not in f or not isinstance(f[group], h5py.Group):
+                raise ShapeatlasError(f"`group` {group!r} is not a group of the file")
+            h = f[group]
         if "model" not in h or "mean" not in h["model"]:
-            raise ShapeatlasError("no /model/mean: not a Statismo model")
+            models = sorted(
+                f"/{k}" for k, g in f.items() if isinstance(g, h5py.Group) and "model" in g
+            )
+            if group is None and models:
+                raise ShapeatlasError(
+                    f"the file holds several models ({', '.join(models)}): pass `group=` "
+                    "to choose one"
+                )
+            raise ShapeatlasError(f"no {h.name.rstrip('/')}/model/mean: not a Statismo model")
         extras: dict[str, Any] = {}
+        rep_group = h["representer"] if "representer" in h else None
+        if rep_group is not None:
+            kind = rep_group.attrs.get("datasetType", b"")
+            kind = _scalar(kind) if np.size(kind) else ""
+            cells = rep_group.get("cells")
+            if str(kind).upper() in ("TETRAHEDRAL_MESH", "VOLUME_MESH") or (
+                cells is not None and cells.ndim == 2 and 4 in cells.shape and 3 not in cells.shape
+            ):
+                raise ShapeatlasError(
+                    f"its representer is a {kind or 'tetrahedral mesh'} (cells "
+                    f"{tuple(cells.shape) if cells is not None else '?'}): shapeatlas loads "
+                    "surface (POLYGON_MESH) and point-set models only"
+                )
+        reference = None
+        if rep_group is not None and "points" in rep_group:
+            pts = np.asarray(rep_group["points"], dtype=np.float64)
+            if pts.ndim == 2 and pts.shape[0] == 3:
+                reference = pts.T
         if "shapeatlas" in h:
             own = h["shapeatlas"]
             mean = np.asarray(own["mean"], dtype=np.float64)
@@ -402,15 +603,16 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
             variance = np.asarray(own["variance"], dtype=np.float64)
             total = float(own.attrs["total_variance"])
             noise = float(own.attrs["noise_variance"])
+            if "reference" in own:
+                reference = np.asarray(own["reference"], dtype=np.float64)
             for k in own:
-                if k not in ("mean", "basis", "variance"):
+                if k not in ("mean", "basis", "variance", "reference"):
                     extras[k] = np.asarray(own[k])
             for k, val in own.attrs.items():
                 if k not in ("format", "total_variance", "noise_variance", "has_faces"):
                     extras[k] = val
         else:
-            major = int(np.asarray(h["version"]["majorVersion"])) if "version" in h else 0
-            minor = int(np.asarray(h["version"]["minorVersion"])) if "version" in h else 8
+            major, minor = _version(h if "version" in h else f)
             flat = np.asarray(h["model"]["mean"], dtype=np.float64).reshape(-1)
             if flat.size % 3:
                 raise ShapeatlasError(f"/model/mean has {flat.size} values, not 3 per point")
@@ -419,11 +621,7 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
             variance = np.asarray(h["model"]["pcaVariance"], dtype=np.float64).reshape(-1)
             if (major, minor) < (0, 9):
                 basis = basis / np.sqrt(np.where(variance > 0, variance, 1.0))
-            noise = (
-                float(np.asarray(h["model"]["noiseVariance"]).reshape(-1)[0])
-                if "noiseVariance" in h["model"]
-                else 0.0
-            )
+            noise = float(_scalar(h["model"]["noiseVariance"])) if "noiseVariance" in h["model"] else 0.0
             total = float(variance.sum())
         faces = None
         if "representer" in h and "cells" in h["representer"]:
@@ -441,6 +639,8 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         raise ShapeatlasError(
             f"inconsistent sizes: mean {mean.shape}, basis {basis.shape}, variance {variance.shape}"
         )
+    if reference is None or reference.shape != mean.shape:
+        reference = mean
     return (
         {
             "mean": mean,
@@ -450,6 +650,7 @@ def _load_h5(p: Path) -> tuple[dict[str, Any], dict[str, Any]]:
             "total_variance": total,
             "noise_variance": noise,
             "scores": scores,
+            "reference": reference,
         },
         extras,
     )

@@ -74,6 +74,10 @@ class Mesh:
         f64.setflags(write=False)
         self._faces = f64
 
+    def __reduce__(self) -> Any:
+        # picklable (for Dask and multiprocessing) by its arrays: the BVH is rebuilt
+        return (type(self), (self._vertices, self._faces))
+
     @classmethod
     def from_trimesh(cls, mesh: Any) -> Mesh:
         """A ``Mesh`` with the vertices and faces of a ``trimesh.Trimesh``."""

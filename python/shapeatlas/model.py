@@ -119,6 +119,10 @@ class ShapeModel:
         Isotropic noise variance (probabilistic PCA).
     scores : (N, K) float64, optional
         Standardized coefficients of the training shapes.
+    reference : (V, D) float64, optional
+        The reference shape the model's points are defined on (Statismo's and Scalismo's
+        ``representer``; default: the mean). A file's reference is kept when the model is
+        loaded and saved again.
 
     Examples
     --------
@@ -133,7 +137,7 @@ class ShapeModel:
     """
 
     _faces: NDArray[np.int64] | None
-    __slots__ = ("_core", "_shape", "_faces", "_cache")
+    __slots__ = ("_core", "_shape", "_faces", "_cache", "_reference")
 
     def __init__(
         self,
@@ -145,6 +149,7 @@ class ShapeModel:
         total_variance: float | None = None,
         noise_variance: float = 0.0,
         scores: Any = None,
+        reference: Any = None,
     ) -> None:
         mean_a = as_array(mean, "mean")
         if mean_a.ndim != 2:
@@ -157,20 +162,31 @@ class ShapeModel:
             noise_variance=float(noise_variance),
             scores=None if scores is None else as_array(scores, "scores"),
         )
-        self._init(core, mean_a.shape, faces)
+        ref = None
+        if reference is not None:
+            ref = as_array(reference, "reference")
+            if ref.shape != mean_a.shape:
+                raise ShapeatlasError(
+                    f"Expected `reference` to have shape {mean_a.shape}, got {ref.shape}"
+                )
+            ref = _readonly(ref.copy())
+        self._init(core, mean_a.shape, faces, ref)
 
-    def _init(self, core: Any, shape: tuple[int, ...], faces: Any) -> None:
+    def _init(
+        self, core: Any, shape: tuple[int, ...], faces: Any, reference: Any = None
+    ) -> None:
         self._core = core
         self._shape = (int(shape[0]), int(shape[1]))
         self._faces = None if faces is None else _check_faces(faces, self._shape[0])
         self._cache: dict[str, NDArray[np.float64]] = {}
+        self._reference = reference
         self._post_init()
 
     @classmethod
-    def _wrap(cls, core: Any, shape: tuple[int, ...], faces: Any) -> Any:
+    def _wrap(cls, core: Any, shape: tuple[int, ...], faces: Any, reference: Any = None) -> Any:
         """A model around a core ``PcaModel`` (valid by construction)."""
         model = cls.__new__(cls)
-        ShapeModel._init(model, core, shape, faces)
+        ShapeModel._init(model, core, shape, faces, reference)
         return model
 
     def _post_init(self) -> None:
@@ -195,8 +211,8 @@ class ShapeModel:
         )
 
     def _extra_state(self) -> dict[str, Any]:
-        """Subclasses' attributes for pickling."""
-        return {}
+        """Attributes beyond the core's arrays, for pickling (subclasses add theirs)."""
+        return {"_reference": self._reference}
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -312,6 +328,12 @@ class ShapeModel:
     def faces(self) -> NDArray[np.int64] | None:
         """(F, 3) int64 triangles of the mean mesh, or None."""
         return self._faces
+
+    @property
+    def reference(self) -> NDArray[np.float64]:
+        """(V, D) the reference shape of the model's points (the file's ``representer``;
+        the mean unless given)."""
+        return self.mean if self._reference is None else self._reference
 
     @property
     def scores(self) -> NDArray[np.float64] | None:
@@ -486,7 +508,7 @@ class ShapeModel:
         post = self._core.posterior(
             idx, pts, self.dim, check_real(noise_variance, "noise_variance")
         )
-        return ShapeModel._wrap(post, self._shape, self._faces)
+        return ShapeModel._wrap(post, self._shape, self._faces, self._reference)
 
     def vertex_std(self) -> NDArray[np.float64]:
         """(V,) standard deviation of each point under the model: ``sqrt(trace(C_i) / D)``
@@ -507,7 +529,7 @@ class ShapeModel:
     def truncate(self, k: int) -> ShapeModel:
         """The model restricted to its first ``k`` modes, ``1 <= k <= K``."""
         k = check_positive_int(k, "k")
-        return ShapeModel._wrap(self._core.truncate(k), self._shape, self._faces)
+        return ShapeModel._wrap(self._core.truncate(k), self._shape, self._faces, self._reference)
 
     # ------------------------------------------------------------------ files
     def save(self, path: Any) -> None:
@@ -519,17 +541,26 @@ class ShapeModel:
         save_model(self, path)
 
     @classmethod
-    def load(cls, path: Any) -> ShapeModel:
+    def load(cls, path: Any, group: str | None = None) -> ShapeModel:
         """Read a model written by :meth:`save`, or a Statismo 0.8/0.9 / Scalismo HDF5 file.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file (``.h5``/``.hdf5`` or ``.npz``).
+        group : str, optional
+            In an HDF5 file holding several models, the group of the one to read (the group
+            that holds ``model`` and ``representer``, e.g. ``"/shape"`` in scalismo-faces).
 
         Raises
         ------
         ValueError
-            Naming the file when it is missing, truncated or not a shape model.
+            Naming the file when it is missing, truncated, not a shape model, of an unknown
+            format version, or a tetrahedral model.
         """
         from .io import load_model_arrays
 
-        return cls._from_arrays(load_model_arrays(path)[0])
+        return cls._from_arrays(load_model_arrays(path, group)[0])
 
     @classmethod
     def _from_arrays(cls, a: dict[str, Any]) -> Any:
@@ -562,6 +593,7 @@ class ShapeModel:
             total_variance=total,
             noise_variance=a["noise_variance"],
             scores=scores,
+            reference=None if a["reference"] is a["mean"] else a["reference"],
         )
 
     def mesh(self, beta: Any = None) -> Any:

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import as_array, as_index_array, as_points, check_positive_int
+from ._checks import as_array, as_index_array, as_points, check_positive_int, is_mesh_like
 from ._core import ShapeatlasError
 from .spatial import farthest_point_sampling
 
@@ -43,8 +43,10 @@ class RbfWarp:
     ----------
     source : (n, D) array_like or mesh
         Points where the values are known (a warp's landmarks in the source space).
-    target : (n, k) or (n,) array_like
-        Values at ``source`` (a warp's landmarks in the target space, ``k = D``).
+    target : (n, k) or (n,) array_like, real or complex
+        Values at ``source`` (a warp's landmarks in the target space, ``k = D``). Complex
+        values are interpolated as their real and imaginary parts (as scipy does), and the
+        warp then returns complex values.
     kernel : str
         One of ``KERNELS``: scipy's ``thin_plate_spline`` (``r² log r``), ``linear`` (``-r``),
         ``cubic`` (``r³``), ``quintic`` (``-r⁵``), ``gaussian`` (``exp(-r²)``),
@@ -56,14 +58,23 @@ class RbfWarp:
     smoothing : float or (n,) array_like
         Added to the diagonal of the kernel matrix; 0 interpolates exactly. With ``centers``,
         a scalar weighting the bending energy of the weights.
-    degree : int
-        Degree of the polynomial part (-1 for none). A ``UserWarning`` if it is below the
-        kernel's minimum degree (the problem may be ill-posed).
+    degree : int, optional
+        Degree of the polynomial part (-1 for none). Default: 1 (an affine part), or the
+        kernel's minimum degree where that is higher (2 for ``quintic``). A ``UserWarning`` if
+        it is below the kernel's minimum degree (the problem may be ill-posed), as scipy
+        warns: not for ``gaussian``, ``inverse_multiquadric``, ``inverse_quadratic`` and
+        ``wendland``, which are positive definite.
     centers : int or (m,) int array_like, optional
         Use only these rows of ``source`` as centres (an int: that many, chosen by
         farthest-point sampling), fitted to all source points in least squares.
     chunk_size : int, optional
         Rows of the least-squares design matrix held in memory at once (default: 256 MiB worth).
+
+    Raises
+    ------
+    NumericalError
+        When the interpolation system is singular (e.g. repeated source points): a subclass
+        of both ``ValueError`` and ``numpy.linalg.LinAlgError`` (what scipy raises).
 
     Attributes
     ----------
@@ -76,7 +87,16 @@ class RbfWarp:
         The centres.
     """
 
-    __slots__ = ("_core", "_kernel", "_degree", "_scalar_output", "_dim", "_smoothing")
+    __slots__ = (
+        "_core",
+        "_kernel",
+        "_degree",
+        "_scalar_output",
+        "_dim",
+        "_smoothing",
+        "_complex",
+        "_args",
+    )
 
     def __init__(
         self,
@@ -85,14 +105,19 @@ class RbfWarp:
         kernel: str = "thin_plate_spline",
         epsilon: float | None = None,
         smoothing: Any = 0.0,
-        degree: int = 1,
+        degree: int | None = None,
         centers: Any = None,
         *,
         chunk_size: int | None = None,
     ) -> None:
         src = as_points(source, "source")
         n, d = src.shape
-        tgt_in = as_array(target, "target")
+        try:
+            values = target if is_mesh_like(target) else np.asarray(target)
+        except Exception:  # ragged and the like: as_array says what is wrong
+            values = target
+        is_complex = isinstance(values, np.ndarray) and np.iscomplexobj(values)
+        tgt_in = as_array(values.real if is_complex else target, "target")
         scalar = tgt_in.ndim == 1
         tgt = tgt_in.reshape(-1, 1) if scalar else tgt_in
         if tgt.ndim != 2 or tgt.shape[0] != n:
@@ -100,6 +125,8 @@ class RbfWarp:
                 f"Expected `target` to have shape ({n}, {d}) (or ({n}, k) / ({n},)), "
                 f"got {tgt_in.shape}"
             )
+        if is_complex:  # real and imaginary parts side by side (the kernel matrix is real)
+            tgt = np.concatenate([tgt, as_array(values.imag, "target").reshape(tgt.shape)], axis=1)
         if not isinstance(kernel, str):
             raise TypeError(f"Expected `kernel` to be a string, got {type(kernel).__name__}")
         if kernel not in KERNELS:
@@ -120,12 +147,14 @@ class RbfWarp:
             epsilon = float(epsilon)
             if not (np.isfinite(epsilon) and epsilon > 0):
                 raise ShapeatlasError(f"Expected `epsilon` to be a positive number, got {epsilon}")
+        min_deg = _MIN_DEGREE.get(kernel, -1)
+        if degree is None:
+            degree = max(1, min_deg)
         if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)):
             raise TypeError(f"Expected `degree` to be an integer, got {type(degree).__name__}")
         degree = int(degree)
         if degree < -1:
             raise ShapeatlasError(f"Expected `degree` to be an integer >= -1, got {degree}")
-        min_deg = _MIN_DEGREE.get(kernel, -1)
         if degree < min_deg:
             warnings.warn(
                 f"`degree` should be at least {min_deg} for the {kernel!r} kernel, got "
@@ -173,12 +202,39 @@ class RbfWarp:
         self._scalar_output = scalar
         self._dim = d
         self._smoothing = sm
+        self._complex = is_complex
+        # what pickling refits from (the centres as the indices the fit chose, so that an
+        # unpickled warp equals this one); read-only copies, immune to the caller's edits
+        frozen = [np.array(a) for a in (src, tgt)]
+        for a in frozen:
+            a.setflags(write=False)
+        idx = self._core.center_indices
+        self._args = (frozen[0], frozen[1], kernel, epsilon, sm, degree, idx, chunk)
 
-    def __call__(self, points: Any) -> NDArray[np.float64]:
-        """Evaluate at ``points`` (M, D) (a mesh gives its vertices); returns (M, k) or (M,)."""
-        x = as_points(points, "points", dim=self._dim, min_points=0)
-        y = self._core.evaluate(x)
+    def __reduce__(self) -> Any:
+        # picklable (for Dask and multiprocessing) by its inputs: the Rust fit is redone,
+        # which is deterministic
+        return (_rebuild, (type(self), self._args, self._scalar_output, self._complex))
+
+    def _values(self, y: NDArray[np.float64]) -> Any:
+        """Core output columns as the caller's values (complex parts joined, (M,) if scalar)."""
+        if self._complex:
+            k = y.shape[1] // 2
+            y = y[:, :k] + 1j * y[:, k:]
         return y[:, 0] if self._scalar_output else y
+
+    def __call__(self, points: Any) -> NDArray[Any]:
+        """Evaluate at ``points`` (M, D) (a mesh gives its vertices); returns (M, k) or (M,),
+        complex if ``target`` was."""
+        x = as_points(points, "points", dim=self._dim, min_points=0)
+        return self._values(self._core.evaluate(x))
+
+    def _columns(self, c: NDArray[np.float64]) -> Any:
+        """Coefficient columns with complex parts joined."""
+        if not self._complex:
+            return c
+        k = c.shape[1] // 2
+        return c[:, :k] + 1j * c[:, k:]
 
     @property
     def kernel(self) -> str:
@@ -203,17 +259,17 @@ class RbfWarp:
     @property
     def coefficients(self) -> NDArray[np.float64]:
         """(m, k) kernel weights."""
-        return self._core.coefficients
+        return self._columns(self._core.coefficients)
 
     @property
     def affine(self) -> NDArray[np.float64]:
         """(D+1, k) affine part of the polynomial: constant row, then the linear map."""
-        return self._core.affine
+        return self._columns(self._core.affine)
 
     @property
     def polynomial_coefficients(self) -> NDArray[np.float64]:
         """(q, k) polynomial coefficients in the normalized monomial basis (see ``powers``)."""
-        return self._core.polynomial_coefficients
+        return self._columns(self._core.polynomial_coefficients)
 
     @property
     def powers(self) -> NDArray[np.int64]:
@@ -262,3 +318,13 @@ class ThinPlateSpline(RbfWarp):
                 f"got {src.shape}; use RbfWarp for other dimensions"
             )
         super().__init__(src, target, kernel=kernel, smoothing=smoothing, degree=1)
+
+
+def _rebuild(cls: type[RbfWarp], args: tuple[Any, ...], scalar: bool, is_complex: bool) -> Any:
+    """Unpickle a warp (see ``RbfWarp.__reduce__``): the same fit of the same inputs."""
+    src, tgt, kernel, epsilon, sm, degree, idx, chunk = args
+    warp = cls.__new__(cls)
+    warp._core = _core.RbfCore(src, tgt, kernel, epsilon, sm, degree, idx, None, chunk)
+    warp._kernel, warp._degree, warp._dim, warp._smoothing = kernel, degree, src.shape[1], sm
+    warp._scalar_output, warp._complex, warp._args = scalar, is_complex, args
+    return warp

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import as_array, as_points, check_positive_int, is_mesh_like
+from ._checks import as_array, as_points, check_positive_int, check_real, is_mesh_like
 from ._core import ShapeatlasError
 from .mesh import Mesh, as_mesh
 from .procrustes import SimilarityTransform, procrustes
@@ -299,7 +299,14 @@ def nonrigid_icp(
         raise ShapeatlasError("Expected `stiffness` to hold non-negative values")
     steps = steps.copy()
     if landmark_weight is not None:
-        steps[:, 1] *= float(landmark_weight)
+        lw = check_real(landmark_weight, "landmark_weight")
+        if lw < 0:
+            raise ShapeatlasError(
+                f"Expected `landmark_weight` to be a finite non-negative number, got {lw}"
+            )
+        steps[:, 1] *= lw
+    if affine_iterations is not None:
+        affine_iterations = check_positive_int(affine_iterations, "affine_iterations", minimum=0)
     work = tm
     if align and len(lv) >= 3:
         t = procrustes(tm.vertices[lv], lp, scaling=True)

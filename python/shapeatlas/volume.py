@@ -10,6 +10,7 @@ intensities inside a mesh (the mesh-to-volume sampling that density atlases need
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -74,8 +75,10 @@ class Volume:
             raise ShapeatlasError(f"Expected `data` to have shape (nx, ny, nz), got {arr.shape}")
         if 0 in arr.shape:
             raise ShapeatlasError(f"Expected `data` to have no empty axis, got {arr.shape}")
-        if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
-            raise TypeError(f"Expected `data` to be numeric, got dtype {arr.dtype}")
+        if np.iscomplexobj(arr) or not (
+            np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_
+        ):
+            raise TypeError(f"Expected `data` to be real numbers, got dtype {arr.dtype}")
         arr = arr.view()
         arr.setflags(write=False)
         d = np.eye(3) if direction is None else as_array(direction, "direction")
@@ -119,8 +122,16 @@ class Volume:
         """Read a NIfTI file (``.nii``/``.nii.gz``) with nibabel; world = RAS+ mm."""
         import nibabel as nib
 
-        img: Any = nib.load(str(path))
-        data = np.asarray(img.dataobj)
+        p = Path(path)
+        if not p.is_file():
+            raise ShapeatlasError(f"Cannot read volume {str(p)!r}: no such file")
+        try:
+            img: Any = nib.load(str(p))
+            data = np.asarray(img.dataobj)
+        except (Exception, EOFError) as exc:  # nibabel: ImageFileError, EOFError, zlib, ...
+            raise ShapeatlasError(
+                f"Cannot read volume {str(p)!r}: {type(exc).__name__}: {exc}"
+            ) from None
         if dtype is not None:
             data = data.astype(dtype)
         if data.ndim == 4 and data.shape[3] == 1:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import operator
-import os
+from pathlib import Path
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, overload
@@ -315,10 +315,12 @@ class View:
             indent=2,
         )
         if path is not None:
-            tmp = f"{path}.tmp-{os.getpid()}"
-            with open(tmp, "w", encoding="utf-8") as f:
+            from .io import atomic_path
+
+            if Path(path).is_dir():
+                raise ShapeatlasError(f"Cannot write the view to {str(path)!r}: it is a directory")
+            with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
                 f.write(text + "\n")
-            os.replace(tmp, path)
         return text
 
     @classmethod
@@ -544,6 +546,12 @@ def drr(
             raise ShapeatlasError(
                 f"Expected `labels` to have shape {volume.shape}, got {labels.shape}"
             )
+        if not np.allclose(labels.affine, volume.affine, rtol=0, atol=1e-6 * _extent(volume)):
+            raise ShapeatlasError(
+                "Expected `labels` to lie on the grid of `volume` (same spacing, origin and "
+                f"direction), got affine {labels.affine[:3].round(6).tolist()} against "
+                f"{volume.affine[:3].round(6).tolist()}"
+            )
         lab = np.asarray(labels.data)
         include = lab != 0 if label_ids is None else np.isin(lab, np.asarray(label_ids))
     elif label_ids is not None:
@@ -564,6 +572,11 @@ def drr(
         step=st,
         mu_water=None if attenuation is None else check_real(mu_water, "mu_water"),
     )
+
+
+def _extent(volume: Volume) -> float:
+    """A length scale of the volume's grid (for tolerances on its geometry)."""
+    return float(np.abs(volume.affine[:3]).max()) or 1.0
 
 
 def _pair(a: Any, b: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

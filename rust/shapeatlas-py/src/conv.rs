@@ -28,13 +28,14 @@ pub fn err(msg: impl Into<String>) -> PyErr {
     ShapeatlasError::new_err(msg.into())
 }
 
-/// Maps a core error to the package's exception: `NumericalError` for singular or
-/// non-converging numerics, `ShapeatlasError` (a `ValueError`) for everything else.
+/// Maps a core error to the package's exception: `NumericalError` for singular systems
+/// (duplicate points included) or non-converging numerics, `ShapeatlasError` (a `ValueError`)
+/// for everything else.
 pub fn to_py_err(e: shapeatlas::Error) -> PyErr {
     match e {
-        shapeatlas::Error::SingularSystem { .. } | shapeatlas::Error::Numerical { .. } => {
-            NumericalError::new_err(e.to_string())
-        }
+        shapeatlas::Error::SingularSystem { .. }
+        | shapeatlas::Error::DuplicatePoints { .. }
+        | shapeatlas::Error::Numerical { .. } => NumericalError::new_err(e.to_string()),
         _ => ShapeatlasError::new_err(e.to_string()),
     }
 }

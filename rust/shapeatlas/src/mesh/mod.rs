@@ -64,7 +64,7 @@ impl TriMesh {
     /// # Errors
     /// [`Error::Shape`] if `vertices` does not have 3 columns, [`Error::TooFew`] for an empty
     /// mesh, [`Error::NonFinite`] for NaN or infinite vertices, [`Error::InvalidArgument`] for
-    /// face indices out of range, faces that repeat a vertex, or faces of zero area.
+    /// coordinates beyond [`MAX_COORDINATE`], face indices out of range, faces that repeat a vertex, or faces of zero area.
     pub fn new(vertices: MatRef<'_, f64>, faces: &[[u32; 3]]) -> Result<Self> {
         if vertices.ncols() != 3 {
             return Err(Error::Shape {
@@ -111,6 +111,7 @@ impl TriMesh {
                 row: i,
             });
         }
+        check_magnitude("vertices", &vertices)?;
         for (fi, f) in faces.iter().enumerate() {
             if let Some(&bad) = f.iter().find(|&&v| v as usize >= nv) {
                 return Err(Error::InvalidArgument {
@@ -239,8 +240,37 @@ impl TriMesh {
     }
 }
 
-/// Checks a `(n, 3)` query matrix and returns its rows.
+/// Largest coordinate magnitude of vertices and query points: squared distances and the
+/// products of the BVH's tests stay finite below it (`1e150² = 1e300 < f64::MAX`).
+pub const MAX_COORDINATE: f64 = 1e150;
+
+fn check_magnitude(name: &'static str, rows: &[P3]) -> Result<()> {
+    match rows
+        .iter()
+        .position(|p| p.iter().any(|c| c.abs() > MAX_COORDINATE))
+    {
+        Some(i) => Err(Error::InvalidArgument {
+            name,
+            expected: format!(
+                "coordinates of magnitude at most {MAX_COORDINATE:e} (squared distances \
+                 would overflow)"
+            ),
+            got: format!("row {i} = {:?}", rows[i]),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks a `(n, 3)` query matrix (finite, magnitude at most [`MAX_COORDINATE`]) and returns
+/// its rows.
 pub(crate) fn query_points(name: &'static str, points: MatRef<'_, f64>) -> Result<Vec<P3>> {
+    let out = query_vectors(name, points)?;
+    check_magnitude(name, &out)?;
+    Ok(out)
+}
+
+/// Checks a `(n, 3)` matrix of finite vectors (directions: any magnitude) and returns its rows.
+pub(crate) fn query_vectors(name: &'static str, points: MatRef<'_, f64>) -> Result<Vec<P3>> {
     if points.ncols() != 3 {
         return Err(Error::Shape {
             name,

@@ -1,6 +1,6 @@
 //! Ray casts: the first hit of each ray, or every hit along it.
 
-use super::{dot, norm, query_points, sub, TriMesh, P3};
+use super::{dot, norm, query_points, query_vectors, sub, TriMesh, P3};
 use crate::error::{Error, Result};
 use faer::MatRef;
 use parry3d_f64::math::{Point, Vector};
@@ -33,7 +33,7 @@ fn rays(
         });
     }
     let o = query_points("origins", origins)?;
-    let d = query_points("directions", directions)?;
+    let d = query_vectors("directions", directions)?;
     if d.len() != o.len() {
         return Err(Error::Shape {
             name: "directions",
@@ -45,6 +45,9 @@ fn rays(
         .zip(d)
         .enumerate()
         .map(|(i, (o, d))| {
+            // scaled by the largest component first: a 1e300-long direction is a direction
+            let m = d[0].abs().max(d[1].abs()).max(d[2].abs());
+            let d = if m > 0.0 { d.map(|c| c / m) } else { d };
             let n = norm(d);
             if n > 0.0 {
                 Ok((o, [d[0] / n, d[1] / n, d[2] / n]))

@@ -43,7 +43,16 @@ pub struct DrrOptions {
 
 fn mu(a: Attenuation, v: f64) -> f64 {
     match a {
-        Attenuation::Hounsfield(w) => w * (1.0 + v / 1000.0).max(0.0),
+        // not `.max(0.0)`, which would turn a NaN voxel into air: NaN propagates to the
+        // pixel and is reported
+        Attenuation::Hounsfield(w) => {
+            let x = 1.0 + v / 1000.0;
+            if x < 0.0 {
+                0.0
+            } else {
+                w * x
+            }
+        }
         Attenuation::Identity => v,
     }
 }
@@ -55,7 +64,8 @@ fn mu(a: Attenuation, v: f64) -> f64 {
 ///
 /// # Errors
 /// [`Error::Shape`] when `data` or `include` do not match the grid,
-/// [`Error::InvalidArgument`] for a non-positive trilinear step.
+/// [`Error::InvalidArgument`] for a non-positive trilinear step, or when a ray meets NaN,
+/// infinite or overflowing voxel values (`volume`).
 pub fn drr(
     grid: &Grid,
     data: Voxels<'_>,
@@ -130,6 +140,16 @@ pub fn drr(
                 0.0
             }
         }),
+    }
+    // NaN or infinite voxels (or values so large that a line integral overflows f32) make
+    // those pixels meaningless: an error rather than an image users would trust
+    let bad = out.iter().filter(|x| !x.is_finite()).count();
+    if bad > 0 {
+        return Err(Error::InvalidArgument {
+            name: "volume",
+            expected: "finite voxel values whose line integrals fit in float32".into(),
+            got: format!("NaN, infinite or huge values on the rays of {bad} pixels"),
+        });
     }
     Ok(out)
 }
