@@ -290,7 +290,7 @@ def test_bad_volume_geometry(kwargs, exc, match):
             ValueError,
             r"Expected `data` to have no empty axis, got \(0, 5, 6\)",
         ),
-        (np.full((2, 2, 2), "a"), TypeError, r"Expected `data` to be numeric, got dtype <U1"),
+        (np.full((2, 2, 2), "a"), TypeError, r"Expected `data` to be real numbers, got dtype <U1"),
     ],
     ids=["2d", "4d", "empty", "strings"],
 )

@@ -667,9 +667,7 @@ def test_landmarks_hand_written_fcsv(tmp_path):
     names, pts = read_landmarks(path)
     assert names == ["F-1", "Lat, epicondyle", "vtkMRMLMarkupsFiducialNode_2"]  # empty label: id
     # CoordinateSystem = 0 is RAS: returned in LPS (x and y negated)
-    np.testing.assert_array_equal(
-        pts, [[12.5, -30.25, 7.0], [-1e-3, 0.5, 120.125], [-4, -5, 6]]
-    )
+    np.testing.assert_array_equal(pts, [[12.5, -30.25, 7.0], [-1e-3, 0.5, 120.125], [-4, -5, 6]])
 
 
 def test_landmarks_csv_variants(tmp_path):

@@ -16,7 +16,6 @@ import pytest
 from geometry_oracles import random_rotation
 
 import shapeatlas as sa
-from shapeatlas import xray
 
 
 def _rz(deg: float) -> np.ndarray:
@@ -300,11 +299,13 @@ def test_json_write_is_atomic(tmp_path, view0, monkeypatch):
     def boom(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(xray.os, "replace", boom)
+    monkeypatch.setattr(sa.io.os, "replace", boom)
     with pytest.raises(OSError, match="disk full"):
         view0.to_json(path)
-    # the file is either the old view or the new one, never a partial write
+    # the file is either the old view or the new one, never a partial write, and the
+    # temporary file is gone
     assert path.read_text() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["view.json"]
     monkeypatch.undo()
     view0.to_json(path)
     np.testing.assert_array_equal(sa.View.from_json(path).matrix, view0.matrix)

@@ -15,7 +15,15 @@ from numpy.typing import NDArray
 
 from ._core import ShapeatlasError
 
-__all__ = ["as_array", "as_points", "as_vector", "as_index_array", "is_mesh_like", "fmt_shape"]
+__all__ = [
+    "contiguous",
+    "as_array",
+    "as_points",
+    "as_vector",
+    "as_index_array",
+    "is_mesh_like",
+    "fmt_shape",
+]
 
 
 def fmt_shape(shape: Sequence[int | None]) -> str:
@@ -25,6 +33,15 @@ def fmt_shape(shape: Sequence[int | None]) -> str:
     if len(parts) == 1:
         return f"({parts[0]},)"
     return "(" + ", ".join(parts) + ")"
+
+
+def contiguous(x: Any, dtype: Any) -> NDArray[Any]:
+    """``x`` as a C-contiguous, aligned array of ``dtype`` (copied only when needed).
+
+    Aligned as well as contiguous: arrays that Dask or pickle protocol 5 rebuild from raw
+    buffers on a worker can start at odd addresses, which the Rust core cannot read in place.
+    """
+    return np.require(x, dtype=dtype, requirements=["C_CONTIGUOUS", "ALIGNED"])
 
 
 def is_mesh_like(obj: Any) -> bool:
@@ -58,7 +75,7 @@ def as_array(x: Any, name: str, *, finite: bool = True) -> NDArray[np.float64]:
         or arr.dtype == np.bool_
     ):
         raise TypeError(f"Expected `{name}` to be an array of real numbers, got dtype {arr.dtype}")
-    out = np.asarray(arr, dtype=np.float64, order="C")
+    out = contiguous(arr, np.float64)
     if finite and out.size and not np.isfinite(out).all():
         bad = np.argwhere(~np.isfinite(out))[0]
         where = f"row {bad[0]}" if out.ndim >= 1 else "the value"
@@ -132,7 +149,7 @@ def as_index_array(x: Any, name: str, *, upper: int) -> NDArray[np.uint64]:
     if arr.size and (arr.min() < 0 or arr.max() >= upper):
         bad = arr[(arr < 0) | (arr >= upper)][0]
         raise ShapeatlasError(f"Expected `{name}` to hold indices in [0, {upper}), got {bad}")
-    return np.ascontiguousarray(arr, dtype=np.uint64)
+    return contiguous(arr, np.uint64)
 
 
 def check_positive_int(x: Any, name: str, *, minimum: int = 1) -> int:

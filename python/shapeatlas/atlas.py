@@ -285,14 +285,14 @@ class Atlas(ShapeModel):
         save_model(self, path, extras)
 
     @classmethod
-    def load(cls, path: Any) -> Atlas:
+    def load(cls, path: Any, group: str | None = None) -> Atlas:
         """Read an atlas written by :meth:`save` (a plain model file gives an atlas without
-        registration results)."""
+        registration results; ``group`` as in :meth:`ShapeModel.load`)."""
         import json
 
         from .io import load_model_arrays
 
-        a, extras = load_model_arrays(path)
+        a, extras = load_model_arrays(path, group)
         atlas = cls._from_arrays(a)
         try:
             names = (

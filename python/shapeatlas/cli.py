@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -213,6 +214,43 @@ def _landmarks_for(mesh_path: str, where: str | None) -> str:
     )
 
 
+@contextlib.contextmanager
+def _cluster_map(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A Dask client's ``map`` for ``--scheduler ADDRESS`` (a running cluster) or
+    ``--workers N`` (a ``distributed.LocalCluster`` of N processes started here), else None
+    (the default thread pool)."""
+    if scheduler is None and workers is None:
+        yield None
+        return
+    if scheduler is not None and workers is not None:
+        raise ShapeatlasError("give --scheduler or --workers, not both")
+    if workers is not None and workers < 1:
+        raise ShapeatlasError(f"Expected --workers to be a positive integer, got {workers}")
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ShapeatlasError(
+            "--scheduler / --workers need Dask's `distributed` package (pip install distributed)"
+        ) from None
+    with contextlib.ExitStack() as stack:
+        if workers is not None:
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+                )
+            )
+            client = stack.enter_context(Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout=30))
+            except (OSError, TimeoutError) as exc:
+                raise ShapeatlasError(
+                    f"Cannot connect to the Dask scheduler {scheduler!r}: {exc}"
+                ) from None
+        print(f"registering on {len(client.scheduler_info()['workers'])} Dask workers")
+        yield client.map
+
+
 def cmd_build(args: argparse.Namespace) -> int:
     """Build an atlas from a folder / glob of meshes and a template."""
     from .atlas import build_atlas
@@ -234,15 +272,17 @@ def cmd_build(args: argparse.Namespace) -> int:
                 )
         landmarks = [_landmarks_for(f, args.landmarks) for f in files]
     print(f"building an atlas of {len(files)} meshes, template {args.template}")
-    atlas = build_atlas(
-        files,
-        args.template,
-        args.template_landmarks,
-        landmarks,
-        iterations=args.iterations,
-        n_modes=args.n_modes,
-        progress=not args.quiet,
-    )
+    with _cluster_map(args.scheduler, args.workers) as mapper:
+        atlas = build_atlas(
+            files,
+            args.template,
+            args.template_landmarks,
+            landmarks,
+            iterations=args.iterations,
+            n_modes=args.n_modes,
+            progress=not args.quiet,
+            map=mapper,
+        )
     atlas.save(args.output)
     from dataclasses import asdict
 
@@ -518,6 +558,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--n-modes", type=int, default=None, help="keep at most this many modes")
     b.add_argument("-o", "--output", required=True, help="atlas file (.h5 Statismo, or .npz)")
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    b.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="register on a Dask LocalCluster of N worker processes (needs `distributed`)",
+    )
+    b.add_argument(
+        "--scheduler",
+        default=None,
+        help="register on the Dask cluster at this scheduler address (tcp://host:8786)",
+    )
     b.set_defaults(func=cmd_build)
 
     v = sub.add_parser("validate", help="leave-out generalization, compactness, specificity")
@@ -598,7 +649,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, TypeError, OSError, RuntimeError, KeyError) as exc:
+    except (ValueError, TypeError, OSError, RuntimeError, KeyError, MemoryError) as exc:
         print(f"shapeatlas {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

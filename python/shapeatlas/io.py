@@ -230,10 +230,15 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
     try:
         if suffix == ".json":
             data = json.loads(p.read_text())
-            if p.name.lower().endswith(".mrk.json") or isinstance(data, dict):
+            if p.name.lower().endswith(".mrk.json") or (
+                isinstance(data, dict) and "markups" in data
+            ):
                 _read_mrk_json(data, names, pts)
             elif not isinstance(data, list):
-                raise ShapeatlasError("expected a list of {id, coordinates}")
+                raise ShapeatlasError(
+                    "expected a list of {id, coordinates} (Scalismo) or a Slicer markups "
+                    "document ({'markups': [...]})"
+                )
             else:
                 for i, item in enumerate(data):
                     names.append(str(item.get("id", i)))
@@ -481,9 +486,7 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
         )
 
 
-def load_model_arrays(
-    path: Any, group: str | None = None
-) -> tuple[dict[str, Any], dict[str, Any]]:
+def load_model_arrays(path: Any, group: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """The arrays of a saved model (``mean (V, 3)``, ``basis``, ``variance``, ``faces``,
     ``total_variance``, ``noise_variance``, ``scores``, ``reference (V, 3)``) and its extras.
 
@@ -621,7 +624,11 @@ def _load_h5(p: Path, group: str | None = None) -> tuple[dict[str, Any], dict[st
             variance = np.asarray(h["model"]["pcaVariance"], dtype=np.float64).reshape(-1)
             if (major, minor) < (0, 9):
                 basis = basis / np.sqrt(np.where(variance > 0, variance, 1.0))
-            noise = float(_scalar(h["model"]["noiseVariance"])) if "noiseVariance" in h["model"] else 0.0
+            noise = (
+                float(_scalar(h["model"]["noiseVariance"]))
+                if "noiseVariance" in h["model"]
+                else 0.0
+            )
             total = float(variance.sum())
         faces = None
         if "representer" in h and "cells" in h["representer"]:

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import as_array, as_points, is_mesh_like
+from ._checks import as_array, as_points, contiguous, is_mesh_like
 from ._core import ShapeatlasError
 
 __all__ = ["Mesh", "as_mesh", "ClosestPoints", "WINDING_THRESHOLD"]
@@ -49,7 +49,7 @@ def _faces_array(faces: Any, n_vertices: int, name: str = "faces") -> NDArray[np
         raise ShapeatlasError(
             f"Expected `{name}` to hold vertex indices in [0, {n_vertices}), got {bad}"
         )
-    return np.ascontiguousarray(f, dtype=np.uint32)
+    return contiguous(f, np.uint32)
 
 
 class Mesh:

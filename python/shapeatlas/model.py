@@ -172,9 +172,7 @@ class ShapeModel:
             ref = _readonly(ref.copy())
         self._init(core, mean_a.shape, faces, ref)
 
-    def _init(
-        self, core: Any, shape: tuple[int, ...], faces: Any, reference: Any = None
-    ) -> None:
+    def _init(self, core: Any, shape: tuple[int, ...], faces: Any, reference: Any = None) -> None:
         self._core = core
         self._shape = (int(shape[0]), int(shape[1]))
         self._faces = None if faces is None else _check_faces(faces, self._shape[0])

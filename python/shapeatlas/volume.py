@@ -100,7 +100,11 @@ class Volume:
         passed as they are (no copy, as nibabel returns a CT); other dtypes or strided views
         are converted (float32 for integer and bool data up to 16 bits, float64 otherwise)."""
         a = self._data
-        if a.dtype in (np.float32, np.float64) and (a.flags.c_contiguous or a.flags.f_contiguous):
+        if (
+            a.dtype in (np.float32, np.float64)
+            and (a.flags.c_contiguous or a.flags.f_contiguous)
+            and a.flags.aligned  # a buffer rebuilt by Dask / pickle 5 may start at any byte
+        ):
             return a
         small = a.dtype == np.bool_ or (np.issubdtype(a.dtype, np.integer) and a.itemsize <= 2)
         return np.asarray(a, dtype=np.float32 if small else np.float64, order="K").copy(order="K")

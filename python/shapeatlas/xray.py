@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import json
 import operator
-from pathlib import Path
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, overload
 
 import numpy as np
