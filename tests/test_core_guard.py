@@ -897,6 +897,55 @@ def _base_fps() -> dict[str, Any]:
     return {"points": _rng().normal(size=(20, 3)), "k": 5}
 
 
+def _stream_block() -> np.ndarray:
+    return np.ascontiguousarray(_rng().normal(size=(6, 30)) + 50.0)
+
+
+def _full_accumulator() -> Any:
+    acc = _core.GramAccumulator(6, 30)
+    acc.add_columns(_stream_block())
+    return acc
+
+
+def _half_accumulator() -> Any:
+    acc = _core.GramAccumulator(6, 30)
+    acc.add_columns(np.ascontiguousarray(_stream_block()[:, :12]))
+    return acc
+
+
+def _streamed_modes_filled() -> dict[str, Any]:
+    modes = _full_accumulator().finish()
+    modes.add_columns(_stream_block())
+    return {"self": modes}
+
+
+def _base_from_gram() -> dict[str, Any]:
+    x = _stream_block()
+    c = x - x.mean(axis=0)
+    return {
+        "gram": np.ascontiguousarray(c @ c.T),
+        "mean": x.mean(axis=0),
+        "total_ss": float((c**2).sum()),
+        "max_abs": float(np.abs(x).max()),
+    }
+
+
+def _check_columns_done(acc: Any, expected: int) -> None:
+    assert acc.columns_done == expected, f"{acc.columns_done} columns, expected {expected}"
+
+
+def _check_block_added(out: Any, a: dict[str, Any]) -> None:
+    assert out is None
+    sh = np.shape(a["block"])
+    assert sh == (6, 30), f"succeeded with a block of shape {sh}"
+
+
+def _check_streamed_modes(modes: Any, n_modes: Any) -> None:
+    assert 1 <= modes.n_modes <= 5, f"{modes.n_modes} modes of 6 shapes"
+    if n_modes is not None:
+        assert modes.n_modes <= n_modes
+
+
 def _base_pca_fit() -> dict[str, Any]:
     return {"data": _pca_data(), "n_modes": None, "variance_kept": None, "method": "auto"}
 
@@ -2221,6 +2270,83 @@ SPECS: dict[str, Spec] = {
         lambda: {"self": _femur_grid(), "mesh": _mesh()}, _check_voxelize, _recipes_voxelize()
     ),
     # PcaModel
+    # streamed PCA (GramAccumulator, StreamedModes)
+    "GramAccumulator": Spec(
+        lambda: {"n_shapes": 6, "n_coords": 30},
+        lambda acc, a: _check_columns_done(acc, 0),
+        {
+            **_uint_recipes("n_shapes"),
+            **_uint_recipes("n_coords"),
+            "n_shapes_one": Recipe(_val("n_shapes", 1), RAISE),
+            "n_shapes_huge": Recipe(_val("n_shapes", 2**40), RAISE, isolate=True),
+        },
+        lambda acc: acc.columns_done,
+    ),
+    "GramAccumulator.add_columns": Spec(
+        lambda: {"self": _core.GramAccumulator(6, 30), "block": _stream_block()},
+        lambda out, a: _check_block_added(out, a),
+        {
+            **_array_recipes(
+                "block",
+                2,
+                {
+                    "1d": lambda b: np.ascontiguousarray(b).ravel(),
+                    "wrong_rows": lambda b: np.ascontiguousarray(b[:5]),
+                    "too_wide": lambda b: np.hstack([b, b[:, :11]]),
+                },
+            ),
+        },
+    ),
+    "GramAccumulator.from_gram": Spec(
+        _base_from_gram,
+        lambda acc, a: _check_columns_done(acc, len(a["mean"])),
+        {
+            **_array_recipes(
+                "gram",
+                2,
+                {
+                    "not_square": lambda g: np.ascontiguousarray(g[:, :5]),
+                    "1d": lambda g: np.ascontiguousarray(g).ravel(),
+                },
+            ),
+            **_array_recipes("mean", 1, {"2d": lambda m: m[None]}),
+            **_float_recipes("total_ss", negative=RAISE),
+            **_float_recipes("max_abs"),
+        },
+        lambda acc: acc.columns_done,
+    ),
+    "GramAccumulator.finish": Spec(
+        lambda: {"self": _full_accumulator(), "n_modes": None, "variance_kept": None},
+        lambda modes, a: _check_streamed_modes(modes, a["n_modes"]),
+        {
+            **_uint_recipes("n_modes", none=None),
+            "n_modes_huge": Recipe(_val("n_modes", 10**9), OK),
+            **_float_recipes("variance_kept", zero=RAISE, negative=RAISE, none=None),
+            "variance_kept_above_one": Recipe(_val("variance_kept", 1.5), RAISE),
+            "incomplete": Recipe(_set("self", _half_accumulator), RAISE),
+        },
+        lambda modes: modes.n_modes,
+    ),
+    "StreamedModes.add_columns": Spec(
+        lambda: {"self": _full_accumulator().finish(), "block": _stream_block()},
+        _check_block_added,
+        {
+            **_array_recipes(
+                "block",
+                2,
+                {
+                    "wrong_rows": lambda b: np.ascontiguousarray(b[:5]),
+                    "too_wide": lambda b: np.hstack([b, b[:, :11]]),
+                },
+            ),
+        },
+    ),
+    "StreamedModes.finish": Spec(
+        _streamed_modes_filled,
+        lambda m, a: _check_pca_model(m, 6, 30),
+        {"incomplete": Recipe(_set("self", lambda: _full_accumulator().finish()), RAISE)},
+        _pca_fp,
+    ),
     "PcaModel.fit": Spec(_base_pca_fit, _check_pca_fit, _recipes_pca_fit(), _pca_fp),
     "PcaModel.from_parts": Spec(
         _base_pca_from_parts, _check_pca_from_parts, _recipes_pca_from_parts(), _pca_fp
@@ -2304,6 +2430,8 @@ SPECS: dict[str, Spec] = {
 
 # a valid instance of each class, to read its properties
 INSTANCES: dict[str, Callable[[], Any]] = {
+    "GramAccumulator": _full_accumulator,
+    "StreamedModes": lambda: _full_accumulator().finish(),
     "GridCore": _vol_grid,
     "MeshCore": _mesh,
     "PcaModel": _pca,

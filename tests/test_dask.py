@@ -185,3 +185,18 @@ def test_unaligned_inputs_give_the_same_results():
     d1 = sa.drr(sa.Volume(data), view)
     d2 = sa.drr(sa.Volume(_unaligned(data)), view)
     np.testing.assert_array_equal(d1, d2)
+
+
+def test_dask_array_population_gram_on_the_workers(client):
+    """A ``dask.array`` population: the Gram matrix is computed by the cluster (the client is
+    the default scheduler here), the model equals the in-memory build."""
+    da = pytest.importorskip("dask.array")
+    rng = np.random.default_rng(8)
+    pop = rng.normal(size=(60, 400, 3)) + rng.normal(size=(400, 3)) * 10
+    lazy = da.from_array(pop, chunks=(15, 100, 3))
+    m = sa.ShapeModel.build(lazy, n_modes=6, chunk_bytes=50_000)
+    ref = sa.ShapeModel.build(pop, n_modes=6, method="gram")
+    np.testing.assert_allclose(m.mean, ref.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m.variance, ref.variance, rtol=1e-9)
+    np.testing.assert_allclose(m.basis, ref.basis, rtol=0, atol=1e-8)
+    assert m.total_variance == pytest.approx(ref.total_variance, rel=1e-10)

@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 __version__: str
 __all__ = [
+    "GramAccumulator",
     "GridCore",
     "MeshCore",
     "NumericalError",
@@ -16,6 +17,7 @@ __all__ = [
     "RbfCore",
     "ShapeatlasError",
     "SimilarityCore",
+    "StreamedModes",
     "ViewCore",
     "__version__",
     "drr",
@@ -39,6 +41,27 @@ __all__ = [
 
 class ShapeatlasError(ValueError): ...
 class NumericalError(ShapeatlasError, np.linalg.LinAlgError): ...
+
+@final
+class GramAccumulator:
+    def __new__(cls, n_shapes: int, n_coords: int) -> GramAccumulator: ...
+    @staticmethod
+    def from_gram(
+        gram: NDArray[np.float64], mean: NDArray[np.float64], total_ss: float, max_abs: float
+    ) -> GramAccumulator: ...
+    def add_columns(self, block: NDArray[np.float64]) -> None: ...
+    @property
+    def columns_done(self) -> int: ...
+    def finish(
+        self, *, n_modes: int | None = None, variance_kept: float | None = None
+    ) -> StreamedModes: ...
+
+@final
+class StreamedModes:
+    def add_columns(self, block: NDArray[np.float64]) -> None: ...
+    @property
+    def n_modes(self) -> int: ...
+    def finish(self) -> PcaModel: ...
 
 @final
 class PcaModel:

@@ -221,14 +221,20 @@ class ShapeModel:
         variance_kept: float | None = None,
         *,
         method: str = "auto",
+        chunk_bytes: int | None = None,
+        spool_dir: Any = None,
     ) -> ShapeModel:
         """Build the model of a population in correspondence.
 
         Parameters
         ----------
-        shapes : (N, V, D) array_like, or sequence of N (V, D) arrays or meshes
+        shapes : (N, V, D) array_like, sequence or iterator of (V, D) arrays or meshes, folder
             The training shapes, ``N >= 2``; meshes (``trimesh.Trimesh``) keep the first
-            one's faces.
+            one's faces. Populations that need not fit in memory are built from column
+            blocks (:mod:`shapeatlas.streamed`, the Gram route, memory ``O(N² + chunk)``):
+            an iterator or generator of shapes, a folder of meshes (``str`` or ``Path``,
+            sorted by name), a ``numpy.memmap`` or ``h5py`` dataset ``(N, V, D)``, or a
+            ``dask.array`` (whose Gram matrix is computed on the workers).
         n_modes : int, optional
             Keep at most this many modes.
         variance_kept : float, optional
@@ -236,7 +242,13 @@ class ShapeModel:
         method : {"auto", "svd", "gram"}
             Thin SVD of the data, or the ``N × N`` Gram eigenproblem (fast when ``V·D ≫ N``);
             ``"auto"`` picks Gram when ``V·D >= 4 N``. Both give the same model up to the sign
-            of each mode.
+            of each mode. Streamed populations always take the Gram route.
+        chunk_bytes : int, optional
+            Streamed populations: memory of one column block (default 64 MiB; blocks of
+            iterators are sized for up to 4,096 shapes, larger cohorts make them larger).
+        spool_dir : str or Path, optional
+            Iterators and folders: where the shapes are spooled to disk (default: the
+            system's temporary folder); removed afterwards.
 
         Returns
         -------
@@ -249,10 +261,25 @@ class ShapeModel:
         >>> sa.ShapeModel.build(pop.vertices, n_modes=3).n_modes
         3
         """
-        data, faces = stack_shapes(shapes)
-        n, v, d = data.shape
+        from .streamed import DEFAULT_CHUNK_BYTES, build_streamed, is_streamed
+
         if n_modes is not None:
             n_modes = check_positive_int(n_modes, "n_modes")
+        if is_streamed(shapes):
+            if method not in ("auto", "gram"):
+                raise ShapeatlasError(
+                    f"Expected `method` to be 'auto' or 'gram' for a streamed population, "
+                    f"got {method!r}"
+                )
+            chunk = (
+                DEFAULT_CHUNK_BYTES
+                if chunk_bytes is None
+                else check_positive_int(chunk_bytes, "chunk_bytes")
+            )
+            core, shape, faces = build_streamed(shapes, n_modes, variance_kept, chunk, spool_dir)
+            return cls._wrap(core, shape, faces)
+        data, faces = stack_shapes(shapes)
+        n, v, d = data.shape
         core = _core.PcaModel.fit(
             data.reshape(n, v * d),
             n_modes=n_modes,

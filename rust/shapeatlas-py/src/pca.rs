@@ -3,7 +3,7 @@
 use crate::conv::{detached, err, mat_to_py, slice2, vec1_to_py, vec2_to_py, view};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use shapeatlas::pca::{PcaMethod, PcaModel, PcaOptions};
+use shapeatlas::pca::{GramAccumulator, PcaMethod, PcaModel, PcaOptions, StreamedModes};
 
 /// A PCA shape model (`shapeatlas::PcaModel`); `shapeatlas.ShapeModel` wraps it.
 #[pyclass(name = "PcaModel", module = "shapeatlas._core", frozen)]
@@ -237,7 +237,113 @@ impl PyPcaModel {
     }
 }
 
+/// First pass of the streamed build (`shapeatlas::pca::GramAccumulator`): column blocks of
+/// every shape, in order.
+#[pyclass(name = "GramAccumulator", module = "shapeatlas._core")]
+pub struct PyGramAccumulator {
+    inner: Option<GramAccumulator>,
+}
+
+fn used_up() -> PyErr {
+    err("this accumulator was already finished")
+}
+
+#[pymethods]
+impl PyGramAccumulator {
+    #[new]
+    fn new(py: Python<'_>, n_shapes: usize, n_coords: usize) -> PyResult<Self> {
+        let inner = detached(py, || GramAccumulator::new(n_shapes, n_coords))?;
+        Ok(Self { inner: Some(inner) })
+    }
+
+    /// An accumulator of a Gram matrix computed elsewhere: `gram (N, N)` of the centred data,
+    /// `mean (p,)`, the total sum of squares and the largest magnitude of the data.
+    #[staticmethod]
+    fn from_gram(
+        py: Python<'_>,
+        gram: PyReadonlyArray2<'_, f64>,
+        mean: PyReadonlyArray1<'_, f64>,
+        total_ss: f64,
+        max_abs: f64,
+    ) -> PyResult<Self> {
+        let (n, m) = (gram.shape()[0], gram.shape()[1]);
+        let g = slice2(&gram, "gram")?;
+        let mean = crate::conv::slice1(&mean, "mean")?.to_vec();
+        let inner = detached(py, || {
+            GramAccumulator::from_gram(view(g, n, m), mean, total_ss, max_abs)
+        })?;
+        Ok(Self { inner: Some(inner) })
+    }
+
+    /// Adds `block (N, c)`: the next `c` coordinates of every shape.
+    fn add_columns(&mut self, py: Python<'_>, block: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let (n, c) = (block.shape()[0], block.shape()[1]);
+        let s = slice2(&block, "block")?;
+        let acc = self.inner.as_mut().ok_or_else(used_up)?;
+        detached(py, || acc.add_columns(view(s, n, c)))
+    }
+
+    /// Columns added so far.
+    #[getter]
+    fn columns_done(&self) -> PyResult<usize> {
+        Ok(self.inner.as_ref().ok_or_else(used_up)?.columns_done())
+    }
+
+    /// The modes kept (the accumulator is used up): the second pass adds the same blocks.
+    #[pyo3(signature = (*, n_modes=None, variance_kept=None))]
+    fn finish(
+        &mut self,
+        py: Python<'_>,
+        n_modes: Option<usize>,
+        variance_kept: Option<f64>,
+    ) -> PyResult<PyStreamedModes> {
+        let acc = self.inner.take().ok_or_else(used_up)?;
+        let opts = PcaOptions {
+            n_modes,
+            variance_kept,
+            method: PcaMethod::Gram,
+        };
+        let inner = detached(py, || acc.finish(&opts))?;
+        Ok(PyStreamedModes { inner: Some(inner) })
+    }
+}
+
+/// Second pass of the streamed build (`shapeatlas::pca::StreamedModes`).
+#[pyclass(name = "StreamedModes", module = "shapeatlas._core")]
+pub struct PyStreamedModes {
+    inner: Option<StreamedModes>,
+}
+
+#[pymethods]
+impl PyStreamedModes {
+    /// Adds the next block (the same blocks as the first pass, in order).
+    fn add_columns(&mut self, py: Python<'_>, block: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let (n, c) = (block.shape()[0], block.shape()[1]);
+        let s = slice2(&block, "block")?;
+        let modes = self.inner.as_mut().ok_or_else(used_up)?;
+        detached(py, || modes.add_columns(view(s, n, c)))
+    }
+
+    /// Number of modes kept.
+    #[getter]
+    fn n_modes(&self) -> PyResult<usize> {
+        Ok(self.inner.as_ref().ok_or_else(used_up)?.n_modes())
+    }
+
+    /// The model, once every block was added.
+    fn finish(&mut self, py: Python<'_>) -> PyResult<PyPcaModel> {
+        let modes = self.inner.take().ok_or_else(used_up)?;
+        let inner = detached(py, || modes.finish())?;
+        Ok(PyPcaModel {
+            inner,
+            method: "gram",
+        })
+    }
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyPcaModel>()?;
+    m.add_class::<PyGramAccumulator>()?;
+    m.add_class::<PyStreamedModes>()?;
     Ok(())
 }

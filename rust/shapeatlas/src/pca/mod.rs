@@ -13,6 +13,9 @@
 //!   costs `O(N² p)` instead of `O(N p min(N, p))` with a far smaller constant.
 
 mod posterior;
+mod streamed;
+
+pub use streamed::{GramAccumulator, StreamedModes};
 
 use crate::error::{check_finite_mat, shape_str, Error, Result};
 use crate::random::Rng;
@@ -108,7 +111,6 @@ impl PcaModel {
         check_finite_mat("shapes", data)?;
 
         let (mean, max_abs) = column_stats(data);
-        let dof = (n - 1) as f64;
         let use_gram = match options.method {
             PcaMethod::Auto => p >= 4 * n,
             PcaMethod::Gram => true,
@@ -118,7 +120,7 @@ impl PcaModel {
         // right vectors U (p, r); the Gram route computes U later, for the kept modes only.
         let (sigma, mut w, total_ss, svd_basis) = if use_gram {
             let (g, ss) = gram_matrix(data, &mean);
-            let (sigma, w) = gram_eigen(g)?;
+            let (sigma, w) = gram_eigen(g, n)?;
             (sigma, w, ss, None)
         } else {
             let xt = centred_transposed(data, &mean);
@@ -129,91 +131,21 @@ impl PcaModel {
             let (sigma, u, w) = svd_decomposition(xt.transpose())?;
             (sigma, w, ss, Some(u))
         };
-        let total_variance = total_ss / dof;
-
-        // Drop modes with zero variance to working precision.
-        let max_modes = (n - 1).min(p).min(w.ncols());
-        let s0 = sigma.first().copied().unwrap_or(0.0);
-        let rel_tol = if use_gram {
-            // eigenvalues of the Gram matrix carry an absolute error ~ eps·n·σ₀²
-            s0 * (f64::EPSILON * 64.0 * n as f64).sqrt()
-        } else {
-            s0 * f64::EPSILON * 8.0 * (n.max(p) as f64)
-        };
-        // Centring data far from the origin leaves rounding noise ~ eps·max|x| in every
-        // entry, i.e. singular values up to ~ eps·max|x|·√(n p) that are not shape variation.
-        let noise_floor = 16.0 * f64::EPSILON * max_abs * ((n * p) as f64).sqrt();
-        let tol = rel_tol.max(noise_floor);
-        let mut k = sigma
-            .iter()
-            .take(max_modes)
-            .take_while(|&&s| s > tol && s > 0.0)
-            .count();
-        let variance_all: Vec<f64> = sigma[..k].iter().map(|s| s * s / dof).collect();
-        if let Some(f) = options.variance_kept {
-            let target = f * total_variance * (1.0 - 1e-12);
-            let mut acc = 0.0;
-            let mut kk = 0;
-            for v in &variance_all {
-                acc += v;
-                kk += 1;
-                if acc >= target {
-                    break;
-                }
-            }
-            k = k.min(kk);
-        }
-        if let Some(m) = options.n_modes {
-            k = k.min(m);
-        }
-
-        // Deterministic signs: the largest-magnitude training score of each mode is positive
-        // (scikit-learn's `svd_flip` convention).
-        let mut flip = vec![false; k];
-        for (c, f) in flip.iter_mut().enumerate() {
-            let col = w.col(c);
-            let mut best = 0.0f64;
-            for i in 0..n {
-                if col[i].abs() > best.abs() {
-                    best = col[i];
-                }
-            }
-            *f = best < 0.0;
-            if *f {
-                w.col_mut(c).iter_mut().for_each(|v| *v = -*v);
-            }
-        }
+        let kept = select_modes(&sigma, &mut w, n, p, total_ss, max_abs, use_gram, options);
         let basis = match svd_basis {
             Some(u) => {
+                let k = kept.k;
                 let mut b = vec![0.0; p * k];
                 b.par_chunks_mut(k.max(1)).enumerate().for_each(|(i, row)| {
                     for c in 0..k {
-                        row[c] = if flip[c] { -u[(i, c)] } else { u[(i, c)] };
+                        row[c] = if kept.flip[c] { -u[(i, c)] } else { u[(i, c)] };
                     }
                 });
                 b
             }
-            None => gram_basis(data, &mean, w.subcols(0, k), &sigma[..k]),
+            None => gram_basis(data, &mean, w.subcols(0, kept.k), &sigma[..kept.k]),
         };
-        let sqrt_dof = dof.sqrt();
-        let scores = Mat::from_fn(n, k, |i, c| w[(i, c)] * sqrt_dof);
-        let variance: Vec<f64> = variance_all[..k].to_vec();
-        let kept: f64 = variance.iter().sum();
-        let noise_variance = if p > k {
-            ((total_variance - kept) / (p - k) as f64).max(0.0)
-        } else {
-            0.0
-        };
-        Ok(Self {
-            mean,
-            basis,
-            n_modes: k,
-            variance,
-            total_variance,
-            noise_variance,
-            n_samples: n,
-            scores,
-        })
+        Ok(kept.into_model(mean, basis, &w, n, p))
     }
 
     /// Assembles a model from its parts (for models read from files).
@@ -587,6 +519,128 @@ impl PcaModel {
     }
 }
 
+/// The modes kept from a decomposition: their count, variances and sign flips, and the
+/// population's total variance (shared by [`PcaModel::fit`] and the streamed build).
+#[derive(Debug, Clone)]
+pub(crate) struct KeptModes {
+    pub(crate) k: usize,
+    pub(crate) flip: Vec<bool>,
+    pub(crate) variance: Vec<f64>,
+    pub(crate) total_variance: f64,
+}
+
+impl KeptModes {
+    /// The model of these modes: `basis (p, k)` row-major, scores from the (sign-fixed) left
+    /// vectors `w (n, ≥ k)`.
+    pub(crate) fn into_model(
+        self,
+        mean: Vec<f64>,
+        basis: Vec<f64>,
+        w: &Mat<f64>,
+        n: usize,
+        p: usize,
+    ) -> PcaModel {
+        let k = self.k;
+        let sqrt_dof = ((n - 1) as f64).sqrt();
+        let scores = Mat::from_fn(n, k, |i, c| w[(i, c)] * sqrt_dof);
+        let kept: f64 = self.variance.iter().sum();
+        let noise_variance = if p > k {
+            ((self.total_variance - kept) / (p - k) as f64).max(0.0)
+        } else {
+            0.0
+        };
+        PcaModel {
+            mean,
+            basis,
+            n_modes: k,
+            variance: self.variance,
+            total_variance: self.total_variance,
+            noise_variance,
+            n_samples: n,
+            scores,
+        }
+    }
+}
+
+/// Chooses the modes of singular values `sigma` (descending) with left vectors `w (n, r)`:
+/// drops those at working precision, applies `variance_kept` and `n_modes`, and fixes the
+/// sign of each kept mode (flipping its column of `w` in place) so that its largest-magnitude
+/// training score is positive (scikit-learn's `svd_flip` convention).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn select_modes(
+    sigma: &[f64],
+    w: &mut Mat<f64>,
+    n: usize,
+    p: usize,
+    total_ss: f64,
+    max_abs: f64,
+    use_gram: bool,
+    options: &PcaOptions,
+) -> KeptModes {
+    let dof = (n - 1) as f64;
+    let total_variance = total_ss / dof;
+
+    // Drop modes with zero variance to working precision.
+    let max_modes = (n - 1).min(p).min(w.ncols());
+    let s0 = sigma.first().copied().unwrap_or(0.0);
+    let rel_tol = if use_gram {
+        // eigenvalues of the Gram matrix carry an absolute error ~ eps·n·σ₀²
+        s0 * (f64::EPSILON * 64.0 * n as f64).sqrt()
+    } else {
+        s0 * f64::EPSILON * 8.0 * (n.max(p) as f64)
+    };
+    // Centring data far from the origin leaves rounding noise ~ eps·max|x| in every
+    // entry, i.e. singular values up to ~ eps·max|x|·√(n p) that are not shape variation.
+    let noise_floor = 16.0 * f64::EPSILON * max_abs * ((n * p) as f64).sqrt();
+    let tol = rel_tol.max(noise_floor);
+    let mut k = sigma
+        .iter()
+        .take(max_modes)
+        .take_while(|&&s| s > tol && s > 0.0)
+        .count();
+    let variance_all: Vec<f64> = sigma[..k].iter().map(|s| s * s / dof).collect();
+    if let Some(f) = options.variance_kept {
+        let target = f * total_variance * (1.0 - 1e-12);
+        let mut acc = 0.0;
+        let mut kk = 0;
+        for v in &variance_all {
+            acc += v;
+            kk += 1;
+            if acc >= target {
+                break;
+            }
+        }
+        k = k.min(kk);
+    }
+    if let Some(m) = options.n_modes {
+        k = k.min(m);
+    }
+
+    // Deterministic signs: the largest-magnitude training score of each mode is positive
+    // (scikit-learn's `svd_flip` convention).
+    let mut flip = vec![false; k];
+    for (c, f) in flip.iter_mut().enumerate() {
+        let col = w.col(c);
+        let mut best = 0.0f64;
+        for i in 0..n {
+            if col[i].abs() > best.abs() {
+                best = col[i];
+            }
+        }
+        *f = best < 0.0;
+        if *f {
+            w.col_mut(c).iter_mut().for_each(|v| *v = -*v);
+        }
+    }
+    let variance = variance_all[..k].to_vec();
+    KeptModes {
+        k,
+        flip,
+        variance,
+        total_variance,
+    }
+}
+
 /// Columns per chunk in the passes over the data.
 const CHUNK: usize = 2048;
 
@@ -702,9 +756,11 @@ fn gram_matrix(data: MatRef<'_, f64>, mean: &[f64]) -> (Mat<f64>, f64) {
     (g, ss)
 }
 
-/// Eigendecomposition of the Gram matrix (lower triangle): `(σ descending, W (n, n))`.
-fn gram_eigen(g: Mat<f64>) -> Result<(Vec<f64>, Mat<f64>)> {
+/// Eigendecomposition of the Gram matrix (lower triangle): `(σ descending (n,), W (n, m))`
+/// with the eigenvectors of the `m = min(k_max, n)` largest eigenvalues.
+pub(crate) fn gram_eigen(g: Mat<f64>, k_max: usize) -> Result<(Vec<f64>, Mat<f64>)> {
     let n = g.nrows();
+    let m = k_max.min(n);
     let evd = g
         .self_adjoint_eigen(Side::Lower)
         .map_err(|e| Error::Numerical {
@@ -715,7 +771,7 @@ fn gram_eigen(g: Mat<f64>) -> Result<(Vec<f64>, Mat<f64>)> {
     let vecs = evd.U();
     // ascending → descending
     let sigma: Vec<f64> = (0..n).rev().map(|i| vals[i].max(0.0).sqrt()).collect();
-    let w = Mat::from_fn(n, n, |i, c| vecs[(i, n - 1 - c)]);
+    let w = Mat::from_fn(n, m, |i, c| vecs[(i, n - 1 - c)]);
     Ok((sigma, w))
 }
 
