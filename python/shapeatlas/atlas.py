@@ -562,9 +562,24 @@ def _take_as_corresponding(shapes: list[_Shape]) -> NDArray[np.int64]:
                 f"Expected meshes with the same faces for `iterations=0`, but {shape.name!r} "
                 f"has other faces than {shapes[0].name!r}"
             )
+        bad = np.flatnonzero(~np.isfinite(v).all(axis=1))
+        if bad.size:  # reported by name and left out, as a failed registration would be
+            shape.report = RegistrationReport(
+                name=shape.name,
+                ok=False,
+                error=f"non-finite coordinates at vertex {int(bad[0])} ({bad.size} vertices)",
+            )
+            continue
         shape.fit = v
         shape.report = RegistrationReport(
             name=shape.name, ok=True, mean_distance=0.0, reverse_distance=0.0, hausdorff=0.0
+        )
+    if sum(s.fit is not None for s in shapes) < 2:
+        raise ShapeatlasError(
+            "Fewer than 2 meshes with finite coordinates: "
+            + "; ".join(
+                f"{s.name}: {s.report.error}" for s in shapes if s.report and not s.report.ok
+            )
         )
     return faces
 

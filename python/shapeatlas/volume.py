@@ -413,7 +413,14 @@ def mesh_from_volume(
     hi = np.minimum(above.max(axis=0) + 2, data.shape)
     crop = data[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
     padded = np.pad(crop, 1, mode="constant", constant_values=min(data.min(), level - 1.0))
-    verts, faces, _, _ = marching_cubes(padded, level=level, step_size=step_size)
+    step_size = check_positive_int(step_size, "step_size")
+    try:
+        verts, faces, _, _ = marching_cubes(padded, level=level, step_size=step_size)
+    except (RuntimeError, ValueError) as exc:  # scikit-image: no surface at this sampling
+        raise ShapeatlasError(
+            f"Expected `step_size` small enough to sample the surface (the object spans "
+            f"{crop.shape} voxels), got {step_size}: {exc}"
+        ) from None
     verts = verts - 1.0 + lo  # undo the padding and the crop
     world = volume.index_to_world(verts)
     faces = faces.astype(np.int64)

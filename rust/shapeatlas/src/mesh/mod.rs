@@ -12,7 +12,7 @@ mod contains;
 mod normals;
 pub(crate) mod parity;
 pub(crate) mod patches;
-mod ray_cast;
+pub(crate) mod ray_cast;
 mod subdivide;
 mod topology;
 
