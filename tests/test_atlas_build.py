@@ -304,7 +304,8 @@ def test_cli_build_validate_sample_info(scan_folder, tmp_path, capsys):
     rc = main(["build", str(scan_folder / "femur_*.ply"), "--template", str(tmpl), "-o", str(out2)])
     assert rc == 0
     np.testing.assert_allclose(sa.Atlas.load(out2).mean, atlas.mean, atol=1e-9)
-    assert "registering (iteration 2/2)" in capsys.readouterr().err  # progress bars
+    # progress bars only on a terminal (captured stderr is not one)
+    assert "registering (iteration" not in capsys.readouterr().err
 
     rep = tmp_path / "report"
     assert main(["validate", str(out), "--out", str(rep), "--n-samples", "20"]) == 0
@@ -622,3 +623,17 @@ def test_atlas_constructed_directly():
     x = np.random.default_rng(0).normal(size=(5, 8, 3))
     a = sa.Atlas.build(x)
     assert "0 shapes" in repr(a) and a.failures == [] and a.registered.shape == (0, 8, 3)
+
+
+def test_each_shape_is_logged(scans, template, caplog):
+    import logging
+
+    with caplog.at_level(logging.INFO, logger="shapeatlas"):
+        sa.build_atlas(scans[0][:2], template, iterations=1, progress=False)
+    done = [r for r in caplog.records if r.name == "shapeatlas" and "registered" in r.message]
+    assert len(done) == 2 and all(r.levelno == logging.INFO for r in done)
+
+
+def test_progress_off_when_stderr_is_not_a_terminal(scans, template, capsys):
+    sa.build_atlas(scans[0][:2], template, iterations=1)
+    assert "registering" not in capsys.readouterr().err

@@ -12,6 +12,7 @@ reported by name and left out; the others go on.
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import time
@@ -30,6 +31,8 @@ from ._core import ShapeatlasError
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import generalized_procrustes, procrustes
+
+logger = logging.getLogger("shapeatlas")
 
 __all__ = ["Atlas", "RegistrationReport", "build_atlas", "register_template"]
 
@@ -324,15 +327,12 @@ def _text(value: Any) -> str:
     return v.decode() if isinstance(v, bytes) else str(v)
 
 
-def _progress(done: int, total: int, label: str, enabled: bool) -> None:
-    if not enabled:
-        return
-    width = 30
-    fill = int(width * done / max(total, 1))
-    sys.stderr.write(f"\r{label} [{'#' * fill}{'.' * (width - fill)}] {done}/{total}")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
+def _progress_bar(total: int, label: str, enabled: bool | None) -> Any:
+    """A ``tqdm`` bar on stderr (``enabled=None``: only when stderr is a terminal)."""
+    from tqdm.auto import tqdm
+
+    on = sys.stderr.isatty() if enabled is None else bool(enabled)
+    return tqdm(total=total, desc=label, disable=not on, file=sys.stderr, leave=True)
 
 
 def _check_sizes(
@@ -367,7 +367,7 @@ def build_atlas(
     iterations: int = 2,
     n_modes: int | None = None,
     map: Callable[..., Iterable[Any]] | None = None,  # noqa: A002
-    progress: bool = True,
+    progress: bool | None = None,
     *,
     names: Sequence[str] | None = None,
     scaling: bool = False,
@@ -393,8 +393,9 @@ def build_atlas(
     map : callable, optional
         ``map(function, iterable)`` used to register the shapes (any executor's ``map``; the
         jobs are picklable); default: a thread pool over the machine's cores.
-    progress : bool
-        Show a progress bar on stderr.
+    progress : bool, optional
+        A ``tqdm`` progress bar on stderr: ``None`` (default) when stderr is a terminal.
+        Each shape's outcome is also logged (logger ``"shapeatlas"``: INFO, failures WARNING).
     names : sequence of str, optional
         Shape names for the report (default: file stems, or ``shape_<i>``).
     scaling : bool
@@ -591,7 +592,7 @@ def _register_rounds(
     iterations: int,
     map: Callable[..., Iterable[Any]] | None,  # noqa: A002
     nonrigid_options: dict[str, Any] | None,
-    progress: bool,
+    progress: bool | None,
     scaling: bool,
 ) -> None:
     """Register the template to every shape, ``iterations`` rounds, the mean of each round
@@ -635,7 +636,7 @@ def _register_round(
     iterations: int,
     mapper: Callable[..., Iterable[Any]],
     nonrigid_options: dict[str, Any] | None,
-    progress: bool,
+    progress: bool | None,
     notes: list[str],
 ) -> None:
     """One round: every shape's registration through ``mapper``; a shape that fails keeps
@@ -654,12 +655,26 @@ def _register_round(
         for s in shapes
     ]
     results: list[tuple[NDArray[np.float64] | None, RegistrationReport]] = []
-    _progress(0, len(jobs), label, progress)
-    for r in mapper(_register_job, jobs):
-        if hasattr(r, "result") and callable(r.result):
-            r = r.result()  # a client's map returning futures (Dask)
-        results.append(r)
-        _progress(len(results), len(jobs), label, progress)
+    with _progress_bar(len(jobs), label, progress) as bar:
+        for r in mapper(_register_job, jobs):
+            if hasattr(r, "result") and callable(r.result):
+                r = r.result()  # a client's map returning futures (Dask)
+            results.append(r)
+            bar.update(1)
+            rep_ = r[1]
+            if rep_.ok:
+                logger.info(
+                    "%s: registered in %.1f s, surface distance %.3f (round %d/%d)",
+                    rep_.name,
+                    rep_.seconds,
+                    rep_.mean_distance,
+                    it + 1,
+                    iterations,
+                )
+            else:
+                logger.warning(
+                    "%s: failed in round %d/%d: %s", rep_.name, it + 1, iterations, rep_.error
+                )
     if len(results) != len(jobs):
         raise ShapeatlasError(
             f"Expected `map` to return one result per shape ({len(jobs)}), got {len(results)}"

@@ -53,7 +53,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         meshes,
         template,
         iterations=args.iterations,
-        progress=not args.quiet,
+        progress=False if args.quiet else None,
         names=[f"femur_{i:02d}" for i in range(len(meshes))],
     )
     t_atlas = time.perf_counter() - t0
@@ -280,7 +280,7 @@ def cmd_build(args: argparse.Namespace) -> int:
             landmarks,
             iterations=args.iterations,
             n_modes=args.n_modes,
-            progress=not args.quiet,
+            progress=False if args.quiet else None,
             map=mapper,
         )
     atlas.save(args.output)
