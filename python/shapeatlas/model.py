@@ -79,20 +79,31 @@ def stack_shapes(
         raise ShapeatlasError(f"Expected `{name}` to have at least 1 shape, got 0")
     items: list[NDArray[np.float64]] = []
     for i, s in enumerate(shapes):
-        if is_mesh_like(s):
-            if faces is None:
-                faces = np.asarray(s.faces, dtype=np.int64)
-            s = s.vertices
-        a = as_array(s, f"{name}[{i}]")
-        if a.ndim != 2:
-            raise ShapeatlasError(f"Expected `{name}[{i}]` to have shape (V, D), got {a.shape}")
-        if items and a.shape != items[0].shape:
-            raise ShapeatlasError(
-                f"Expected every shape in `{name}` to have shape {items[0].shape} (the shape of "
-                f"`{name}[0]`; shapes must be in correspondence), got {a.shape} for `{name}[{i}]`"
-            )
+        a, f = shape_item(s, i, name, items[0].shape if items else None)
+        if faces is None:
+            faces = f
         items.append(a)
     return np.ascontiguousarray(np.stack(items)), faces
+
+
+def shape_item(
+    s: Any, i: int, name: str, first: tuple[int, ...] | None
+) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
+    """Shape ``i`` of a population as a ``(V, D)`` float64 array (and its faces if a mesh),
+    checked against the shape ``first`` of shape 0 (in correspondence)."""
+    faces = None
+    if is_mesh_like(s):
+        faces = np.asarray(s.faces, dtype=np.int64)
+        s = s.vertices
+    a = as_array(s, f"{name}[{i}]")
+    if a.ndim != 2:
+        raise ShapeatlasError(f"Expected `{name}[{i}]` to have shape (V, D), got {a.shape}")
+    if first is not None and a.shape != first:
+        raise ShapeatlasError(
+            f"Expected every shape in `{name}` to have shape {first} (the shape of "
+            f"`{name}[0]`; shapes must be in correspondence), got {a.shape} for `{name}[{i}]`"
+        )
+    return a, faces
 
 
 class ShapeModel:

@@ -27,8 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import as_array, contiguous, is_mesh_like
+from ._checks import as_array, contiguous
 from ._core import ShapeatlasError
+from .model import shape_item
 
 __all__ = ["is_streamed", "build_streamed", "DEFAULT_CHUNK_BYTES"]
 
@@ -172,26 +173,14 @@ def _from_iterator(
         n = 0
         try:
             for i, s in enumerate(shapes):
-                if is_mesh_like(s):
-                    if faces is None:
-                        faces = np.asarray(s.faces, dtype=np.int64)
-                    s = s.vertices
-                a = as_array(s, f"shapes[{i}]")
-                if a.ndim != 2:
-                    raise ShapeatlasError(
-                        f"Expected `shapes[{i}]` to have shape (V, D), got {a.shape}"
-                    )
+                a, f = shape_item(s, i, "shapes", shape)
+                if faces is None:
+                    faces = f
                 if shape is None:
                     shape = (a.shape[0], a.shape[1])
                     # blocks sized for ~4096 shapes (the count is not known yet)
                     bounds = _blocks(a.size, 4096, a.shape[1], chunk_bytes)
                     files = [open(os.path.join(tmp, f"b{k}.f64"), "wb") for k in range(len(bounds))]
-                elif a.shape != shape:
-                    raise ShapeatlasError(
-                        f"Expected every shape in `shapes` to have shape {shape} (the shape of "
-                        f"`shapes[0]`; shapes must be in correspondence), got {a.shape} for "
-                        f"`shapes[{i}]`"
-                    )
                 flat = a.reshape(-1)
                 for f, (lo, hi) in zip(files, bounds, strict=True):
                     f.write(flat[lo:hi].tobytes())

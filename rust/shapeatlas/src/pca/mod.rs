@@ -76,38 +76,8 @@ impl PcaModel {
     /// [`Error::Numerical`] if the decomposition fails.
     pub fn fit(data: MatRef<'_, f64>, options: &PcaOptions) -> Result<Self> {
         let (n, p) = data.shape();
-        if n < 2 {
-            return Err(Error::TooFew {
-                name: "shapes",
-                min: 2,
-                what: "shapes",
-                got: n,
-            });
-        }
-        if p == 0 {
-            return Err(Error::TooFew {
-                name: "shapes",
-                min: 1,
-                what: "coordinates per shape",
-                got: 0,
-            });
-        }
-        if options.n_modes == Some(0) {
-            return Err(Error::InvalidArgument {
-                name: "n_modes",
-                expected: "a positive integer".into(),
-                got: "0".into(),
-            });
-        }
-        if let Some(f) = options.variance_kept {
-            if !(f > 0.0 && f <= 1.0) {
-                return Err(Error::InvalidArgument {
-                    name: "variance_kept",
-                    expected: "a fraction in (0, 1]".into(),
-                    got: format!("{f}"),
-                });
-            }
-        }
+        check_population(n, p)?;
+        check_options(options)?;
         check_finite_mat("shapes", data)?;
 
         let (mean, max_abs) = column_stats(data);
@@ -517,6 +487,48 @@ impl PcaModel {
         );
         Ok(out)
     }
+}
+
+/// `n` shapes of `p` coordinates make a population: at least 2 shapes, at least 1 coordinate.
+pub(crate) fn check_population(n: usize, p: usize) -> Result<()> {
+    if n < 2 {
+        return Err(Error::TooFew {
+            name: "shapes",
+            min: 2,
+            what: "shapes",
+            got: n,
+        });
+    }
+    if p == 0 {
+        return Err(Error::TooFew {
+            name: "shapes",
+            min: 1,
+            what: "coordinates per shape",
+            got: 0,
+        });
+    }
+    Ok(())
+}
+
+/// `n_modes` positive and `variance_kept` in `(0, 1]` when given.
+pub(crate) fn check_options(options: &PcaOptions) -> Result<()> {
+    if options.n_modes == Some(0) {
+        return Err(Error::InvalidArgument {
+            name: "n_modes",
+            expected: "a positive integer".into(),
+            got: "0".into(),
+        });
+    }
+    if let Some(f) = options.variance_kept {
+        if !(f > 0.0 && f <= 1.0) {
+            return Err(Error::InvalidArgument {
+                name: "variance_kept",
+                expected: "a fraction in (0, 1]".into(),
+                got: format!("{f}"),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The modes kept from a decomposition: their count, variances and sign flips, and the

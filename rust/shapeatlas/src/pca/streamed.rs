@@ -8,7 +8,9 @@
 //! then [`StreamedModes`] (second pass: the modes). The result equals
 //! `PcaModel::fit(X, PcaMethod::Gram)` up to rounding.
 
-use super::{gram_eigen, select_modes, KeptModes, PcaModel, PcaOptions};
+use super::{
+    check_options, check_population, gram_eigen, select_modes, KeptModes, PcaModel, PcaOptions,
+};
 use crate::error::{check_finite_mat, Error, Result};
 use faer::{Accum, Mat, MatRef, Par};
 
@@ -55,22 +57,7 @@ impl GramAccumulator {
     /// [`Error::TooFew`] for fewer than 2 shapes or no coordinates, [`Error::TooLarge`] when
     /// the `(N, N)` Gram matrix cannot be allocated.
     pub fn new(n_shapes: usize, n_coords: usize) -> Result<Self> {
-        if n_shapes < 2 {
-            return Err(Error::TooFew {
-                name: "shapes",
-                min: 2,
-                what: "shapes",
-                got: n_shapes,
-            });
-        }
-        if n_coords == 0 {
-            return Err(Error::TooFew {
-                name: "shapes",
-                min: 1,
-                what: "coordinates per shape",
-                got: 0,
-            });
-        }
+        check_population(n_shapes, n_coords)?;
         // a request too large for memory is an error here, not an abort in `Mat::zeros`
         drop(crate::error::try_vec(
             "shapes",
@@ -186,22 +173,7 @@ impl GramAccumulator {
                 got: format!("{} columns", self.columns_done()),
             });
         }
-        if options.n_modes == Some(0) {
-            return Err(Error::InvalidArgument {
-                name: "n_modes",
-                expected: "a positive integer".into(),
-                got: "0".into(),
-            });
-        }
-        if let Some(f) = options.variance_kept {
-            if !(f > 0.0 && f <= 1.0) {
-                return Err(Error::InvalidArgument {
-                    name: "variance_kept",
-                    expected: "a fraction in (0, 1]".into(),
-                    got: format!("{f}"),
-                });
-            }
-        }
+        check_options(options)?;
         let (n, p) = (self.n, self.p);
         // at most this many modes are kept: only their eigenvectors are copied out (a full
         // (N, N) copy would double the memory of the largest cohorts)
