@@ -12,7 +12,9 @@ import shapeatlas as sa
 
 assert shutil.which("cargo") is None, "cargo is on PATH: this is not a toolchain-free check"
 root = os.environ.get("SHAPEATLAS_ROOT", "")
-assert root and not sa.__file__.startswith(root), f"imported from the source tree: {sa.__file__}"
+source_tree = os.path.join(root, "python")
+assert root and not sa.__file__.startswith(source_tree), f"imported from {sa.__file__}"
+assert "site-packages" in sa.__file__, f"not the installed wheel: {sa.__file__}"
 pop = sa.synth.femur_population(8, seed=3)
 model = sa.ShapeModel.build(pop.meshes)
 with tempfile.TemporaryDirectory() as tmp:

@@ -363,6 +363,12 @@ def _cases() -> dict[str, tuple[str, str, Any]]:
         SAME,
         "sa.procrustes(src, src * 2).scale",
     )
+    add(
+        "nonrigid_icp.template_vertex_on_no_face",
+        "sa.nonrigid_icp((np.vstack([V, [[30.0, 30.0, 30.0]]]), F), sphere)",
+        RAISE,
+        "template.*on no face",
+    )
     add("nonrigid_icp.gamma_nan", "sa.nonrigid_icp(sphere, sphere, gamma=np.nan)", RAISE, "gamma")
     add("nonrigid_icp.gamma_inf", "sa.nonrigid_icp(sphere, sphere, gamma=np.inf)", RAISE, "gamma")
     add(

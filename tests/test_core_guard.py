@@ -946,6 +946,31 @@ def _check_streamed_modes(modes: Any, n_modes: Any) -> None:
         assert modes.n_modes <= n_modes
 
 
+def _base_render_depth() -> dict[str, Any]:
+    v, _ = _femur()
+    c = v.mean(axis=0)
+    return {
+        "mesh": _mesh(),
+        "fx": 40.0,
+        "fy": 40.0,
+        "cx": 15.5,
+        "cy": 11.5,
+        "width": 32,
+        "height": 24,
+        "rotation": np.eye(3),
+        "centre": np.array([c[0], c[1], c[2] - 4.0 * np.ptp(v, axis=0).max()]),
+    }
+
+
+def _check_render_depth(out: Any, a: dict[str, Any]) -> None:
+    depth, face = out
+    shape = (a["height"], a["width"])
+    assert depth.shape == shape and face.shape == shape, f"{depth.shape}, {face.shape}"
+    assert depth.dtype == np.float32 and face.dtype == np.uint32
+    hit = face != np.iinfo(np.uint32).max
+    assert np.isfinite(depth[hit]).all() and np.isnan(depth[~hit]).all()
+
+
 def _base_pca_fit() -> dict[str, Any]:
     return {"data": _pca_data(), "n_modes": None, "variance_kept": None, "method": "auto"}
 
@@ -2231,6 +2256,33 @@ SPECS: dict[str, Spec] = {
             "outer_only_none": Recipe(_val("outer_only", None), RAISE),
             **_extra_arg(),
         },
+    ),
+    "render_depth": Spec(
+        _base_render_depth,
+        _check_render_depth,
+        {
+            **_mesh_arg_recipes("mesh"),
+            **_float_recipes("fx", zero=RAISE, negative=RAISE),
+            **_float_recipes("fy", zero=RAISE, negative=RAISE),
+            **_float_recipes("cx"),
+            **_float_recipes("cy"),
+            **_uint_recipes("width"),
+            **_uint_recipes("height"),
+            "huge_image": Recipe(
+                _many(width=lambda a: 2**31, height=lambda a: 2**31), RAISE, isolate=True
+            ),
+            **_array_recipes(
+                "rotation",
+                2,
+                {
+                    "2x3": lambda r: np.ascontiguousarray(r[:2]),
+                    "scaled": lambda r: 2.0 * r,
+                    "1d": lambda r: np.ascontiguousarray(r).ravel(),
+                },
+            ),
+            **_array_recipes("centre", 1, {"2": lambda c: c[:2].copy()}),
+        },
+        lambda out: (np.nan_to_num(out[0], nan=-1.0), out[1]),
     ),
     "project_mask": Spec(
         lambda: {"mesh": _mesh(), "view": _femur_view()},

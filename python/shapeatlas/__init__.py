@@ -25,11 +25,13 @@ View, silhouette, project_mask, drr
     Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
 extract_contour, triangulate, initialize_from_landmarks, reconstruct_from_xrays
     A bone reconstructed from calibrated X-ray images with its shape model.
+DepthCamera, body
+    Pinhole depth cameras: depth images, point clouds and Kinect-like scans of a mesh.
 """
 
 import numpy as _np
 
-from . import io, synth, validation
+from . import body, io, synth, validation
 from ._core import NumericalError, ShapeatlasError, __version__
 
 # A singular system is also numpy's LinAlgError (what scipy raises, so `except LinAlgError`
@@ -38,6 +40,7 @@ from ._core import NumericalError, ShapeatlasError, __version__
 if not issubclass(NumericalError, _np.linalg.LinAlgError):
     NumericalError.__bases__ = (ShapeatlasError, _np.linalg.LinAlgError)
 from .atlas import Atlas, RegistrationReport, build_atlas, register_template
+from .body import DepthCamera
 from .fitting import FitResult, complete, fit
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
@@ -75,6 +78,8 @@ from .xray import (
 
 __all__ = [
     "__version__",
+    "DepthCamera",
+    "body",
     "ShapeatlasError",
     "NumericalError",
     "ShapeModel",

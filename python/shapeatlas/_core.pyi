@@ -35,6 +35,7 @@ __all__ = [
     "procrustes_fit",
     "project_mask",
     "reconstruct_from_contours",
+    "render_depth",
     "silhouette",
     "triangulate",
 ]
@@ -340,6 +341,17 @@ def drr(
     step: float = 1.0,
     mu_water: float | None = None,
 ) -> NDArray[np.float32]: ...
+def render_depth(
+    mesh: MeshCore,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    width: int,
+    height: int,
+    rotation: NDArray[np.float64],
+    centre: NDArray[np.float64],
+) -> tuple[NDArray[np.float32], NDArray[np.uint32]]: ...
 def extract_contour(
     image: _F64,
     templates: list[tuple[_F64, NDArray[np.uint32], bool]],

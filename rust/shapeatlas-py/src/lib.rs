@@ -12,6 +12,7 @@
 
 use pyo3::prelude::*;
 
+mod body;
 mod conv;
 mod fitting;
 mod mesh;
@@ -31,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.py().get_type::<conv::ShapeatlasError>(),
     )?;
     m.add("NumericalError", m.py().get_type::<conv::NumericalError>())?;
+    body::register(m)?;
     pca::register(m)?;
     procrustes::register(m)?;
     rbf::register(m)?;

@@ -46,6 +46,7 @@
 // `!(x > 0.0)` is the NaN-safe way to reject a value; keep it.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod body;
 pub mod error;
 pub mod fitting;
 pub mod mesh;

@@ -201,7 +201,8 @@ fn boundary_faces(target: &TriMesh) -> Vec<u8> {
 /// * `callback`: called after each iteration; returning `false` stops the fit.
 ///
 /// # Errors
-/// [`Error::InvalidArgument`] for an empty schedule, landmark vertices out of range or
+/// [`Error::InvalidArgument`] for an empty schedule, template vertices on no face, landmark
+/// vertices out of range or
 /// non-finite landmark points; [`Error::Numerical`] if the system is singular (no reliable
 /// match on a part of the template).
 pub fn nonrigid_icp(
@@ -213,6 +214,25 @@ pub fn nonrigid_icp(
 ) -> Result<NonrigidResult> {
     let n = template.vertices().len();
     options.check()?;
+    // a vertex on no face has no stiffness term: its affine transform is undetermined (the
+    // solve then fails as "not positive definite", which points at the wrong cause)
+    let mut on_face = vec![false; n];
+    for f in template.faces() {
+        for &v in f {
+            on_face[v as usize] = true;
+        }
+    }
+    let unused = on_face.iter().filter(|&&u| !u).count();
+    if unused > 0 {
+        let first = on_face.iter().position(|&u| !u).unwrap_or(0);
+        return Err(Error::InvalidArgument {
+            name: "template",
+            expected: "every vertex on a face (remove the others first, e.g. trimesh's \
+                       `remove_unreferenced_vertices()`)"
+                .into(),
+            got: format!("{unused} vertices on no face (first: {first})"),
+        });
+    }
     if let Some((v, _)) = landmarks.iter().find(|(v, _)| *v as usize >= n) {
         return Err(Error::InvalidArgument {
             name: "template_landmarks",

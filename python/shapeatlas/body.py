@@ -1,0 +1,282 @@
+"""Bodies seen by depth cameras (seed 001, issue 12): a pinhole depth camera, its depth images
+and point clouds, and a Kinect-like sensor noise model.
+
+The depth image is rendered in Rust (``shapeatlas::body::render_depth``) by z-buffer
+rasterization, which gives exactly the first hit of the ray through each pixel centre of a
+pinhole camera (its depth along the optical axis), in parallel over bands of rows.
+
+The skeleton, skinning, template fitting and position specification of issue 12 are not
+built yet.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from ._checks import as_array, check_positive_int, check_real
+from ._core import ShapeatlasError
+from .mesh import as_mesh
+
+__all__ = ["DepthCamera", "merge_scans"]
+
+
+def _pose(pose: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Rotation and centre of a ``(4, 4)`` camera-to-world transform."""
+    p = np.eye(4) if pose is None else as_array(pose, "pose")
+    if p.shape != (4, 4):
+        raise ShapeatlasError(f"Expected `pose` to have shape (4, 4), got {p.shape}")
+    r = np.ascontiguousarray(p[:3, :3])
+    if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+        raise ShapeatlasError(
+            "Expected `pose` to hold a rotation (orthonormal, det +1) in its upper-left 3 x 3, "
+            f"got det {np.linalg.det(r):.6g}"
+        )
+    if not np.allclose(p[3], [0, 0, 0, 1]):
+        raise ShapeatlasError(f"Expected the last row of `pose` to be [0, 0, 0, 1], got {p[3]}")
+    return r, np.ascontiguousarray(p[:3, 3])
+
+
+class DepthCamera:
+    """A pinhole depth camera (OpenCV convention: it looks along its ``+z``, image ``x`` to the
+    right and ``y`` down; the centre of pixel ``(row 0, column 0)`` is ``(u, v) = (0, 0)``).
+
+    Parameters
+    ----------
+    fx, fy : float
+        Focal lengths in pixels.
+    cx, cy : float
+        Principal point in pixels.
+    width, height : int
+        Image size in pixels.
+    pose : (4, 4) array_like, optional
+        Camera-to-world transform: its rotation's columns are the camera's axes in the world,
+        its translation the camera centre (default: the identity).
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh
+    >>> import shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(3, radius=0.3)
+    >>> cam = sa.DepthCamera.looking_at(eye=(0, 0, 2), target=(0, 0, 0))
+    >>> depth = cam.render(ball)
+    >>> round(float(np.nanmin(depth)), 2)
+    1.7
+    """
+
+    __slots__ = ("_fx", "_fy", "_cx", "_cy", "_width", "_height", "_rotation", "_centre")
+
+    def __init__(
+        self,
+        fx: float,
+        fy: float,
+        cx: float,
+        cy: float,
+        width: int,
+        height: int,
+        pose: Any = None,
+    ) -> None:
+        for name, f in (("fx", fx), ("fy", fy)):
+            if not check_real(f, name) > 0:
+                raise ShapeatlasError(f"Expected `{name}` to be a positive focal length, got {f}")
+        self._fx, self._fy = float(fx), float(fy)
+        self._cx, self._cy = check_real(cx, "cx"), check_real(cy, "cy")
+        self._width = check_positive_int(width, "width")
+        self._height = check_positive_int(height, "height")
+        self._rotation, self._centre = _pose(pose)
+        for a in (self._rotation, self._centre):
+            a.setflags(write=False)
+
+    @classmethod
+    def kinect(cls, pose: Any = None) -> DepthCamera:
+        """A Kinect-v1-like camera: 640 × 480, focal length 525 px."""
+        return cls(525.0, 525.0, 319.5, 239.5, 640, 480, pose)
+
+    @classmethod
+    def looking_at(
+        cls,
+        eye: Any,
+        target: Any,
+        up: Any = (0.0, 1.0, 0.0),
+        *,
+        fx: float = 525.0,
+        fy: float | None = None,
+        width: int = 640,
+        height: int = 480,
+    ) -> DepthCamera:
+        """A camera at ``eye`` looking at ``target``, image "up" towards ``up`` (3,)."""
+        e, t, u = (
+            as_array(x, n).reshape(-1) for x, n in ((eye, "eye"), (target, "target"), (up, "up"))
+        )
+        z = t - e
+        if not np.linalg.norm(z) > 0:
+            raise ShapeatlasError("Expected `target` to differ from `eye`")
+        z = z / np.linalg.norm(z)
+        x = np.cross(z, -u)  # image y runs down: "up" is -y
+        if not np.linalg.norm(x) > 1e-9:
+            raise ShapeatlasError("Expected `up` not to be parallel to the viewing direction")
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        pose = np.eye(4)
+        pose[:3, :3] = np.stack([x, y, z], axis=1)
+        pose[:3, 3] = e
+        return cls(
+            fx, fx if fy is None else fy, (width - 1) / 2, (height - 1) / 2, width, height, pose
+        )
+
+    def __reduce__(self) -> Any:
+        return (
+            DepthCamera,
+            (self._fx, self._fy, self._cx, self._cy, self._width, self._height, self.pose),
+        )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(height, width)`` of the images."""
+        return (self._height, self._width)
+
+    @property
+    def intrinsics(self) -> NDArray[np.float64]:
+        """(3, 3) the camera matrix ``K``."""
+        return np.array([[self._fx, 0, self._cx], [0, self._fy, self._cy], [0, 0, 1.0]])
+
+    @property
+    def pose(self) -> NDArray[np.float64]:
+        """(4, 4) camera-to-world transform."""
+        p = np.eye(4)
+        p[:3, :3], p[:3, 3] = self._rotation, self._centre
+        return p
+
+    @property
+    def centre(self) -> NDArray[np.float64]:
+        """(3,) the camera centre in the world."""
+        return self._centre
+
+    def render_faces(self, mesh: Any) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
+        """The depth image ``(height, width)`` float32 (depth along the optical axis, in the
+        mesh's units; NaN where nothing is hit) and the face seen at each pixel (int64, -1:
+        none).
+
+        Raises
+        ------
+        ValueError
+            Naming ``camera`` when no pixel sees the mesh (outside the field of view, or
+            behind the camera): an all-NaN image is not a scan.
+        """
+        m = as_mesh(mesh)
+        depth, face = _core.render_depth(
+            m._core,
+            self._fx,
+            self._fy,
+            self._cx,
+            self._cy,
+            self._width,
+            self._height,
+            self._rotation,
+            self._centre,
+        )
+        faces = face.astype(np.int64)
+        faces[face == np.iinfo(np.uint32).max] = -1
+        if not (faces >= 0).any():
+            raise ShapeatlasError(
+                "Expected `camera` to see the mesh, got no pixel hit (the mesh is outside the "
+                "field of view or behind the camera)"
+            )
+        return depth, faces
+
+    def render(self, mesh: Any) -> NDArray[np.float32]:
+        """The depth image ``(height, width)`` float32 of ``mesh`` (NaN: nothing hit)."""
+        return self.render_faces(mesh)[0]
+
+    def _check_depth(self, depth: Any) -> NDArray[np.float64]:
+        d = as_array(depth, "depth", finite=False)
+        if d.shape != self.shape:
+            raise ShapeatlasError(f"Expected `depth` to have shape {self.shape}, got {d.shape}")
+        valid = np.isfinite(d) & (d > 0)
+        if not valid.any():
+            raise ShapeatlasError("Expected `depth` to hold some valid (finite, positive) depths")
+        return d
+
+    def points(self, depth: Any) -> NDArray[np.float64]:
+        """(N, 3) world points of the valid pixels of ``depth`` (row-major order)."""
+        d = self._check_depth(depth)
+        rows, cols = np.nonzero(np.isfinite(d) & (d > 0))
+        z = d[rows, cols]
+        cam = np.stack([(cols - self._cx) / self._fx * z, (rows - self._cy) / self._fy * z, z], 1)
+        return cam @ self._rotation.T + self._centre
+
+    def scan(
+        self,
+        mesh: Any,
+        *,
+        units: float = 1.0,
+        axial: tuple[float, float] = (0.0012, 0.0019),
+        grazing: float = 75.0,
+        holes: float = 0.01,
+        seed: Any = None,
+    ) -> NDArray[np.float32]:
+        """A simulated sensor depth image of ``mesh``: the rendered depth with Kinect-like
+        faults (Nguyen, Izadi & Lovell 2012).
+
+        Parameters
+        ----------
+        units : float
+            Metres per mesh unit (1 for metres, 0.001 for millimetres): the noise model is in
+            metres.
+        axial : (a, b)
+            Axial noise ``σ(z) = a + b (z − 0.4)²`` metres, seeded Gaussian.
+        grazing : float
+            Pixels whose ray meets the surface at more than this angle from its normal
+            (degrees) drop out (NaN).
+        holes : float
+            Fraction of the remaining pixels dropped at random.
+        seed : int or numpy Generator, optional
+
+        Returns
+        -------
+        (height, width) float32, NaN where there is no measurement.
+        """
+        m = as_mesh(mesh)
+        depth, face = self.render_faces(m)
+        u = check_real(units, "units")
+        if not u > 0:
+            raise ShapeatlasError(f"Expected `units` to be positive, got {units}")
+        a, b = (check_real(x, "axial") for x in axial)
+        g = check_real(grazing, "grazing")
+        h = check_real(holes, "holes")
+        if not 0 <= h < 1:
+            raise ShapeatlasError(f"Expected `holes` to be a fraction in [0, 1), got {holes}")
+        rng = np.random.default_rng(seed)
+        hit = face >= 0
+        out = depth.astype(np.float64)
+        # incidence: the ray direction against the face normal
+        rows, cols = np.nonzero(hit)
+        rays = np.stack(
+            [(cols - self._cx) / self._fx, (rows - self._cy) / self._fy, np.ones(len(rows))], 1
+        )
+        rays = rays @ self._rotation.T
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        normals = m.face_normals[face[rows, cols]]
+        cos = np.abs((rays * normals).sum(axis=1))
+        z_m = out[rows, cols] * u
+        sigma = (a + b * (z_m - 0.4) ** 2) / u
+        noisy = out[rows, cols] + rng.normal(size=len(rows)) * sigma
+        drop = (cos < np.cos(np.deg2rad(g))) | (rng.random(len(rows)) < h)
+        noisy[drop] = np.nan
+        out[rows, cols] = noisy
+        return out.astype(np.float32)
+
+
+def merge_scans(cameras: Sequence[DepthCamera], depths: Sequence[Any]) -> NDArray[np.float64]:
+    """One ``(N, 3)`` world point cloud of several cameras' depth images."""
+    if len(cameras) != len(depths):
+        raise ShapeatlasError(
+            f"Expected one depth image per camera ({len(cameras)}), got {len(depths)}"
+        )
+    if not cameras:
+        raise ShapeatlasError("Expected at least one camera")
+    return np.concatenate([c.points(d) for c, d in zip(cameras, depths, strict=True)])
