@@ -23,9 +23,13 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "verse-l1-verte
 SUBJECTS = ["010", "013", "016", "018", "022", "023", "024", "026", "030", "041"]
 
 _POPULATION = """
-import json, resource, sys, time
+import json, sys, time
 import numpy as np
 import shapeatlas as sa
+def peak_mb():  # VmHWM: ru_maxrss would include the parent's RSS at fork (kept across exec)
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
 N, V, K, mode = int(sys.argv[1]), int(sys.argv[2]), 10, sys.argv[3]
 rng = np.random.default_rng(5)
 E = np.linalg.qr(rng.normal(size=(V * 3, K)))[0]
@@ -40,7 +44,7 @@ if mode == "streamed":
 else:
     m = sa.ShapeModel.build(np.stack([shape(i) for i in range(N)]), n_modes=K)
 print(json.dumps({"seconds": time.perf_counter() - t,
-                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "peak_mb": peak_mb(),
                   "variance": m.variance.tolist()}))
 """
 

@@ -6,7 +6,6 @@ peak memory is measured."""
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 import textwrap
@@ -110,9 +109,17 @@ def test_streamed_errors(pop, tmp_path):
 
 _BIG = textwrap.dedent(
     """
-    import json, resource, sys
+    import json, sys
     import numpy as np
     import shapeatlas as sa
+
+    def peak_mb():
+        # this process's own high-water mark (VmHWM): ru_maxrss also counts the RSS of the
+        # process it was forked from (Linux keeps it across exec)
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+        raise RuntimeError("no VmHWM")
 
     N, V, K = int(sys.argv[1]), int(sys.argv[2]), 10
     rng = np.random.default_rng(5)
@@ -129,7 +136,7 @@ _BIG = textwrap.dedent(
     small = sa.ShapeModel.build((shape(i) for i in range(300)), n_modes=K)
     np.save(sys.argv[3], small.basis)
     print(json.dumps({
-        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "peak_mb": peak_mb(),
         "min_cos": float(cos.min()),
         "variance_ratio": (m.variance / lam).tolist(),
     }))
@@ -140,7 +147,7 @@ _BIG = textwrap.dedent(
 def test_4000_shapes_of_10000_vertices_in_bounded_memory(tmp_path):
     """0.96 GB of float64 shapes, built with a peak resident memory under 600 MB.
 
-    Measured as the child's peak resident set size: an address-space cap
+    Measured as the child's own peak resident set size (VmHWM): an address-space cap
     (``setrlimit(RLIMIT_AS)``) cannot be used, because faer's matrix multiply reserves a
     buffer of twice the L3 size per thread as untouched virtual memory (960 MiB per thread on
     this CI machine), which such a cap refuses whatever the data."""
@@ -169,4 +176,3 @@ def test_4000_shapes_of_10000_vertices_in_bounded_memory(tmp_path):
         shapes.append(mu + e @ (np.sqrt(lam) * g.normal(size=k)) + 0.01 * g.normal(size=v * 3))
     ref = sa.ShapeModel.build(np.reshape(shapes, (300, v, 3)), n_modes=k, method="gram")
     np.testing.assert_allclose(np.load(out), ref.basis, rtol=0, atol=1e-7)
-    assert resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss > 0
