@@ -45,6 +45,7 @@ def test_writer_killed_mid_save_leaves_a_loadable_file(data_dir, tmp_path, suffi
     old.save(target)
     rng = random.Random(13)
     outcomes = set()
+    mid_write = 0
     for _ in range(20):
         child = subprocess.Popen(
             [sys.executable, "-c", _WRITER, str(new), str(target)],
@@ -55,16 +56,28 @@ def test_writer_killed_mid_save_leaves_a_loadable_file(data_dir, tmp_path, suffi
         time.sleep(rng.uniform(0.0, 0.15))
         child.send_signal(signal.SIGKILL)
         child.wait()
+        # a temporary left behind: killed in the middle of a write (the next writer removes it)
+        mid_write += any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
         m = sa.ShapeModel.load(target)
         assert m.n_modes in (old.n_modes, big.n_modes)
         ref = old if m.n_modes == old.n_modes else big
         np.testing.assert_array_equal(m.basis, ref.basis)
         outcomes.add(m.n_modes)
     assert big.n_modes in outcomes  # the writers did replace the file
-    leftovers = [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
-    assert leftovers, "no writer was killed mid-write (the test did not test anything)"
+    assert mid_write >= 1, "no writer was killed mid-write (the test did not test anything)"
+    # the temporary of a writer that died (a PID that no longer runs) goes with the next save
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    host = sa.io._HOST
+    stale = tmp_path / f".{target.name}.{host}-{int(dead.stdout)}.abcd.tmp"
+    stale.write_bytes(b"half a model")
     old.save(target)
     assert [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
+    np.testing.assert_array_equal(sa.ShapeModel.load(target).basis, old.basis)
 
 
 def test_shared_objects_from_eight_threads_are_bit_identical():
