@@ -295,3 +295,35 @@ pub fn vec3_to_py(
 pub fn vec1_to_py<T: numpy::Element>(py: Python<'_>, v: Vec<T>) -> Bound<'_, PyArray1<T>> {
     Array1::from_vec(v).into_pyarray(py)
 }
+
+/// `(N, 3)` points as a numpy array.
+pub fn p3s_to_py<'py>(py: Python<'py>, v: &[[f64; 3]]) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    vec2_to_py(py, v.iter().flatten().copied().collect(), v.len(), 3)
+}
+
+/// A 3D similarity's `rotation (3, 3)` and `translation (3,)` as numpy arrays (and its scale).
+pub fn similarity_to_py<'py>(
+    py: Python<'py>,
+    tr: &shapeatlas::Similarity,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, f64, Bound<'py, PyArray1<f64>>)> {
+    let rot: Vec<f64> = (0..3)
+        .flat_map(|i| (0..3).map(move |j| (i, j)))
+        .map(|(i, j)| tr.rotation[(i, j)])
+        .collect();
+    Ok((
+        vec2_to_py(py, rot, 3, 3)?,
+        tr.scale,
+        vec1_to_py(py, tr.translation.iter().copied().collect()),
+    ))
+}
+
+/// Sets `rotation`, `scale` and `translation` of a result dict from a 3D similarity.
+pub fn set_similarity(
+    out: &Bound<'_, pyo3::types::PyDict>,
+    tr: &shapeatlas::Similarity,
+) -> PyResult<()> {
+    let (r, s, t) = similarity_to_py(out.py(), tr)?;
+    out.set_item("rotation", r)?;
+    out.set_item("scale", s)?;
+    out.set_item("translation", t)
+}

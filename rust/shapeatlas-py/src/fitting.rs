@@ -1,6 +1,6 @@
 //! Bindings of `shapeatlas::fitting`.
 
-use crate::conv::{detached, err, slice2, vec1_to_py, vec2_to_py};
+use crate::conv::{detached, err, slice2, vec1_to_py};
 use crate::mesh::MeshCore;
 use crate::pca::PyPcaModel;
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -8,9 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use shapeatlas::fitting::{fit as fit_core, FitOptions, FitTarget, Pose, Robust};
 
-fn p3s_to_py<'py>(py: Python<'py>, v: &[[f64; 3]]) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
-    vec2_to_py(py, v.iter().flatten().copied().collect(), v.len(), 3)
-}
+use crate::conv::p3s_to_py;
 
 /// Fits `model` (3D points, surface `faces (F, 3)`) to a mesh or to points; the options are
 /// the core's `FitOptions` fields, by keyword, with the core's defaults. Returns a dict with
@@ -126,17 +124,7 @@ fn fit<'py>(
         fit_core(inner, &f, target, &init, &landmarks, &opts)
     })?;
     let out = PyDict::new(py);
-    let tr = &res.transform;
-    let rot: Vec<f64> = (0..3)
-        .flat_map(|i| (0..3).map(move |j| (i, j)))
-        .map(|(i, j)| tr.rotation[(i, j)])
-        .collect();
-    out.set_item("rotation", vec2_to_py(py, rot, 3, 3)?)?;
-    out.set_item("scale", tr.scale)?;
-    out.set_item(
-        "translation",
-        vec1_to_py(py, tr.translation.iter().copied().collect()),
-    )?;
+    crate::conv::set_similarity(&out, &res.transform)?;
     out.set_item("beta", vec1_to_py(py, res.beta))?;
     out.set_item("model_points", p3s_to_py(py, &res.model_points)?)?;
     out.set_item("vertices", p3s_to_py(py, &res.vertices)?)?;

@@ -1,6 +1,6 @@
 //! Bindings of `shapeatlas::registration`.
 
-use crate::conv::{detached, slice1, slice2, vec1_to_py, vec2_to_py, view};
+use crate::conv::{detached, slice1, slice2, vec2_to_py, view};
 use crate::mesh::MeshCore;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -87,15 +87,11 @@ fn icp<'py>(
         };
         icp_core(view(s, n, d), target, Some(&init), &opts)
     })?;
-    let tr = &res.transform;
-    let rot: Vec<f64> = (0..3)
-        .flat_map(|i| (0..3).map(move |j| (i, j)))
-        .map(|(i, j)| tr.rotation[(i, j)])
-        .collect();
+    let (rotation, scale, translation) = crate::conv::similarity_to_py(py, &res.transform)?;
     Ok((
-        vec2_to_py(py, rot, 3, 3)?,
-        tr.scale,
-        vec1_to_py(py, tr.translation.iter().copied().collect()),
+        rotation,
+        scale,
+        translation,
         res.rms,
         res.iterations,
         res.converged,

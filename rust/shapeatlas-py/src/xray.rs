@@ -548,27 +548,13 @@ fn reconstruct_from_contours<'py>(
         xray::reconstruct_from_contours(inner, &f, &xs, &init, &opts)
     })?;
     let out = PyDict::new(py);
-    let tr = &res.transform;
-    let rot: Vec<f64> = (0..3)
-        .flat_map(|i| (0..3).map(move |j| (i, j)))
-        .map(|(i, j)| tr.rotation[(i, j)])
-        .collect();
-    out.set_item("rotation", vec2_to_py(py, rot, 3, 3)?)?;
-    out.set_item("scale", tr.scale)?;
-    out.set_item(
-        "translation",
-        vec1_to_py(py, tr.translation.iter().copied().collect()),
-    )?;
+    crate::conv::set_similarity(&out, &res.transform)?;
     out.set_item("beta", vec1_to_py(py, res.beta))?;
-    let nv = res.vertices.len();
     out.set_item(
         "model_points",
-        vec2_to_py(py, res.model_points.into_iter().flatten().collect(), nv, 3)?,
+        crate::conv::p3s_to_py(py, &res.model_points)?,
     )?;
-    out.set_item(
-        "vertices",
-        vec2_to_py(py, res.vertices.into_iter().flatten().collect(), nv, 3)?,
-    )?;
+    out.set_item("vertices", crate::conv::p3s_to_py(py, &res.vertices)?)?;
     let contours = res
         .contours
         .into_iter()
