@@ -31,18 +31,12 @@ def peak_mb():  # VmHWM: ru_maxrss would include the parent's RSS at fork (kept 
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) / 1024
 N, V, K, mode = int(sys.argv[1]), int(sys.argv[2]), 10, sys.argv[3]
-rng = np.random.default_rng(5)
-E = np.linalg.qr(rng.normal(size=(V * 3, K)))[0]
-lam = 100.0 / (1 + np.arange(K)) ** 2
-mu = rng.normal(size=V * 3) * 10
-def shape(i):
-    r = np.random.default_rng(1000 + i)
-    return (mu + E @ (np.sqrt(lam) * r.normal(size=K)) + 0.01 * r.normal(size=V * 3)).reshape(V, 3)
+pop = sa.synth.LowRankPopulation(V, K)
 t = time.perf_counter()
 if mode == "streamed":
-    m = sa.ShapeModel.build((shape(i) for i in range(N)), n_modes=K)
+    m = sa.ShapeModel.build(pop.shapes(N), n_modes=K)
 else:
-    m = sa.ShapeModel.build(np.stack([shape(i) for i in range(N)]), n_modes=K)
+    m = sa.ShapeModel.build(np.stack(list(pop.shapes(N))), n_modes=K)
 print(json.dumps({"seconds": time.perf_counter() - t,
                   "peak_mb": peak_mb(),
                   "variance": m.variance.tolist()}))

@@ -33,11 +33,7 @@ def main() -> None:
             o3d.core.Tensor(mesh.vertices.astype(np.float32)),
             o3d.core.Tensor(mesh.faces.astype(np.uint32)),
         )
-        h, w = cam.shape
-        k = cam.intrinsics
-        cols, rows = np.meshgrid(np.arange(w), np.arange(h))
-        d = np.stack([(cols - k[0, 2]) / k[0, 0], (rows - k[1, 2]) / k[1, 1], np.ones((h, w))], -1)
-        d = d.reshape(-1, 3) @ cam.pose[:3, :3].T
+        d = cam.directions()  # the pixel-centre rays, as a user would hand them to Open3D
         rays = o3d.core.Tensor(np.hstack([np.tile(cam.centre, (len(d), 1)), d]).astype(np.float32))
         t_o3d, hits = best_of(
             lambda rays=rays, scene=scene: scene.cast_rays(rays)["t_hit"].numpy(), repeat=10

@@ -37,13 +37,7 @@ def _open3d_depth(mesh, cam):
         o3d.core.Tensor(mesh.faces.astype(np.uint32)),
     )
     h, w = cam.shape
-    k = cam.intrinsics
-    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
-    d_cam = np.stack(
-        [(cols - k[0, 2]) / k[0, 0], (rows - k[1, 2]) / k[1, 1], np.ones((h, w))], axis=-1
-    )
-    r = cam.pose[:3, :3]
-    d = d_cam.reshape(-1, 3) @ r.T  # z-component 1 in the camera: t is the z-depth
+    d = cam.directions()  # camera z of 1: t is the z-depth
     rays = np.hstack([np.tile(cam.centre, (len(d), 1)), d]).astype(np.float32)
     t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(h, w)
     return np.where(np.isfinite(t), t, np.nan)

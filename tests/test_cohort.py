@@ -122,18 +122,12 @@ _BIG = textwrap.dedent(
         raise RuntimeError("no VmHWM")
 
     N, V, K = int(sys.argv[1]), int(sys.argv[2]), 10
-    rng = np.random.default_rng(5)
-    E = np.linalg.qr(rng.normal(size=(V * 3, K)))[0]
-    lam = 100.0 / (1 + np.arange(K)) ** 2
-    mu = rng.normal(size=V * 3) * 10
+    pop = sa.synth.LowRankPopulation(V, K)
+    E, lam = pop.modes, pop.variance
 
-    def shape(i):
-        r = np.random.default_rng(1000 + i)
-        return (mu + E @ (np.sqrt(lam) * r.normal(size=K)) + 0.01 * r.normal(size=V * 3)).reshape(V, 3)
-
-    m = sa.ShapeModel.build((shape(i) for i in range(N)), n_modes=K)
+    m = sa.ShapeModel.build(pop.shapes(N), n_modes=K)
     cos = np.linalg.svd(E.T @ m.basis, compute_uv=False)
-    small = sa.ShapeModel.build((shape(i) for i in range(300)), n_modes=K)
+    small = sa.ShapeModel.build(pop.shapes(300), n_modes=K)
     np.save(sys.argv[3], small.basis)
     print(json.dumps({
         "peak_mb": peak_mb(),
@@ -165,14 +159,6 @@ def test_4000_shapes_of_10000_vertices_in_bounded_memory(tmp_path):
     assert r["min_cos"] > 0.999, r  # the 10 generating modes are recovered
     np.testing.assert_allclose(r["variance_ratio"], 1.0, atol=0.1)
     # the same generator's first 300 shapes, in memory: the streamed build equals it
-    rng = np.random.default_rng(5)
-    v, k = 10000, 10
-    e = np.linalg.qr(rng.normal(size=(v * 3, k)))[0]
-    lam = 100.0 / (1 + np.arange(k)) ** 2
-    mu = rng.normal(size=v * 3) * 10
-    shapes = []
-    for i in range(300):
-        g = np.random.default_rng(1000 + i)
-        shapes.append(mu + e @ (np.sqrt(lam) * g.normal(size=k)) + 0.01 * g.normal(size=v * 3))
-    ref = sa.ShapeModel.build(np.reshape(shapes, (300, v, 3)), n_modes=k, method="gram")
+    shapes = np.stack(list(sa.synth.LowRankPopulation(10000, 10).shapes(300)))
+    ref = sa.ShapeModel.build(shapes, n_modes=10, method="gram")
     np.testing.assert_allclose(np.load(out), ref.basis, rtol=0, atol=1e-7)

@@ -156,6 +156,35 @@ class DepthCamera:
         """(3,) the camera centre in the world."""
         return self._centre
 
+    def directions(self, rows: Any = None, cols: Any = None) -> NDArray[np.float64]:
+        """(N, 3) world directions of the rays through pixel centres ``(rows, cols)`` (all
+        pixels, row-major, by default), scaled so that their camera ``z`` is 1: a point at
+        depth ``z`` is ``centre + z * direction``."""
+        if rows is None or cols is None:
+            rows, cols = (a.ravel() for a in np.indices(self.shape))
+        r, c = np.asarray(rows, dtype=np.float64), np.asarray(cols, dtype=np.float64)
+        cam = np.stack([(c - self._cx) / self._fx, (r - self._cy) / self._fy, np.ones_like(r)], 1)
+        return cam @ self._rotation.T
+
+    def _render(self, mesh: Any) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+        depth, face = _core.render_depth(
+            as_mesh(mesh)._core,
+            self._fx,
+            self._fy,
+            self._cx,
+            self._cy,
+            self._width,
+            self._height,
+            self._rotation,
+            self._centre,
+        )
+        if not np.isfinite(depth).any():
+            raise ShapeatlasError(
+                "Expected `camera` to see the mesh, got no pixel hit (the mesh is outside the "
+                "field of view or behind the camera)"
+            )
+        return depth, face
+
     def render_faces(self, mesh: Any) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
         """The depth image ``(height, width)`` float32 (depth along the optical axis, in the
         mesh's units; NaN where nothing is hit) and the face seen at each pixel (int64, -1:
@@ -167,30 +196,14 @@ class DepthCamera:
             Naming ``camera`` when no pixel sees the mesh (outside the field of view, or
             behind the camera): an all-NaN image is not a scan.
         """
-        m = as_mesh(mesh)
-        depth, face = _core.render_depth(
-            m._core,
-            self._fx,
-            self._fy,
-            self._cx,
-            self._cy,
-            self._width,
-            self._height,
-            self._rotation,
-            self._centre,
-        )
+        depth, face = self._render(mesh)
         faces = face.astype(np.int64)
         faces[face == np.iinfo(np.uint32).max] = -1
-        if not (faces >= 0).any():
-            raise ShapeatlasError(
-                "Expected `camera` to see the mesh, got no pixel hit (the mesh is outside the "
-                "field of view or behind the camera)"
-            )
         return depth, faces
 
     def render(self, mesh: Any) -> NDArray[np.float32]:
         """The depth image ``(height, width)`` float32 of ``mesh`` (NaN: nothing hit)."""
-        return self.render_faces(mesh)[0]
+        return self._render(mesh)[0]
 
     def _check_depth(self, depth: Any) -> NDArray[np.float64]:
         d = as_array(depth, "depth", finite=False)
@@ -205,9 +218,7 @@ class DepthCamera:
         """(N, 3) world points of the valid pixels of ``depth`` (row-major order)."""
         d = self._check_depth(depth)
         rows, cols = np.nonzero(np.isfinite(d) & (d > 0))
-        z = d[rows, cols]
-        cam = np.stack([(cols - self._cx) / self._fx * z, (rows - self._cy) / self._fy * z, z], 1)
-        return cam @ self._rotation.T + self._centre
+        return self._centre + d[rows, cols, None] * self.directions(rows, cols)
 
     def scan(
         self,
@@ -255,10 +266,7 @@ class DepthCamera:
         out = depth.astype(np.float64)
         # incidence: the ray direction against the face normal
         rows, cols = np.nonzero(hit)
-        rays = np.stack(
-            [(cols - self._cx) / self._fx, (rows - self._cy) / self._fy, np.ones(len(rows))], 1
-        )
-        rays = rays @ self._rotation.T
+        rays = self.directions(rows, cols)
         rays /= np.linalg.norm(rays, axis=1, keepdims=True)
         normals = m.face_normals[face[rows, cols]]
         cos = np.abs((rays * normals).sum(axis=1))

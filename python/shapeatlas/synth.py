@@ -16,7 +16,7 @@ towards ``+x`` and anteversion turns it towards ``+y`` (anterior).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +36,7 @@ __all__ = [
     "femur_population",
     "ct_phantom",
     "poisson_noise",
+    "LowRankPopulation",
 ]
 
 #: name → (mean, standard deviation, unit): the anatomical parameter distributions.
@@ -563,3 +564,47 @@ def poisson_noise(line_integrals: Any, photons: float = 1e4, seed: int | None = 
     rng = np.random.default_rng(seed)
     counts = rng.poisson(photons * np.exp(-line)).astype(np.float64)
     return -np.log(np.maximum(counts, 1.0) / photons)
+
+
+class LowRankPopulation:
+    """A reproducible population of ``K``-mode Gaussian shapes with isotropic noise, made one
+    shape at a time (for cohorts too large to hold: pass :meth:`shapes` to
+    :meth:`shapeatlas.ShapeModel.build`).
+
+    Shape ``i`` is ``mean + modes @ (sqrt(variance) * z_i) + noise_std * e_i`` with ``z_i``,
+    ``e_i`` standard normal, seeded by ``seed`` and ``i``.
+
+    Parameters
+    ----------
+    n_vertices : int
+        Points per shape (3D).
+    n_modes : int
+        ``K``, the generating modes: orthonormal ``(3 V, K)``, variances ``100 / (k + 1)²``.
+    noise_std : float
+        Standard deviation of the per-coordinate noise.
+    seed : int
+    """
+
+    def __init__(
+        self, n_vertices: int, n_modes: int = 10, noise_std: float = 0.01, seed: int = 5
+    ) -> None:
+        rng = np.random.default_rng(seed)
+        self.n_vertices = int(n_vertices)
+        self.modes = np.linalg.qr(rng.normal(size=(3 * self.n_vertices, n_modes)))[0]
+        self.variance = 100.0 / (1 + np.arange(n_modes)) ** 2
+        self.mean = rng.normal(size=3 * self.n_vertices) * 10
+        self.noise_std = float(noise_std)
+        self._seed = int(seed)
+
+    def shape(self, i: int) -> NDArray[np.float64]:
+        """Shape ``i``, ``(V, 3)``."""
+        r = np.random.default_rng([self._seed, i])
+        z = r.normal(size=len(self.variance))
+        e = r.normal(size=3 * self.n_vertices)
+        return (self.mean + self.modes @ (np.sqrt(self.variance) * z) + self.noise_std * e).reshape(
+            self.n_vertices, 3
+        )
+
+    def shapes(self, n: int, start: int = 0) -> Iterator[NDArray[np.float64]]:
+        """Shapes ``start .. start + n - 1``, one at a time."""
+        return (self.shape(i) for i in range(start, start + n))
