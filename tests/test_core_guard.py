@@ -971,6 +971,56 @@ def _check_render_depth(out: Any, a: dict[str, Any]) -> None:
     assert np.isfinite(depth[hit]).all() and np.isnan(depth[~hit]).all()
 
 
+def _base_depth_mesh() -> dict[str, Any]:
+    a = _base_render_depth()
+    depth, _ = _core.render_depth(**a)
+    a.pop("mesh")
+    return {"depth": depth, **a, "max_jump": 0.02}
+
+
+def _check_depth_mesh(out: Any, a: dict[str, Any]) -> None:
+    v, f, px = out
+    assert v.shape[1] == 3 and f.shape[1] == 3 and px.shape == (len(v),)
+    assert f.dtype == np.uint32 and px.dtype == np.uint32
+    assert len(f) > 0 and f.max() < len(v) and np.isfinite(v).all()
+    assert (np.diff(px.astype(np.int64)) > 0).all() and px.max() < a["width"] * a["height"]
+
+
+def _base_skinning() -> dict[str, Any]:
+    v, _ = _femur()
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    mid = (lo + hi) / 2
+    axis = np.argmax(hi - lo)
+    ends = np.tile(mid, (3, 1))
+    ends[0, axis], ends[1, axis], ends[2, axis] = lo[axis], mid[axis], hi[axis]
+    return {
+        "mesh": _mesh(),
+        "heads": np.ascontiguousarray(ends[:2]),
+        "tails": np.ascontiguousarray(ends[1:]),
+        "head_radii": np.array([1.0, 1.0]),
+        "tail_radii": np.array([1.0, 1.0]),
+        "open_ends": np.array([False, True]),
+        "smoothing": 3,
+    }
+
+
+def _check_skinning(out: Any, a: dict[str, Any]) -> None:
+    assert out.shape == (a["mesh"].n_vertices, len(a["heads"]))
+    np.testing.assert_allclose(out.sum(axis=1), 1.0, atol=1e-9)
+
+
+def _base_blend() -> dict[str, Any]:
+    v, _ = _femur()
+    t = np.zeros((2, 3, 4))
+    t[:, :, :3] = np.eye(3)
+    t[1, :, 3] = [1.0, 2.0, 3.0]
+    return {"vertices": v, "weights": np.full((len(v), 2), 0.5), "transforms": t}
+
+
+def _check_blend(out: Any, a: dict[str, Any]) -> None:
+    assert out.shape == a["vertices"].shape and np.isfinite(out).all()
+
+
 def _base_pca_fit() -> dict[str, Any]:
     return {"data": _pca_data(), "n_modes": None, "variance_kept": None, "method": "auto"}
 
@@ -2283,6 +2333,63 @@ SPECS: dict[str, Spec] = {
             **_array_recipes("centre", 1, {"2": lambda c: c[:2].copy()}),
         },
         lambda out: (np.nan_to_num(out[0], nan=-1.0), out[1]),
+    ),
+    "depth_mesh": Spec(
+        _base_depth_mesh,
+        _check_depth_mesh,
+        {
+            "depth_nan": Recipe(_mod("depth", lambda d: np.full_like(d, np.nan)), RAISE),
+            "depth_wrong_shape": Recipe(
+                _mod("depth", lambda d: np.ascontiguousarray(d[:-1])), RAISE
+            ),
+            "depth_float64": Recipe(_mod("depth", lambda d: d.astype(np.float64)), RAISE),
+            "depth_fortran": Recipe(_mod("depth", lambda d: np.asfortranarray(d)), RAISE),
+            "depth_none": Recipe(_val("depth", None), RAISE),
+            **_float_recipes("fx", zero=RAISE, negative=RAISE),
+            **_float_recipes("cy"),
+            **_uint_recipes("width"),
+            **_uint_recipes("height"),
+            **_array_recipes("centre", 1, {"2": lambda c: c[:2].copy()}),
+            **_float_recipes("max_jump", zero=RAISE, negative=RAISE, inf=OK),
+        },
+    ),
+    "skinning_weights": Spec(
+        _base_skinning,
+        _check_skinning,
+        {
+            **_mesh_arg_recipes("mesh"),
+            **_points_recipes("heads"),
+            **_points_recipes("tails"),
+            **_array_recipes("head_radii", 1, {"1": lambda r: r[:1].copy()}),
+            "tail_radii_zero": Recipe(_mod("tail_radii", lambda r: 0 * r), RAISE),
+            "tail_radii_short": Recipe(_mod("tail_radii", lambda r: r[:1].copy()), RAISE),
+            "open_ends_short": Recipe(_mod("open_ends", lambda r: r[:1].copy()), RAISE),
+            "open_ends_float": Recipe(_mod("open_ends", lambda r: r.astype(np.float64)), RAISE),
+            **_uint_recipes("smoothing", zero=OK),
+        },
+    ),
+    "blend_skinning": Spec(
+        _base_blend,
+        _check_blend,
+        {
+            **_points_recipes("vertices"),
+            **_array_recipes(
+                "weights",
+                2,
+                {
+                    "rows": lambda w: np.ascontiguousarray(w[:-1]),
+                    "cols": lambda w: np.ascontiguousarray(w[:, :1]),
+                },
+            ),
+            "transforms_3x3": Recipe(
+                _mod("transforms", lambda t: np.ascontiguousarray(t[:, :, :3])), RAISE
+            ),
+            "transforms_nan": Recipe(_mod("transforms", lambda t: t * np.nan), RAISE),
+            "transforms_one": Recipe(
+                _mod("transforms", lambda t: np.ascontiguousarray(t[:1])), RAISE
+            ),
+            "transforms_none": Recipe(_val("transforms", None), RAISE),
+        },
     ),
     "project_mask": Spec(
         lambda: {"mesh": _mesh(), "view": _femur_view()},

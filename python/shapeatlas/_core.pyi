@@ -36,6 +36,9 @@ __all__ = [
     "project_mask",
     "reconstruct_from_contours",
     "render_depth",
+    "depth_mesh",
+    "skinning_weights",
+    "blend_skinning",
     "silhouette",
     "triangulate",
 ]
@@ -352,6 +355,32 @@ def render_depth(
     rotation: NDArray[np.float64],
     centre: NDArray[np.float64],
 ) -> tuple[NDArray[np.float32], NDArray[np.uint32]]: ...
+def depth_mesh(
+    depth: NDArray[np.float32],
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    width: int,
+    height: int,
+    rotation: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    max_jump: float,
+) -> tuple[NDArray[np.float64], NDArray[np.uint32], NDArray[np.uint32]]: ...
+def skinning_weights(
+    mesh: MeshCore,
+    heads: NDArray[np.float64],
+    tails: NDArray[np.float64],
+    head_radii: NDArray[np.float64],
+    tail_radii: NDArray[np.float64],
+    open_ends: NDArray[np.bool_],
+    smoothing: int,
+) -> NDArray[np.float64]: ...
+def blend_skinning(
+    vertices: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    transforms: NDArray[np.float64],
+) -> NDArray[np.float64]: ...
 def extract_contour(
     image: _F64,
     templates: list[tuple[_F64, NDArray[np.uint32], bool]],

@@ -505,6 +505,133 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
     return 0
 
 
+_TEMPLATES = {"smpl-male": "human_man.obj", "smpl-female": "human_woman.obj"}
+
+
+def _body_template(name: str) -> str:
+    """The path of a named body template (SMPL templates from ``$SHAPEATLAS_DATA``) or of a
+    mesh file."""
+    if name not in _TEMPLATES:
+        return name
+    root = os.environ.get("SHAPEATLAS_DATA")
+    if not root:
+        raise ShapeatlasError(
+            f"--template {name} is read from $SHAPEATLAS_DATA/body-templates-odedstein/human/ "
+            f"(the SMPL templates are not shipped in the package); set SHAPEATLAS_DATA or pass "
+            "the template's path"
+        )
+    return os.path.join(root, "body-templates-odedstein", "human", _TEMPLATES[name])
+
+
+def _read_joints(path: str, skeleton: Any) -> Any:
+    """A sensor skeleton from a JSON object ``{joint name: [x, y, z]}`` with the template
+    skeleton's names."""
+    with open(path, encoding="utf-8") as f:
+        d = json.load(f)
+    if not isinstance(d, dict):
+        raise ShapeatlasError(f"Expected {path!r} to hold an object {{joint name: [x, y, z]}}")
+    missing = [n for n in skeleton.names if n not in d]
+    if missing:
+        raise ShapeatlasError(f"Expected {path!r} to give the joints {missing}")
+    return skeleton.with_joints(np.array([d[n] for n in skeleton.names], dtype=np.float64))
+
+
+def cmd_body_fit(args: argparse.Namespace) -> int:
+    """Fit a body template to a triangulated depth scan: the fitted mesh, a JSON report (the
+    stages' distances and times, the fitted joints) and a PNG of the body over the scan."""
+    from .body import Skeleton, fit
+    from .io import read_mesh, write_mesh
+    from .mesh import Mesh
+    from .plots import plot_body_fit
+
+    tm = read_mesh(_body_template(args.template))
+    template = Mesh(np.asarray(tm.vertices), np.asarray(tm.faces))
+    sm = read_mesh(args.scan)
+    scan = Mesh(np.asarray(sm.vertices), np.asarray(sm.faces))
+    skeleton = Skeleton.smpl(template)
+    joints = _read_joints(args.joints, skeleton)
+    res = fit(
+        template,
+        scan,
+        skeleton,
+        joints,
+        initialize=not args.no_initialize,
+        subdivide=args.subdivide,
+    )
+    write_mesh(args.output, (res.vertices, res.faces))
+    base = os.path.splitext(args.output)[0]
+    png = plot_body_fit(res.vertices, res.faces, scan.vertices, base + "_fit.png")
+    report = {
+        "template": args.template,
+        "scan": str(args.scan),
+        "seconds": res.seconds,
+        "stages": [vars(st) for st in res.stages],
+        "joints": {
+            n: j.tolist() for n, j in zip(res.skeleton.names, res.skeleton.joints, strict=True)
+        },
+    }
+    _write_json_atomic(base + "_fit.json", report)
+    last = res.stages[-1]
+    print(
+        f"fitted in {res.seconds:.2f} s: scan to body {last.scan_to_surface:.4g} (mean, mesh "
+        f"units), {100 * last.matched:.0f}% of the body matched; wrote {args.output}, "
+        f"{base}_fit.json and {png}"
+    )
+    return 0
+
+
+def _read_frames(paths: Sequence[str]) -> list[Any]:
+    if len(paths) == 1 and paths[0].endswith(".npy"):
+        return list(np.load(paths[0], allow_pickle=False))
+    import matplotlib.image as mpimg
+
+    frames = []
+    for p in paths:
+        a = np.asarray(mpimg.imread(p))
+        frames.append(a * 255.0 if np.issubdtype(a.dtype, np.floating) and a.max() <= 1.0 else a)
+    return frames
+
+
+def cmd_body_locate(args: argparse.Namespace) -> int:
+    """Locate laser spots of RGB frames on a fitted body (SMPL topology): a JSON of the
+    locations and a line per frame."""
+    from .body import DepthCamera, locate
+    from .io import read_mesh
+    from .mesh import Mesh
+
+    with open(args.camera, encoding="utf-8") as f:
+        camera = DepthCamera.from_dict(json.load(f))
+    depth = np.load(args.depth, allow_pickle=False)
+    fm = read_mesh(args.fitted)
+    body = Mesh(np.asarray(fm.vertices), np.asarray(fm.faces))
+    frames = _read_frames(args.frames)
+    out = locate(frames, depth, camera, body, threshold=args.threshold)
+    rows: list[dict[str, Any]] = []
+    for k, loc in enumerate(out):
+        if loc is None:
+            print(f"frame {k}: no spot")
+            rows.append({"frame": k, "found": False})
+            continue
+        print(
+            f"frame {k}: {loc.distance:.4g} from {loc.reference} (offset left/up/forward "
+            f"{np.round(loc.offset, 4).tolist()}), at {np.round(loc.point, 4).tolist()}"
+        )
+        rows.append(
+            {
+                "frame": k,
+                "found": True,
+                "pixel": loc.spot.pixel.tolist(),
+                "point": loc.point.tolist(),
+                "reference": loc.reference,
+                "offset": loc.offset.tolist(),
+                "distance": loc.distance,
+            }
+        )
+    if args.output:
+        _write_json_atomic(args.output, {"locations": rows})
+    return 0
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     """What is in a model file."""
     from .atlas import Atlas
@@ -636,6 +763,33 @@ def build_parser() -> argparse.ArgumentParser:
         help="bone brighter (default, DRRs and displayed radiographs) or darker than around it",
     )
     r.set_defaults(func=cmd_reconstruct)
+
+    bd = sub.add_parser("body", help="body templates fitted to depth scans; laser spots on them")
+    bsub = bd.add_subparsers(dest="body_command", required=True)
+    bf = bsub.add_parser("fit", help="fit a body template to a triangulated depth scan")
+    bf.add_argument("scan", help="the scan as a mesh (e.g. DepthCamera.mesh / scan_mesh, saved)")
+    bf.add_argument(
+        "--joints", required=True, help="the sensor's joints: JSON {name: [x, y, z]} (SMPL names)"
+    )
+    bf.add_argument(
+        "--template",
+        default="smpl-male",
+        help="smpl-male (default), smpl-female ($SHAPEATLAS_DATA) or a mesh with SMPL topology",
+    )
+    bf.add_argument("-o", "--output", required=True, help="fitted mesh (e.g. fitted.ply)")
+    bf.add_argument("--subdivide", type=int, default=1, help="Loop subdivisions (default: 1)")
+    bf.add_argument(
+        "--no-initialize", action="store_true", help="skip the skeleton-driven initialization"
+    )
+    bf.set_defaults(func=cmd_body_fit)
+    bl = bsub.add_parser("locate", help="locate laser spots of RGB frames on a fitted body")
+    bl.add_argument("frames", nargs="+", help="RGB frames (PNG), or one .npy (N, H, W, 3)")
+    bl.add_argument("--depth", required=True, help="the depth image (.npy, H x W)")
+    bl.add_argument("--camera", required=True, help="camera JSON (DepthCamera.to_dict)")
+    bl.add_argument("--fitted", required=True, help="the fitted body (SMPL topology)")
+    bl.add_argument("--threshold", type=float, default=40.0, help="red rise, 0-255 (default: 40)")
+    bl.add_argument("-o", "--output", help="JSON of the locations")
+    bl.set_defaults(func=cmd_body_locate)
 
     i = sub.add_parser("info", help="what is in a model file")
     i.add_argument("model", help="model file")

@@ -15,6 +15,9 @@ _VIEWS = {
     "front": (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])),  # screen x, screen y
     "side": (np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])),
     "top": (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])),
+    # bodies with y up (SMPL): seen from the front (+z) and from their right (-x)
+    "body_front": (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])),
+    "body_side": (np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])),
 }
 
 
@@ -35,7 +38,8 @@ def draw_mesh(
     ax : matplotlib Axes
     vertices : (V, 3) float64
     faces : (F, 3) int
-    view : {"front", "side", "top"}
+    view : {"front", "side", "top", "body_front", "body_side"}
+        ``front``/``side``: z up (patient coordinates); ``body_*``: y up (SMPL bodies).
     color : RGB
         Base colour (ignored when ``scalars`` is given).
     scalars : (V,) float64, optional
@@ -66,8 +70,9 @@ def draw_mesh(
     rgb = np.clip(base * shade[order, None], 0, 1)
     pc = PolyCollection(list(xy), facecolors=rgb, edgecolors="none", antialiased=False)
     ax.add_collection(pc)
-    ax.set_xlim(xy[..., 0].min() - 2, xy[..., 0].max() + 2)
-    ax.set_ylim(xy[..., 1].min() - 2, xy[..., 1].max() + 2)
+    pad = 0.02 * float(max(np.ptp(xy[..., 0]), np.ptp(xy[..., 1]), 1e-12))
+    ax.set_xlim(xy[..., 0].min() - pad, xy[..., 0].max() + pad)
+    ax.set_ylim(xy[..., 1].min() - pad, xy[..., 1].max() + pad)
     ax.set_aspect("equal")
     ax.axis("off")
 
@@ -252,6 +257,55 @@ def plot_xray_overlay(
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
+    out = str(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out
+
+
+def plot_body_fit(
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    scan_points: NDArray[np.float64],
+    path: Any,
+    max_points: int = 20000,
+) -> str:
+    """A PNG of a fitted body (y up) from the front and the side with the scan's points over
+    it (at most ``max_points``, a seeded subsample), coloured by their distance to the body.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int
+    scan_points : (N, 3) float64
+    path : str or path-like
+        The PNG, written atomically.
+
+    Returns
+    -------
+    str
+        The path written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+    from .mesh import Mesh
+
+    pts = np.asarray(scan_points, dtype=np.float64)
+    if len(pts) > max_points:
+        pts = pts[np.random.default_rng(0).choice(len(pts), max_points, replace=False)]
+    dist = Mesh(vertices, faces).closest_points(pts).distance
+    top = float(max(np.percentile(dist, 99), 1e-12))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 8), dpi=100)
+    for ax, view in zip(axes, ("body_front", "body_side"), strict=True):
+        draw_mesh(ax, vertices, faces, view)
+        sx, sy = _VIEWS[view]
+        sc = ax.scatter(pts @ sx, pts @ sy, c=dist, s=0.3, cmap="viridis", vmin=0, vmax=top)
+    fig.colorbar(sc, ax=list(axes), shrink=0.8, label="scan point to body (mesh units)")
     out = str(path)
     with atomic_path(out) as tmp:
         fig.savefig(tmp, format="png")

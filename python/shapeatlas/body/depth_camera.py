@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _core
-from ._checks import as_array, check_positive_int, check_real
-from ._core import ShapeatlasError
-from .mesh import as_mesh
+from .. import _core
+from .._checks import as_array, check_positive_int, check_real
+from .._core import ShapeatlasError
+from ..mesh import Mesh, as_mesh
 
-__all__ = ["DepthCamera", "merge_scans"]
+__all__ = ["DepthCamera", "merge_scans", "scan_mesh"]
 
 
 def _pose(pose: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -214,6 +214,61 @@ class DepthCamera:
             raise ShapeatlasError("Expected `depth` to hold some valid (finite, positive) depths")
         return d
 
+    def mesh(self, depth: Any, max_jump: float = 0.02) -> Mesh:
+        """The surface of a depth image: a vertex per valid pixel (row-major order; the
+        isolated ones are left out) and two triangles per 2 × 2 block of valid pixels whose
+        depths differ by at most ``max_jump`` relative to the nearest, facing the camera.
+
+        The outline of the scan, its holes and its occlusion edges become the mesh's boundary,
+        which :func:`shapeatlas.nonrigid_icp` and :func:`shapeatlas.body.fit` then ignore.
+
+        Parameters
+        ----------
+        depth : (height, width) array_like
+            NaN or non-positive: no measurement.
+        max_jump : float
+            Relative depth difference (``max(z) / min(z) − 1``) above which neighbouring
+            pixels are not joined: 0.02 cuts a 4 cm step at 2 m but keeps a surface seen at
+            75° from a Kinect.
+        """
+        d = self._check_depth(depth)
+        j = check_real(max_jump, "max_jump")
+        v, f, _ = _core.depth_mesh(
+            np.ascontiguousarray(d, dtype=np.float32),
+            self._fx,
+            self._fy,
+            self._cx,
+            self._cy,
+            self._width,
+            self._height,
+            self._rotation,
+            self._centre,
+            j,
+        )
+        return Mesh(v, f)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The camera as plain JSON-able values (:meth:`from_dict` reads them back)."""
+        return {
+            "fx": self._fx,
+            "fy": self._fy,
+            "cx": self._cx,
+            "cy": self._cy,
+            "width": self._width,
+            "height": self._height,
+            "pose": self.pose.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DepthCamera:
+        """A camera from :meth:`to_dict`'s keys ``fx, fy, cx, cy, width, height, pose``."""
+        missing = [k for k in ("fx", "fy", "cx", "cy", "width", "height") if k not in d]
+        if missing:
+            raise ShapeatlasError(
+                f"Expected the camera to have the keys {missing}, got {sorted(d)}"
+            )
+        return cls(d["fx"], d["fy"], d["cx"], d["cy"], d["width"], d["height"], d.get("pose"))
+
     def points(self, depth: Any) -> NDArray[np.float64]:
         """(N, 3) world points of the valid pixels of ``depth`` (row-major order)."""
         d = self._check_depth(depth)
@@ -288,3 +343,22 @@ def merge_scans(cameras: Sequence[DepthCamera], depths: Sequence[Any]) -> NDArra
     if not cameras:
         raise ShapeatlasError("Expected at least one camera")
     return np.concatenate([c.points(d) for c, d in zip(cameras, depths, strict=True)])
+
+
+def scan_mesh(
+    cameras: Sequence[DepthCamera], depths: Sequence[Any], max_jump: float = 0.02
+) -> Mesh:
+    """One mesh of several cameras' depth images (each triangulated by
+    :meth:`DepthCamera.mesh`, in the world frame): the target of :func:`shapeatlas.body.fit`."""
+    if len(cameras) != len(depths):
+        raise ShapeatlasError(
+            f"Expected one depth image per camera ({len(cameras)}), got {len(depths)}"
+        )
+    if not cameras:
+        raise ShapeatlasError("Expected at least one camera")
+    parts = [c.mesh(d, max_jump) for c, d in zip(cameras, depths, strict=True)]
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    return Mesh(
+        np.concatenate([p.vertices for p in parts]),
+        np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)]),
+    )

@@ -1,0 +1,300 @@
+"""Template fitting to depth scans (seed 001 §3.2): skeleton-driven initialization, the Allen
+energy minimized by non-rigid ICP, and Loop subdivision of the result."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._checks import check_real
+from .._core import ShapeatlasError
+from ..mesh import Mesh, as_mesh, is_mesh_like
+from ..procrustes import procrustes
+from ..registration import DEFAULT_STIFFNESS, nonrigid_icp
+from .skeleton import Skeleton, _as_skeleton
+
+__all__ = ["REINITIALIZE_STIFFNESS", "BodyFit", "Stage", "fit"]
+
+_COS_MATCH = float(np.cos(np.deg2rad(60.0)))
+
+REINITIALIZE_STIFFNESS = ((50.0, 0.0, 4), (20.0, 0.0, 4), (5.0, 0.0, 4))
+"""The short non-rigid schedule of each re-initialization round of :func:`fit`."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """Distances after one stage of :func:`fit` (world units).
+
+    Attributes
+    ----------
+    name : str
+        ``"initial"`` (the skeleton-driven, or similarity, initialization),
+        ``"reinitialized"`` (after the re-initialization rounds), ``"nonrigid"`` or
+        ``"subdivided"``.
+    seconds : float
+        Wall time of the stage.
+    scan_to_surface : float
+        Mean distance of the scan's vertices to the stage's surface (every measurement
+        counts: the one-sided error of a partial scan).
+    surface_to_scan : float
+        Mean distance to the scan of the surface's matched vertices.
+    matched : float
+        Fraction of the surface's vertices matched to the scan: within ``distance_threshold``
+        and facing the same way (normals less than 60° apart), as non-rigid ICP matches them
+        (the side the sensors did not see is not matched).
+    """
+
+    name: str
+    seconds: float
+    scan_to_surface: float
+    surface_to_scan: float
+    matched: float
+
+
+@dataclass(frozen=True, eq=False)
+class BodyFit:
+    """Result of :func:`fit`.
+
+    Attributes
+    ----------
+    vertices : (N, 3) float64
+        The final surface (Loop-subdivided ``subdivide`` times; its first ``V`` vertices are
+        the template's, moved).
+    faces : (F, 3) int64
+    fitted : Mesh
+        The fit at the template's resolution (vertex ``i`` ↔ template vertex ``i``).
+    initial : Mesh
+        The template after the initialization, before the non-rigid stage.
+    skeleton : Skeleton
+        The fitted body's joints (the template skeleton's rings on ``fitted``, or the scan's
+        joints for a skeleton without rings).
+    stages : tuple of Stage
+    seconds : float
+        Total wall time.
+    """
+
+    vertices: NDArray[np.float64]
+    faces: NDArray[np.int64]
+    fitted: Mesh
+    initial: Mesh
+    skeleton: Skeleton
+    stages: tuple[Stage, ...]
+    seconds: float
+
+    @property
+    def mesh(self) -> Mesh:
+        """The final surface as a :class:`~shapeatlas.Mesh`."""
+        return Mesh(self.vertices, self.faces)
+
+    def stage(self, name: str) -> Stage:
+        """The :class:`Stage` called ``name``."""
+        for s in self.stages:
+            if s.name == name:
+                return s
+        raise ShapeatlasError(
+            f"Expected a stage among {[s.name for s in self.stages]}, got {name!r}"
+        )
+
+
+def _as_scan(scan: Any) -> Mesh:
+    if isinstance(scan, Mesh) or is_mesh_like(scan) or isinstance(scan, tuple):
+        return as_mesh(scan, "scan")
+    raise TypeError(
+        "Expected `scan` to be a triangulated scan (a shapeatlas.Mesh, a trimesh.Trimesh or "
+        f"(vertices, faces)), got {type(scan).__name__}; a depth image becomes one with "
+        "DepthCamera.mesh(depth), several with shapeatlas.body.scan_mesh(cameras, depths)"
+    )
+
+
+def _stage(name: str, t0: float, surface: Mesh, scan: Mesh, threshold: float) -> Stage:
+    back = surface.closest_points(scan.vertices).distance
+    near = scan.closest_points(surface.vertices)
+    fwd = near.distance
+    facing = np.einsum("ij,ij->i", scan.face_normals[near.face_index], surface.vertex_normals)
+    ok = (fwd <= threshold) & (facing > _COS_MATCH)
+    return Stage(
+        name,
+        time.perf_counter() - t0,
+        float(back.mean()),
+        float(fwd[ok].mean()) if ok.any() else float("nan"),
+        float(ok.mean()),
+    )
+
+
+def _markers(
+    template_skeleton: Skeleton, scan_skeleton: Skeleton, start: Mesh
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The marker term of the Allen energy: the ring vertices of each joint, pulled so that
+    their centroid lands on the scan's joint (their shape around it kept as initialized)."""
+    if template_skeleton.rings is None:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    idx, pts = [], []
+    v = start.vertices
+    for r, target in zip(template_skeleton.rings, scan_skeleton.joints, strict=True):
+        idx.append(r)
+        pts.append(v[r] + (target - v[r].mean(axis=0)))
+    return np.concatenate(idx), np.concatenate(pts)
+
+
+def fit(
+    template: Any,
+    scan: Any,
+    template_skeleton: Skeleton,
+    scan_skeleton: Skeleton,
+    *,
+    initialize: bool = True,
+    weights: Any = None,
+    stiffness: Sequence[tuple[float, float, int]] = DEFAULT_STIFFNESS,
+    marker_weight: float = 0.0,
+    reinitialize: int = 2,
+    distance_threshold: float | None = None,
+    normal_threshold: float | None = None,
+    subdivide: int = 1,
+) -> BodyFit:
+    """Fit a template body to a depth scan (seed 001, after Allen et al. 2003).
+
+    1. **Initialization.** Each bone of ``template_skeleton`` is mapped onto the same bone of
+       ``scan_skeleton`` (rotation, translation, scale along the bone: the seed's eqs 5–10,
+       :meth:`Skeleton.bone_transforms`) and the template is carried by the blend of those
+       maps with its skinning weights (:meth:`Skeleton.deform`). With ``initialize=False`` the
+       template is only moved by the similarity that best maps its joints onto the scan's.
+       **Re-initialization** (``reinitialize`` rounds, for skeletons defined by rings): a short
+       non-rigid fit (:data:`REINITIALIZE_STIFFNESS`), the joints measured on it (its rings'
+       centroids), and the initialization redone from those. A sensor's joints are a few
+       centimetres off (Kinect: σ ≈ 2 cm), which turns the short bones of the hands and feet
+       by tens of degrees; the joints of a fitted surface are better (on the posed SMPL woman
+       scanned front and back: 26 mm off for the sensor's, 8 mm after two rounds), and the
+       vertex correspondence with them (18.5 → 13.3 mm).
+    2. **Non-rigid ICP** (:func:`shapeatlas.nonrigid_icp`): the data term on the scan (matches
+       farther than ``distance_threshold``, on the scan's boundary or with normals more than
+       ``normal_threshold`` apart get weight 0, so the side no sensor saw is left to the
+       stiffness term), the stiffness schedule, and optionally the joints as markers (each
+       joint's ring of template vertices pulled towards the joint, with the schedule's
+       landmark weights times ``marker_weight``).
+    3. **Loop subdivision** of the result, ``subdivide`` times (the seed raises the
+       resolution of the fitted model; it uses Catmull–Clark, the triangle meshes here Loop).
+
+    Parameters
+    ----------
+    template : Mesh or trimesh.Trimesh
+        The template body, e.g. the SMPL male template.
+    scan : Mesh or trimesh.Trimesh
+        The triangulated scan in the sensor frame (:meth:`DepthCamera.mesh`,
+        :func:`scan_mesh`).
+    template_skeleton : Skeleton
+        The template's skeleton (e.g. ``Skeleton.smpl(template)``).
+    scan_skeleton : Skeleton
+        The sensor's joints, same names and tree.
+    initialize : bool
+        Use the skeleton-driven initialization (step 1).
+    weights : (V, B) array_like, optional
+        Skinning weights of the template (default :meth:`Skeleton.weights`).
+    stiffness : sequence of (stiffness, landmark weight, iterations)
+        The non-rigid ICP schedule.
+    marker_weight : float
+        Multiplies the schedule's landmark weights for the joint markers (0, the default: no
+        markers). Markers help with accurate joints; with a Kinect's (σ = 2 cm) they pull
+        the fit off (correspondence 18.1 instead of 14.6 mm in the test above), so they are
+        off unless asked for.
+    reinitialize : int
+        Re-initialization rounds (0: the seed's single initialization).
+    distance_threshold : float, optional
+        World units; default 5 % of the template's bounding-box diagonal.
+    normal_threshold : float, optional
+        Degrees (default the core's, 60).
+    subdivide : int
+        Loop subdivision steps of the result (0: none).
+
+    Returns
+    -------
+    BodyFit
+    """
+    t_start = time.perf_counter()
+    m = as_mesh(template, "template")
+    s = _as_scan(scan)
+    ts = _as_skeleton(template_skeleton, "template_skeleton")
+    ss = _as_skeleton(scan_skeleton, "scan_skeleton")
+    ts.check_matches(ss)
+    mw = check_real(marker_weight, "marker_weight")
+    if not mw >= 0:
+        raise ShapeatlasError(f"Expected `marker_weight` to be >= 0, got {marker_weight}")
+    if isinstance(subdivide, bool) or not isinstance(subdivide, (int, np.integer)):
+        raise TypeError(f"Expected `subdivide` to be an int, got {type(subdivide).__name__}")
+    if isinstance(reinitialize, bool) or not isinstance(reinitialize, (int, np.integer)):
+        raise TypeError(f"Expected `reinitialize` to be an int, got {type(reinitialize).__name__}")
+    if not 0 <= reinitialize <= 10:
+        raise ShapeatlasError(f"Expected `reinitialize` in [0, 10], got {reinitialize}")
+    if not 0 <= subdivide <= 3:
+        raise ShapeatlasError(f"Expected `subdivide` in [0, 3], got {subdivide}")
+    if distance_threshold is None:
+        dt = 0.05 * float(np.linalg.norm(np.ptp(m.vertices, axis=0)))
+    else:
+        dt = check_real(distance_threshold, "distance_threshold")
+        if not dt > 0:
+            raise ShapeatlasError(
+                f"Expected `distance_threshold` to be positive, got {distance_threshold}"
+            )
+    stages = []
+
+    def nonrigid(start: Mesh, joints: Skeleton, schedule: Any) -> Mesh:
+        idx, pts = _markers(ts, joints, start)
+        use_markers = mw > 0 and len(idx) > 0
+        res = nonrigid_icp(
+            start,
+            s,
+            idx if use_markers else None,
+            pts if use_markers else None,
+            stiffness=schedule,
+            landmark_weight=mw if use_markers else None,
+            distance_threshold=dt,
+            normal_threshold=normal_threshold,
+            align=False,
+            symmetric=True,
+            affine_iterations=0 if initialize else None,
+        )
+        return Mesh(res.vertices, m.faces)
+
+    t0 = time.perf_counter()
+    if initialize:
+        w = ts.weights(m) if weights is None else ts._check_weights(weights, m)
+        start = ts.deform(m, ss, weights=w)
+    else:
+        sim = procrustes(ts.joints, ss.joints)
+        start = Mesh(sim.apply(m.vertices), m.faces)
+    stages.append(_stage("initial", t0, start, s, dt))
+
+    rounds = reinitialize if (initialize and ts.rings is not None) else 0
+    if rounds:
+        t0 = time.perf_counter()
+        joints = ss
+        for _ in range(rounds):
+            joints = ts.at(nonrigid(start, joints, REINITIALIZE_STIFFNESS))
+            start = ts.deform(m, joints, weights=w)
+        stages.append(_stage("reinitialized", t0, start, s, dt))
+    else:
+        joints = ss
+
+    t0 = time.perf_counter()
+    fitted = nonrigid(start, joints, stiffness)
+    stages.append(_stage("nonrigid", t0, fitted, s, dt))
+
+    final = fitted
+    if subdivide:
+        t0 = time.perf_counter()
+        final = fitted.subdivide(int(subdivide))
+        stages.append(_stage("subdivided", t0, final, s, dt))
+    skeleton = ts.at(fitted) if ts.rings is not None else ss
+    return BodyFit(
+        np.asarray(final.vertices),
+        np.asarray(final.faces),
+        fitted,
+        start,
+        skeleton,
+        tuple(stages),
+        time.perf_counter() - t_start,
+    )
