@@ -256,6 +256,42 @@ def test_front_back_fit_of_the_posed_woman(front_back, posed):
     assert err < 0.012
 
 
+def test_front_back_fit_to_the_scan_points(man, posed, scans, sensor_joints):
+    """The scan as points (no triangles: nearest points, normals estimated and turned away
+    from the sensor skeleton's bones): close to the fit to the triangulated scan."""
+    cams, depths = scans
+    points = sa.body.merge_scans(cams, depths)
+    fit = sa.body.fit(man, points, Skeleton.smpl(man), sensor_joints, subdivide=0)
+    surface, correspondence = _errors(fit.fitted, posed.mesh)
+    print(
+        f"front+back posed, points: surface {surface:.2f} mm, correspondence {correspondence:.1f} mm"
+    )
+    assert surface < 2.42
+    assert correspondence < 20.0
+
+
+def test_nonrigid_icp_to_a_point_cloud():
+    """A sphere onto the points of an ellipsoid with their exact normals."""
+    sphere = trimesh.creation.icosphere(3, radius=10.0)
+    e = trimesh.creation.icosphere(4, radius=1.0)
+    axes = np.array([13.0, 8.0, 11.0])
+    pts = e.vertices * axes
+    normals = e.vertices / axes**2
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    res = sa.nonrigid_icp(sphere, pts, target_normals=normals)
+    # the fitted vertices lie on the ellipsoid: |v / axes| = 1
+    r = np.linalg.norm(res.vertices / axes, axis=1)
+    assert np.abs(r - 1).max() < 0.02, np.abs(r - 1).max()
+    # normals estimated from the cloud (turned away from its centre) do as well
+    est = sa.nonrigid_icp(sphere, pts)
+    assert np.abs(np.linalg.norm(est.vertices / axes, axis=1) - 1).max() < 0.02
+    assert sa.spatial.estimate_normals(pts, outward_from=np.zeros(3)) @ np.ones(3) is not None
+    with pytest.raises(ValueError, match="target_normals"):
+        sa.nonrigid_icp(sphere, pts, target_normals=normals[:10])
+    with pytest.raises(ValueError, match="target_normals"):
+        sa.nonrigid_icp(sphere, sphere, target_normals=normals)
+
+
 def test_without_skeleton_initialization_the_fit_is_worse(man, posed, front_back, sensor_joints):
     scan, fit = front_back
     plain = sa.body.fit(man, scan, Skeleton.smpl(man), sensor_joints, initialize=False, subdivide=0)
@@ -397,7 +433,7 @@ def test_bad_input_names_the_argument(man, woman, scans, sensor_joints):
     with pytest.raises(ValueError, match="scan_skeleton"):
         sa.body.fit(man, scan, s, other)
     with pytest.raises(TypeError, match="triangulated scan"):
-        sa.body.fit(man, cams[0].points(depths[0]), s, sensor_joints)
+        sa.body.fit(man, "scan.ply", s, sensor_joints)
     with pytest.raises(ValueError, match="valid"):
         cams[0].mesh(np.full(cams[0].shape, np.nan))
     with pytest.raises(ValueError, match="depth"):

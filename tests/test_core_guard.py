@@ -1108,6 +1108,7 @@ def _base_nonrigid() -> dict[str, Any]:
     return {
         "template": _sphere(1.0),
         "target": _sphere(1.2),
+        "target_normals": None,
         "template_landmarks": lv,
         "target_landmarks": np.ascontiguousarray(_sphere_vertices(1.2)[lv]),
         "stiffness": [(10.0, 1.0, 3), (2.0, 1.0, 3)],
@@ -1796,6 +1797,20 @@ def _recipes_nonrigid() -> dict[str, Recipe]:
     )
     r["template_landmarks_strided"] = Recipe(_mod("template_landmarks", _strided), SAME)
     r["template_landmarks_only"] = Recipe(_val("target_landmarks", None), RAISE)
+    cloud = lambda a: np.ascontiguousarray(_sphere_vertices(1.2))  # noqa: E731
+    normals = lambda a: np.ascontiguousarray(_sphere_vertices(1.2) / 1.2)  # noqa: E731
+    r["target_points"] = Recipe(_many(target=cloud, target_normals=normals), OK)
+    r["target_points_no_normals"] = Recipe(_many(target=cloud), RAISE)
+    r["target_normals_with_mesh"] = Recipe(_many(target_normals=normals), RAISE)
+    r["target_normals_short"] = Recipe(
+        _many(target=cloud, target_normals=lambda a: normals(a)[:5].copy()), RAISE
+    )
+    r["target_normals_nan"] = Recipe(
+        _many(target=cloud, target_normals=lambda a: normals(a) * np.nan), RAISE
+    )
+    r["target_points_empty"] = Recipe(
+        _many(target=lambda a: np.zeros((0, 3)), target_normals=lambda a: np.zeros((0, 3))), RAISE
+    )
     r["no_landmarks"] = Recipe(
         _many(template_landmarks=lambda a: None, target_landmarks=lambda a: None), OK
     )
@@ -2290,6 +2305,11 @@ SPECS: dict[str, Spec] = {
     "procrustes_fit": Spec(_base_procrustes, _check_procrustes, _recipes_procrustes()),
     "gpa": Spec(_base_gpa, _check_gpa, _recipes_gpa()),
     "farthest_point_sampling": Spec(_base_fps, _check_fps, _recipes_fps()),
+    "estimate_normals": Spec(
+        lambda: {"points": np.ascontiguousarray(_sphere_vertices(1.0)), "k": 10},
+        lambda out, a: np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-9),
+        {**_points_recipes("points"), **_uint_recipes("k", zero=RAISE)},
+    ),
     "icp": Spec(_base_icp, _check_icp, _recipes_icp()),
     "fit": Spec(_base_fit, _check_fit, _recipes_fit(), _fit_fp),
     "nonrigid_icp": Spec(_base_nonrigid, _check_nonrigid, _recipes_nonrigid()),

@@ -23,6 +23,7 @@ __all__ = [
     "drr",
     "extract_contour",
     "farthest_point_sampling",
+    "estimate_normals",
     "fit",
     "gpa",
     "gradient_correlation",
@@ -161,6 +162,7 @@ def gpa(
 ]: ...
 def kernels() -> list[tuple[str, bool, int]]: ...
 def farthest_point_sampling(points: NDArray[np.float64], k: int) -> NDArray[np.uint64]: ...
+def estimate_normals(points: NDArray[np.float64], k: int) -> NDArray[np.float64]: ...
 
 @final
 class RbfCore:
@@ -266,8 +268,9 @@ def icp(
 ) -> tuple[_F64, float, _F64, float, int, bool, float]: ...
 def nonrigid_icp(
     template: MeshCore,
-    target: MeshCore,
+    target: MeshCore | _F64,
     *,
+    target_normals: _F64 | None = None,
     template_landmarks: NDArray[np.uint32] | None = None,
     target_landmarks: _F64 | None = None,
     stiffness: list[tuple[float, float, int]] | None = None,

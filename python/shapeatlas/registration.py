@@ -14,6 +14,7 @@ from ._checks import as_array, as_points, check_positive_int, check_real, is_mes
 from ._core import ShapeatlasError
 from .mesh import Mesh, as_mesh
 from .procrustes import SimilarityTransform, procrustes
+from .spatial import estimate_normals
 
 __all__ = ["icp", "nonrigid_icp", "IcpResult", "NonrigidResult", "DEFAULT_STIFFNESS"]
 
@@ -215,6 +216,7 @@ def nonrigid_icp(
     affine_iterations: int | None = None,
     gamma: float | None = None,
     tolerance: float | None = None,
+    target_normals: Any = None,
 ) -> NonrigidResult:
     """Fit a template mesh to a target surface with per-vertex affine transforms.
 
@@ -228,7 +230,10 @@ def nonrigid_icp(
 
     Parameters
     ----------
-    template, target : Mesh or trimesh.Trimesh
+    template : Mesh or trimesh.Trimesh
+    target : Mesh, trimesh.Trimesh, or (n, 3) ndarray
+        A surface, or a point cloud (nearest points, the normals of ``target_normals``, no
+        boundary).
     template_landmarks : (L, 3) points (snapped to the template) or (L,) vertex indices
     target_landmarks : (L, 3) points on the target
     stiffness : sequence of (stiffness, landmark weight, max iterations)
@@ -256,6 +261,10 @@ def nonrigid_icp(
         first level, until it converges (0: none); default: the core's, 30.
     gamma : float, optional
         Weight of the translation part in the stiffness term (default: the core's, 1).
+    target_normals : (n, 3) array_like, optional
+        Outward unit normals of a point-cloud target (default: estimated from 10 neighbours
+        and turned away from the cloud's centroid, which suits a convex-ish object only:
+        pass them, e.g. turned towards the sensor).
     tolerance : float, optional
         A level ends when the RMS vertex displacement of an iteration is below this fraction
         of the mean edge length (default: the core's, 0.01).
@@ -267,7 +276,22 @@ def nonrigid_icp(
         ``converged``, ``stopped``, ``mean_distance``, ``matched``.
     """
     tm = as_mesh(template, "template")
-    tg = as_mesh(target, "target")
+    if isinstance(target, (np.ndarray, list)):  # a point cloud ((vertices, faces) is a mesh)
+        tp = as_points(target, "target", dim=3)
+        if target_normals is None:
+            tn = estimate_normals(tp, outward_from=tp.mean(axis=0))
+        else:
+            tn = as_points(target_normals, "target_normals", dim=3, n=tp.shape[0])
+            tn = tn / np.maximum(np.linalg.norm(tn, axis=1, keepdims=True), 1e-300)
+        target_arg: Any = np.ascontiguousarray(tp)
+        normals_arg: Any = np.ascontiguousarray(tn)
+    else:
+        if target_normals is not None:
+            raise ShapeatlasError(
+                "Expected `target_normals` only with a point-cloud target, got a mesh target"
+            )
+        target_arg = as_mesh(target, "target")._core
+        normals_arg = None
     if len(tm.faces) > 1 and len(np.unique(tm.faces)) == 3 * len(tm.faces):
         raise ShapeatlasError(
             f"Expected `template` to be a connected surface, got {len(tm.faces)} triangles that "
@@ -318,7 +342,8 @@ def nonrigid_icp(
         )
     verts, iterations, stopped, converged, mean_distance, matched = _core.nonrigid_icp(
         work._core,
-        tg._core,
+        target_arg,
+        target_normals=normals_arg,
         template_landmarks=np.ascontiguousarray(lv, dtype=np.uint32),
         target_landmarks=np.ascontiguousarray(lp),
         stiffness=[(float(a), float(b), int(c)) for a, b, c in steps],

@@ -10,12 +10,14 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
-from .._checks import check_real
+from .._checks import as_points, check_real
 from .._core import ShapeatlasError
 from ..mesh import Mesh, as_mesh, is_mesh_like
 from ..procrustes import procrustes
 from ..registration import DEFAULT_STIFFNESS, nonrigid_icp
+from ..spatial import estimate_normals
 from .skeleton import Skeleton, _as_skeleton
 
 __all__ = ["REINITIALIZE_STIFFNESS", "BodyFit", "Stage", "fit"]
@@ -101,21 +103,70 @@ class BodyFit:
         )
 
 
-def _as_scan(scan: Any) -> Mesh:
-    if isinstance(scan, Mesh) or is_mesh_like(scan) or isinstance(scan, tuple):
-        return as_mesh(scan, "scan")
-    raise TypeError(
-        "Expected `scan` to be a triangulated scan (a shapeatlas.Mesh, a trimesh.Trimesh or "
-        f"(vertices, faces)), got {type(scan).__name__}; a depth image becomes one with "
-        "DepthCamera.mesh(depth), several with shapeatlas.body.scan_mesh(cameras, depths)"
-    )
+class _Scan:
+    """A scan as a surface, or as points with outward normals."""
+
+    def __init__(self, scan: Any, skeleton: Skeleton, normals: Any) -> None:
+        self.mesh: Mesh | None = None
+        if isinstance(scan, Mesh) or is_mesh_like(scan) or isinstance(scan, tuple):
+            if normals is not None:
+                raise ShapeatlasError("Expected `scan_normals` only with a point-cloud scan")
+            self.mesh = as_mesh(scan, "scan")
+            self.points = np.asarray(self.mesh.vertices)
+            self.normals = None
+        elif isinstance(scan, (np.ndarray, list)):
+            self.points = as_points(scan, "scan", dim=3, min_points=10)
+            if normals is None:
+                # outwards: away from the nearest bone of the sensor's skeleton (inside the body)
+                self.normals = estimate_normals(
+                    self.points, outward_from=_nearest_on_bones(self.points, skeleton)
+                )
+            else:
+                n = as_points(normals, "scan_normals", dim=3, n=len(self.points))
+                self.normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+            self._tree = cKDTree(self.points)
+        else:
+            raise TypeError(
+                "Expected `scan` to be a triangulated scan (a shapeatlas.Mesh, a trimesh.Trimesh "
+                f"or (vertices, faces)) or (N, 3) points, got {type(scan).__name__}"
+            )
+
+    @property
+    def target(self) -> Any:
+        return self.mesh if self.mesh is not None else self.points
+
+    def matches(
+        self, query: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Distance to the scan and the scan's normal there, per query point."""
+        if self.mesh is not None:
+            near = self.mesh.closest_points(query)
+            return near.distance, self.mesh.face_normals[near.face_index]
+        assert self.normals is not None
+        d, j = self._tree.query(query, workers=-1)
+        return d, self.normals[j]
 
 
-def _stage(name: str, t0: float, surface: Mesh, scan: Mesh, threshold: float) -> Stage:
-    back = surface.closest_points(scan.vertices).distance
-    near = scan.closest_points(surface.vertices)
-    fwd = near.distance
-    facing = np.einsum("ij,ij->i", scan.face_normals[near.face_index], surface.vertex_normals)
+def _nearest_on_bones(points: NDArray[np.float64], skeleton: Skeleton) -> NDArray[np.float64]:
+    """(N, 3) the closest point of the skeleton's bones (segments) to each point."""
+    b = skeleton.bones
+    a, c = skeleton.joints[b[:, 0]], skeleton.joints[b[:, 1]]
+    best = np.full(len(points), np.inf)
+    out = np.zeros_like(points)
+    for h, t in zip(a, c, strict=True):
+        d = t - h
+        u = np.clip((points - h) @ d / max(float(d @ d), 1e-300), 0.0, 1.0)
+        q = h + u[:, None] * d
+        dist = np.linalg.norm(points - q, axis=1)
+        closer = dist < best
+        best[closer], out[closer] = dist[closer], q[closer]
+    return out
+
+
+def _stage(name: str, t0: float, surface: Mesh, scan: _Scan, threshold: float) -> Stage:
+    back = surface.closest_points(scan.points).distance
+    fwd, scan_normals = scan.matches(np.asarray(surface.vertices))
+    facing = np.einsum("ij,ij->i", scan_normals, surface.vertex_normals)
     ok = (fwd <= threshold) & (facing > _COS_MATCH)
     return Stage(
         name,
@@ -155,6 +206,7 @@ def fit(
     distance_threshold: float | None = None,
     normal_threshold: float | None = None,
     subdivide: int = 1,
+    scan_normals: Any = None,
 ) -> BodyFit:
     """Fit a template body to a depth scan (seed 001, after Allen et al. 2003).
 
@@ -183,9 +235,10 @@ def fit(
     ----------
     template : Mesh or trimesh.Trimesh
         The template body, e.g. the SMPL male template.
-    scan : Mesh or trimesh.Trimesh
-        The triangulated scan in the sensor frame (:meth:`DepthCamera.mesh`,
-        :func:`scan_mesh`).
+    scan : Mesh, trimesh.Trimesh or (N, 3) points
+        The scan in the sensor frame: triangulated (:meth:`DepthCamera.mesh`,
+        :func:`scan_mesh`; its outline and holes are then left out of the data term), or its
+        points (:func:`merge_scans`), matched to their nearest point.
     template_skeleton : Skeleton
         The template's skeleton (e.g. ``Skeleton.smpl(template)``).
     scan_skeleton : Skeleton
@@ -209,6 +262,9 @@ def fit(
         Degrees (default the core's, 60).
     subdivide : int
         Loop subdivision steps of the result (0: none).
+    scan_normals : (N, 3) array_like, optional
+        Outward normals of a point scan (default: estimated from 10 neighbours and turned
+        away from the nearest bone of ``scan_skeleton``).
 
     Returns
     -------
@@ -216,10 +272,10 @@ def fit(
     """
     t_start = time.perf_counter()
     m = as_mesh(template, "template")
-    s = _as_scan(scan)
     ts = _as_skeleton(template_skeleton, "template_skeleton")
     ss = _as_skeleton(scan_skeleton, "scan_skeleton")
     ts.check_matches(ss)
+    s = _Scan(scan, ss, scan_normals)
     mw = check_real(marker_weight, "marker_weight")
     if not mw >= 0:
         raise ShapeatlasError(f"Expected `marker_weight` to be >= 0, got {marker_weight}")
@@ -246,7 +302,7 @@ def fit(
         use_markers = mw > 0 and len(idx) > 0
         res = nonrigid_icp(
             start,
-            s,
+            s.target,
             idx if use_markers else None,
             pts if use_markers else None,
             stiffness=schedule,
@@ -256,6 +312,7 @@ def fit(
             align=False,
             symmetric=True,
             affine_iterations=0 if initialize else None,
+            target_normals=s.normals,
         )
         return Mesh(res.vertices, m.faces)
 

@@ -6,8 +6,8 @@ use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArr
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use shapeatlas::registration::{
-    icp as icp_core, nonrigid_icp as nonrigid_core, IcpOptions, IcpTarget, NonrigidOptions,
-    StiffnessStep,
+    icp as icp_core, nonrigid_icp_to as nonrigid_core, IcpOptions, IcpTarget, NonrigidOptions,
+    NonrigidTarget, StiffnessStep,
 };
 use shapeatlas::spatial::KdTree;
 
@@ -111,17 +111,26 @@ fn nonrigid_default_schedule() -> Vec<(f64, f64, usize)> {
         .collect()
 }
 
-/// Non-rigid ICP of `template` onto `target`; the options are the core's `NonrigidOptions`
+/// What `nonrigid_icp` fits to: a mesh, or `(n, 3)` points (with `target_normals`).
+#[derive(FromPyObject)]
+enum NonrigidTargetArg<'py> {
+    Mesh(PyRef<'py, MeshCore>),
+    Points(PyReadonlyArray2<'py, f64>),
+}
+
+/// Non-rigid ICP of `template` onto `target` (a mesh, or `(n, 3)` points with their unit
+/// outward normals `target_normals (n, 3)`); the options are the core's `NonrigidOptions`
 /// fields, by keyword, with the core's defaults (`stiffness`: a sequence of
 /// `(stiffness, landmark weight, max iterations)`). Returns
 /// `(vertices (V, 3), iterations, stopped, converged, mean_distance, matched)`.
 #[pyfunction]
-#[pyo3(signature = (template, target, *, template_landmarks=None, target_landmarks=None, stiffness=None, gamma=None, distance_threshold=None, normal_threshold=None, exclude_boundary=None, symmetric=None, affine_iterations=None, tolerance=None, callback=None))]
+#[pyo3(signature = (template, target, *, target_normals=None, template_landmarks=None, target_landmarks=None, stiffness=None, gamma=None, distance_threshold=None, normal_threshold=None, exclude_boundary=None, symmetric=None, affine_iterations=None, tolerance=None, callback=None))]
 #[allow(clippy::too_many_arguments)]
 fn nonrigid_icp<'py>(
     py: Python<'py>,
     template: PyRef<'py, MeshCore>,
-    target: PyRef<'py, MeshCore>,
+    target: NonrigidTargetArg<'py>,
+    target_normals: Option<PyReadonlyArray2<'py, f64>>,
     template_landmarks: Option<PyReadonlyArray1<'py, u32>>,
     target_landmarks: Option<PyReadonlyArray2<'py, f64>>,
     stiffness: Option<Vec<(f64, f64, usize)>>,
@@ -174,7 +183,44 @@ fn nonrigid_icp<'py>(
         affine_iterations: affine_iterations.unwrap_or(dflt.affine_iterations),
         tolerance: tolerance.unwrap_or(dflt.tolerance),
     };
-    let (tm, tg) = (&template.inner, &target.inner);
+    let tm = &template.inner;
+    // a point cloud: its k-d tree and normals, checked here (the mesh is checked when made)
+    let cloud = match &target {
+        NonrigidTargetArg::Mesh(_) => {
+            if target_normals.is_some() {
+                return Err(crate::conv::err(
+                    "Expected `target_normals` only with a point-cloud target, got a mesh target",
+                ));
+            }
+            None
+        }
+        NonrigidTargetArg::Points(p) => {
+            let pts = crate::conv::points::<3>(p, "target")?;
+            let Some(nrm) = &target_normals else {
+                return Err(crate::conv::err(
+                    "Expected `target_normals` (n, 3) with a point-cloud target, got None",
+                ));
+            };
+            let normals = crate::conv::points::<3>(nrm, "target_normals")?;
+            if normals.len() != pts.len() {
+                return Err(crate::conv::err(format!(
+                    "Expected `target_normals` to have shape ({}, 3), got ({}, 3)",
+                    pts.len(),
+                    normals.len()
+                )));
+            }
+            if pts.is_empty() {
+                return Err(crate::conv::err(
+                    "Expected `target` to have at least one point, got (0, 3)",
+                ));
+            }
+            Some((pts, normals))
+        }
+    };
+    let mesh_target = match &target {
+        NonrigidTargetArg::Mesh(m) => Some(&m.inner),
+        NonrigidTargetArg::Points(_) => None,
+    };
     let mut cb_error: Option<PyErr> = None;
     let res = {
         let cb_error = &mut cb_error;
@@ -202,6 +248,21 @@ fn nonrigid_icp<'py>(
                         }
                     }
                 })
+            };
+            let tree;
+            let tg = match (mesh_target, cloud) {
+                (Some(m), _) => NonrigidTarget::Mesh(m),
+                (None, Some((pts, normals))) => {
+                    tree = (KdTree::new(pts), normals);
+                    NonrigidTarget::Points(&tree.0, &tree.1)
+                }
+                (None, None) => {
+                    return Err(shapeatlas::Error::InvalidArgument {
+                        name: "target",
+                        expected: "a mesh or points".into(),
+                        got: "neither".into(),
+                    })
+                }
             };
             nonrigid_core(tm, tg, &landmarks, &opts, &mut f)
         })?

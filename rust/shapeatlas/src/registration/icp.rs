@@ -65,32 +65,6 @@ pub struct IcpResult {
     pub fitness: f64,
 }
 
-/// Estimated unit normals of a point cloud (smallest principal direction of 10 neighbours).
-fn estimate_normals(tree: &KdTree) -> Vec<P3> {
-    tree.points()
-        .par_iter()
-        .map(|p| {
-            let nb = tree.k_nearest(*p, 10);
-            let mut c = [0.0; 3];
-            for (i, _) in &nb {
-                for d in 0..3 {
-                    c[d] += tree.points()[*i][d] / nb.len() as f64;
-                }
-            }
-            let mut cov = nalgebra::Matrix3::<f64>::zeros();
-            for (i, _) in &nb {
-                let q = tree.points()[*i];
-                let v = nalgebra::Vector3::new(q[0] - c[0], q[1] - c[1], q[2] - c[2]);
-                cov += v * v.transpose();
-            }
-            let e = cov.symmetric_eigen();
-            let k = e.eigenvalues.imin();
-            let n = e.eigenvectors.column(k);
-            [n[0], n[1], n[2]]
-        })
-        .collect()
-}
-
 fn invalid(name: &'static str, expected: &str, got: String) -> Error {
     Error::InvalidArgument {
         name,
@@ -241,7 +215,7 @@ pub fn icp(
                     got: tree.points().len(),
                 });
             }
-            estimated = estimate_normals(tree);
+            estimated = crate::spatial::estimate_normals(tree, 10);
             IcpTarget::Points(tree, Some(&estimated))
         }
         IcpTarget::Points(tree, _) if tree.points().is_empty() => {

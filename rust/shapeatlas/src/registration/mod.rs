@@ -7,5 +7,6 @@ mod nonrigid;
 
 pub use icp::{icp, IcpOptions, IcpResult, IcpTarget};
 pub use nonrigid::{
-    nonrigid_icp, NonrigidOptions, NonrigidProgress, NonrigidResult, StiffnessStep,
+    nonrigid_icp, nonrigid_icp_to, NonrigidOptions, NonrigidProgress, NonrigidResult,
+    NonrigidTarget, StiffnessStep,
 };

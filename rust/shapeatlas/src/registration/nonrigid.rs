@@ -175,6 +175,80 @@ pub struct NonrigidResult {
     pub matched: f64,
 }
 
+/// What the template is fitted to.
+#[derive(Clone, Copy)]
+pub enum NonrigidTarget<'a> {
+    /// A surface: closest points on its faces, face normals, and its boundary.
+    Mesh(&'a TriMesh),
+    /// A point cloud (e.g. a depth sensor's) with a unit normal per point, oriented outwards
+    /// (towards the sensor): nearest points, no boundary.
+    Points(&'a crate::spatial::KdTree, &'a [P3]),
+}
+
+/// The target's match for each template vertex.
+struct Matches {
+    points: Vec<P3>,
+    distances: Vec<f64>,
+    normals: Vec<P3>,
+    on_boundary: Vec<bool>,
+}
+
+impl NonrigidTarget<'_> {
+    fn vertices(&self) -> &[P3] {
+        match self {
+            Self::Mesh(m) => m.vertices(),
+            Self::Points(t, _) => t.points(),
+        }
+    }
+
+    fn vertex_normals(&self) -> Vec<P3> {
+        match self {
+            Self::Mesh(m) => m.vertex_normals(),
+            Self::Points(_, n) => n.to_vec(),
+        }
+    }
+
+    /// Matches of `query`; `bmask` is [`boundary_faces`] of a mesh target.
+    fn matches(&self, query: &[P3], bmask: &[u8]) -> Matches {
+        match self {
+            Self::Mesh(target) => {
+                let m = target.closest_points_of(query);
+                let fnormals = target.face_normals();
+                let (normals, on_boundary) = (0..query.len())
+                    .map(|i| {
+                        let f = m.faces[i] as usize;
+                        let mask = bmask.get(f).copied().unwrap_or(0);
+                        let b = m.barycentric[i];
+                        // edge k = (k, k+1) is opposite vertex k + 2
+                        let edge = (0..3).any(|k| mask & (1 << k) != 0 && b[(k + 2) % 3] < 1e-6);
+                        (fnormals[f], edge)
+                    })
+                    .unzip();
+                Matches {
+                    points: m.points,
+                    distances: m.distances,
+                    normals,
+                    on_boundary,
+                }
+            }
+            Self::Points(tree, normals) => {
+                let pts = tree.points();
+                let near: Vec<(usize, f64)> = query
+                    .par_iter()
+                    .with_min_len(256)
+                    .map(|q| tree.nearest(*q).unwrap_or((0, f64::INFINITY)))
+                    .collect();
+                Matches {
+                    points: near.iter().map(|&(j, _)| pts[j]).collect(),
+                    distances: near.iter().map(|&(_, d2)| d2.sqrt()).collect(),
+                    normals: near.iter().map(|&(j, _)| normals[j]).collect(),
+                    on_boundary: vec![false; query.len()],
+                }
+            }
+        }
+    }
+}
+
 /// Per target face: which of its three edges `(k, k+1)` lie on the boundary.
 fn boundary_faces(target: &TriMesh) -> Vec<u8> {
     let mut mask = vec![0u8; target.faces().len()];
@@ -212,6 +286,36 @@ pub fn nonrigid_icp(
     options: &NonrigidOptions,
     callback: &mut dyn FnMut(&NonrigidProgress) -> bool,
 ) -> Result<NonrigidResult> {
+    nonrigid_icp_to(
+        template,
+        NonrigidTarget::Mesh(target),
+        landmarks,
+        options,
+        callback,
+    )
+}
+
+/// [`nonrigid_icp`] to a surface or a point cloud with normals.
+///
+/// # Errors
+/// As [`nonrigid_icp`]; [`Error::InvalidArgument`] for a point cloud with no points or with
+/// another number of normals than points.
+pub fn nonrigid_icp_to(
+    template: &TriMesh,
+    target: NonrigidTarget<'_>,
+    landmarks: &[(u32, P3)],
+    options: &NonrigidOptions,
+    callback: &mut dyn FnMut(&NonrigidProgress) -> bool,
+) -> Result<NonrigidResult> {
+    if let NonrigidTarget::Points(tree, normals) = target {
+        if tree.points().is_empty() || normals.len() != tree.points().len() {
+            return Err(Error::InvalidArgument {
+                name: "target",
+                expected: "a non-empty point cloud with one normal per point".into(),
+                got: format!("{} points, {} normals", tree.points().len(), normals.len()),
+            });
+        }
+    }
     let n = template.vertices().len();
     options.check()?;
     // a vertex on no face has no stiffness term: its affine transform is undetermined (the
@@ -283,10 +387,9 @@ pub fn nonrigid_icp(
         .iter()
         .map(|(v, p)| (*v as usize, norm_p(*p)))
         .collect();
-    let bmask = if options.exclude_boundary {
-        boundary_faces(target)
-    } else {
-        vec![0u8; target.faces().len()]
+    let bmask = match target {
+        NonrigidTarget::Mesh(m) if options.exclude_boundary => boundary_faces(m),
+        _ => Vec::new(),
     };
     let template_boundary = template.topology().boundary_vertices();
     let target_normals = if options.symmetric {
@@ -367,7 +470,7 @@ pub fn nonrigid_icp(
     for _ in 0..options.affine_iterations {
         let cur = deform(&x);
         let cur_world: Vec<P3> = cur.iter().map(|p| world(*p)).collect();
-        let matches = target.closest_points_of(&cur_world);
+        let matches = target.matches(&cur_world, &bmask);
         let mut ata = nalgebra::Matrix4::<f64>::zeros();
         let mut atb = nalgebra::Matrix4x3::<f64>::zeros();
         let mut sum_d = 0.0;
@@ -414,28 +517,17 @@ pub fn nonrigid_icp(
             let cur = deform(&x);
             let cur_world: Vec<P3> = cur.iter().map(|p| world(*p)).collect();
             let normals = vertex_normals_of(&cur_world, template.faces());
-            let matches = target.closest_points_of(&cur_world);
+            let matches = target.matches(&cur_world, &bmask);
             let weights: Vec<f64> = (0..n)
                 .map(|i| {
-                    if !(matches.distances[i] <= options.distance_threshold) {
-                        return 0.0;
+                    let reliable = matches.distances[i] <= options.distance_threshold
+                        && crate::mesh::dot(matches.normals[i], normals[i]) >= cos_thr
+                        && !matches.on_boundary[i];
+                    if reliable {
+                        1.0
+                    } else {
+                        0.0
                     }
-                    let f = matches.faces[i] as usize;
-                    let nt = target.face_normals()[f];
-                    if crate::mesh::dot(nt, normals[i]) < cos_thr {
-                        return 0.0;
-                    }
-                    let m = bmask[f];
-                    if m != 0 {
-                        let b = matches.barycentric[i];
-                        // edge k = (k, k+1) is opposite vertex k + 2
-                        for k in 0..3 {
-                            if m & (1 << k) != 0 && b[(k + 2) % 3] < 1e-6 {
-                                return 0.0;
-                            }
-                        }
-                    }
-                    1.0
                 })
                 .collect();
             let n_w = weights.iter().filter(|&&w| w > 0.0).count();
@@ -571,7 +663,7 @@ pub fn nonrigid_icp(
         // no level iterated (a schedule of zero-iteration levels): the distances of the
         // template as it stands
         None => {
-            let m = target.closest_points_of(&vertices);
+            let m = target.matches(&vertices, &bmask);
             let d: f64 = m.distances.iter().sum::<f64>() / n.max(1) as f64;
             (d, 1.0)
         }
