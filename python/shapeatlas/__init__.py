@@ -26,12 +26,15 @@ View, silhouette, project_mask, drr
 extract_contour, triangulate, initialize_from_landmarks, reconstruct_from_xrays
     A bone reconstructed from calibrated X-ray images with its shape model.
 DepthCamera, body
-    Pinhole depth cameras: depth images, point clouds and Kinect-like scans of a mesh.
+    Pinhole depth cameras, Kinect-like scans, a skinned SMPL skeleton, template bodies fitted
+    to scans, and laser spots located on them.
+Distortion, DistortionModel
+    C-arm image distortion: Bernstein fields from bead phantoms, and their model over poses.
 """
 
 import numpy as _np
 
-from . import body, io, synth, validation
+from . import body, distortion, io, synth, validation
 from ._core import NumericalError, ShapeatlasError, __version__
 
 # A singular system is also numpy's LinAlgError (what scipy raises, so `except LinAlgError`
@@ -41,6 +44,7 @@ if not issubclass(NumericalError, _np.linalg.LinAlgError):
     NumericalError.__bases__ = (ShapeatlasError, _np.linalg.LinAlgError)
 from .atlas import Atlas, RegistrationReport, build_atlas, register_template
 from .body import DepthCamera
+from .distortion import Distortion, DistortionModel
 from .fitting import FitResult, complete, fit
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
@@ -79,7 +83,10 @@ from .xray import (
 __all__ = [
     "__version__",
     "DepthCamera",
+    "Distortion",
+    "DistortionModel",
     "body",
+    "distortion",
     "ShapeatlasError",
     "NumericalError",
     "ShapeModel",

@@ -37,6 +37,9 @@ __all__ = [
     "ct_phantom",
     "poisson_noise",
     "LowRankPopulation",
+    "CarmDistortion",
+    "bead_grid",
+    "bead_phantom_image",
 ]
 
 #: name → (mean, standard deviation, unit): the anatomical parameter distributions.
@@ -608,3 +611,87 @@ class LowRankPopulation:
     def shapes(self, n: int, start: int = 0) -> Iterator[NDArray[np.float64]]:
         """Shapes ``start .. start + n - 1``, one at a time."""
         return (self.shape(i) for i in range(start, start + n))
+
+
+class CarmDistortion:
+    """A simulated C-arm image intensifier's distortion at the propeller angle ``angle``
+    (degrees), for tests and benchmarks: a pincushion (radial, fixed), an S-distortion (a
+    rotation growing with the radius, from the Earth's field: its strength goes with the
+    angle) and a sag of the image centre (gravity on the intensifier, turning with the angle).
+    The default amplitudes give about 2.1 mm mean and 4.9 mm maximum displacement over a
+    512² image of 0.5 mm pixels (the seed's C-arm: 2.14 and 4.60 mm).
+
+    ``forward(ideal (N, 2)) → distorted (N, 2)`` in pixels ``(u, v)``; ``inverse`` by
+    fixed-point iteration.
+    """
+
+    def __init__(
+        self,
+        angle: float,
+        shape: tuple[int, int] = (512, 512),
+        *,
+        pincushion: float = 4.0,
+        s_strength: float = 0.7,
+        sag: float = 5.0,
+    ) -> None:
+        self.shape = shape
+        t = np.deg2rad(angle)
+        self._k = pincushion  # pixels of radial displacement at the corner
+        self._phi = np.deg2rad(s_strength) * np.cos(t + 0.4)  # rotation at the corner, rad
+        self._shift = sag * np.array([np.sin(t), 0.6 * np.cos(2 * t)])  # pixels
+
+    def forward(self, ideal: Any) -> NDArray[np.float64]:
+        p = np.asarray(ideal, dtype=np.float64)
+        h, w = self.shape
+        c = np.array([(w - 1) / 2, (h - 1) / 2])
+        big_r = float(np.hypot(*c))
+        d = p - c
+        r = np.linalg.norm(d, axis=1, keepdims=True) / big_r
+        d = d * (1 + self._k / big_r * r**2)
+        a = self._phi * r[:, 0] ** 2
+        rot = np.stack(
+            [d[:, 0] * np.cos(a) - d[:, 1] * np.sin(a), d[:, 0] * np.sin(a) + d[:, 1] * np.cos(a)],
+            1,
+        )
+        return c + rot + self._shift
+
+    def inverse(self, distorted: Any, iterations: int = 30) -> NDArray[np.float64]:
+        q = np.asarray(distorted, dtype=np.float64)
+        x = q.copy()
+        for _ in range(iterations):
+            x = x - (self.forward(x) - q)
+        return x
+
+
+def bead_grid(
+    shape: tuple[int, int] = (512, 512), n: int = 16, margin: float = 24.0
+) -> NDArray[np.float64]:
+    """(n², 2) the ideal pixel positions ``(u, v)`` of an ``n × n`` calibration bead grid
+    spanning the image inside ``margin`` pixels."""
+    h, w = shape
+    u = np.linspace(margin, w - 1 - margin, n)
+    v = np.linspace(margin, h - 1 - margin, n)
+    uu, vv = np.meshgrid(u, v)
+    return np.stack([uu.ravel(), vv.ravel()], axis=1)
+
+
+def bead_phantom_image(
+    beads: Any,
+    shape: tuple[int, int] = (512, 512),
+    *,
+    radius: float = 2.5,
+    noise: float = 0.02,
+    seed: int | None = 0,
+) -> NDArray[np.float64]:
+    """An X-ray of a bead phantom: dark discs (radio-opaque steel beads, soft-edged, of
+    ``radius`` pixels) at the pixel positions ``beads (N, 2)`` on a bright background, with
+    seeded Gaussian noise of ``noise`` (the background is 1)."""
+    h, w = shape
+    img = np.ones(shape)
+    v, u = np.indices(shape, dtype=np.float64)
+    for bu, bv in np.asarray(beads, dtype=np.float64):
+        r0, r1 = int(max(bv - 3 * radius, 0)), int(min(bv + 3 * radius + 1, h))
+        c0, c1 = int(max(bu - 3 * radius, 0)), int(min(bu + 3 * radius + 1, w))
+        d = np.hypot(u[r0:r1, c0:c1] - bu, v[r0:r1, c0:c1] - bv)
+        img[r0:r1, c0:c1] -= 0.6 / (1 + np.exp((d - radius) / 0.5))
+    return img + np.random.default_rng(seed).normal(scale=noise, size=shape)

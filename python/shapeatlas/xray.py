@@ -509,6 +509,7 @@ def drr(
     label_ids: Any = None,
     step: float | None = None,
     mu_water: float = MU_WATER,
+    distortion: Any = None,
 ) -> NDArray[np.float32]:
     """A digitally reconstructed radiograph: the line integral of attenuation along the ray
     of every pixel, in attenuation × mm.
@@ -527,7 +528,35 @@ def drr(
     labels : Volume, optional
         A label map on the same grid: only voxels whose label is in ``label_ids`` (default:
         any non-zero label) are rendered (e.g. one bone).
+    distortion : Distortion, optional
+        The C-arm's image distortion (:class:`shapeatlas.Distortion`, of the view's image
+        size): the DRR is rendered in the ideal geometry and then shown as that C-arm would
+        (:meth:`Distortion.distort`; NaN where the distorted image sees outside the ideal one).
     """
+    if distortion is not None:
+        from .distortion import Distortion
+
+        if not isinstance(distortion, Distortion):
+            raise TypeError(
+                "Expected `distortion` to be a shapeatlas.Distortion, got "
+                f"{type(distortion).__name__}"
+            )
+        if distortion.shape != (view.height, view.width):
+            raise ShapeatlasError(
+                "Expected `distortion` to have the view's image shape "
+                f"{(view.height, view.width)}, got {distortion.shape}"
+            )
+        ideal = drr(
+            volume,
+            view,
+            method=method,
+            attenuation=attenuation,
+            labels=labels,
+            label_ids=label_ids,
+            step=step,
+            mu_water=mu_water,
+        )
+        return np.asarray(distortion.distort(ideal), dtype=np.float32)
     if not isinstance(volume, Volume):
         raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")
     if not isinstance(view, View):
