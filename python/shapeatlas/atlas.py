@@ -18,7 +18,7 @@ import sys
 import time
 import traceback
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -403,10 +403,33 @@ def build_atlas(
     nonrigid_options : dict, optional
         Keyword arguments of :func:`~shapeatlas.nonrigid_icp`.
 
+    Multi-structure atlases: give ``meshes`` and ``template`` (and ``template_landmarks``,
+    ``landmarks`` if used) as mappings ``structure name → …`` with the same names, the
+    subjects in the same order in each (e.g. ``{"femur": femurs, "tibia": tibias}``). Each
+    structure is registered to its template as above; the subjects registered in every
+    structure are then aligned together (one Procrustes of all their structures, so their
+    relative positions are kept) and modelled by one joint PCA, whose
+    :attr:`~ShapeModel.components` name each structure's points (``atlas.component("tibia")``,
+    ``atlas.conditional({"femur": …})``). ``names`` are then the subjects' names.
+
     Returns
     -------
     Atlas
     """
+    if isinstance(meshes, Mapping):
+        return _build_multi(
+            meshes,
+            template,
+            template_landmarks,
+            landmarks,
+            iterations,
+            n_modes,
+            map,
+            progress,
+            names,
+            scaling,
+            nonrigid_options,
+        )
     meshes, names = _check_arguments(
         meshes, iterations, n_modes, map, nonrigid_options, names, template_landmarks, landmarks
     )
@@ -728,6 +751,96 @@ def _assemble(
             stacklevel=3,
         )
     return atlas
+
+
+def _build_multi(
+    meshes: Mapping[str, Any],
+    template: Any,
+    template_landmarks: Any,
+    landmarks: Any,
+    iterations: int,
+    n_modes: int | None,
+    map: Callable[..., Iterable[Any]] | None,  # noqa: A002
+    progress: bool | None,
+    names: Sequence[str] | None,
+    scaling: bool,
+    nonrigid_options: dict[str, Any] | None,
+) -> Atlas:
+    """:func:`build_atlas` of several structures of the same subjects (one joint model)."""
+    structures = list(meshes)
+    if not structures:
+        raise ShapeatlasError("Expected `meshes` to name at least one structure, got none")
+
+    def per(arg: Any, name: str) -> Mapping[str, Any]:
+        if arg is None:
+            return dict.fromkeys(structures)
+        if not isinstance(arg, Mapping) or set(arg) != set(structures):
+            raise ShapeatlasError(
+                f"Expected `{name}` to be a mapping with the structures {structures}, got "
+                f"{sorted(arg) if isinstance(arg, Mapping) else type(arg).__name__}"
+            )
+        return arg
+
+    templates = per(template, "template")
+    t_landmarks, s_landmarks = (
+        per(template_landmarks, "template_landmarks"),
+        per(landmarks, "landmarks"),
+    )
+    counts = {k: len(list(v)) for k, v in meshes.items()}
+    n = counts[structures[0]]
+    if any(c != n for c in counts.values()):
+        raise ShapeatlasError(
+            f"Expected the same subjects (as many meshes) in every structure, got {counts}"
+        )
+    subjects = [f"subject_{i}" for i in range(n)] if names is None else [str(x) for x in names]
+    if len(subjects) != n:
+        raise ShapeatlasError(f"Expected `names` to name the {n} subjects, got {len(subjects)}")
+    parts = {}
+    for k in structures:
+        parts[k] = build_atlas(
+            list(meshes[k]),
+            templates[k],
+            t_landmarks[k],
+            s_landmarks[k],
+            iterations,
+            None,
+            map,
+            progress,
+            names=[f"{k}:{x}" for x in subjects],
+            scaling=False,
+            nonrigid_options=nonrigid_options,
+        )
+    kept = [x for x in subjects if all(f"{k}:{x}" in parts[k].names for k in structures)]
+    if len(kept) < 2:
+        raise ShapeatlasError(
+            f"Expected at least 2 subjects registered in every structure, got {len(kept)}"
+        )
+    registered = np.concatenate(
+        [
+            np.stack([parts[k].registered[parts[k].names.index(f"{k}:{x}")] for x in kept])
+            for k in structures
+        ],
+        axis=1,
+    )
+    gpa = generalized_procrustes(registered, scaling=scaling)
+    ranges = _ranges([len(parts[k].mean) for k in structures])
+    model = ShapeModel.build(
+        {k: gpa.aligned[:, a:b] for k, (a, b) in zip(structures, ranges, strict=True)},
+        n_modes=n_modes,
+    )
+    faces = np.concatenate(
+        [np.asarray(parts[k].faces) + a for k, (a, _) in zip(structures, ranges, strict=True)]
+    )
+    atlas: Atlas = Atlas._wrap(model._core, model.mean.shape, faces, None, model._components)
+    report = [r for k in structures for r in parts[k].report]
+    atlas._attach(registered, gpa.aligned, kept, report, None)
+    return atlas
+
+
+def _ranges(sizes: Sequence[int]) -> list[tuple[int, int]]:
+    """Consecutive ``(start, stop)`` ranges of the given sizes."""
+    ends = np.cumsum([0, *sizes])
+    return [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True)]
 
 
 def _strs(items: Iterable[Any]) -> list[str]:

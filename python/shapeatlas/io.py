@@ -386,7 +386,17 @@ def _model_arrays(model: Any) -> dict[str, Any]:
         "noise_variance": float(model.noise_variance),
         "scores": None if model.scores is None else np.asarray(model.scores, dtype=np.float64),
         "reference": np.asarray(model.reference, dtype=np.float64),
+        "components": dict(model.components),
     }
+
+
+def _components_of(names: Any, ranges: Any) -> dict[str, tuple[int, int]] | None:
+    """The components saved as names and ``(C, 2)`` ranges (None if not saved)."""
+    if names is None:
+        return None
+    ns = [n.decode() if isinstance(n, bytes) else str(n) for n in np.asarray(names).reshape(-1)]
+    r = np.asarray(ranges, dtype=np.int64).reshape(-1, 2)
+    return {n: (int(a), int(b)) for n, (a, b) in zip(ns, r, strict=True)}
 
 
 def _fixed(text: str) -> np.bytes_:
@@ -454,6 +464,14 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
             builder.create_group("dataInfo")
             params = builder.create_group("parameters")
             params.create_dataset("NoiseVariance", data=_fixed(repr(a["noise_variance"])))
+            if a["components"]:
+                # a multi-structure model: one representer with the merged faces, each
+                # structure's point range here (Statismo and Scalismo ignore the group)
+                comp = info.create_group("components")
+                comp.create_dataset("names", data=np.array([_fixed(n) for n in a["components"]]))
+                comp.create_dataset(
+                    "ranges", data=np.array(list(a["components"].values()), dtype=np.int64)
+                )
             own = h.create_group("shapeatlas")
             own.attrs["format"] = "shapeatlas-model-1"
             own.create_dataset("mean", data=a["mean"])
@@ -470,6 +488,9 @@ def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> N
                     own.create_dataset(k, data=np.asarray(val))
     elif suffix == ".npz":
         arrays = {k: v for k, v in a.items() if isinstance(v, np.ndarray)}
+        if a["components"]:
+            arrays["component_names"] = np.array(list(a["components"]))
+            arrays["component_ranges"] = np.array(list(a["components"].values()), dtype=np.int64)
         if np.array_equal(a["reference"], a["mean"]):
             del arrays["reference"]
         arrays["total_variance"] = np.float64(a["total_variance"])
@@ -520,6 +541,10 @@ def load_model_arrays(path: Any, group: str | None = None) -> tuple[dict[str, An
                     "noise_variance": float(z["noise_variance"]),
                     "scores": z["scores"] if "scores" in z else None,
                     "reference": z["reference"] if "reference" in z else z["mean"],
+                    "components": _components_of(
+                        z["component_names"] if "component_names" in z else None,
+                        z["component_ranges"] if "component_ranges" in z else None,
+                    ),
                 }
                 extras = {k[6:]: z[k] for k in z.files if k.startswith("extra_")}
             return a, extras
@@ -642,6 +667,10 @@ def _load_h5(p: Path, group: str | None = None) -> tuple[dict[str, Any], dict[st
                 s = s[:0]  # Statismo's dummy for "no scores"
             if s.size:
                 scores = s.T
+        components = None
+        if "modelinfo" in h and "components" in h["modelinfo"]:
+            g = h["modelinfo"]["components"]
+            components = _components_of(np.asarray(g["names"]), np.asarray(g["ranges"]))
     if basis.shape != (mean.size, variance.size):
         raise ShapeatlasError(
             f"inconsistent sizes: mean {mean.shape}, basis {basis.shape}, variance {variance.shape}"
@@ -658,6 +687,7 @@ def _load_h5(p: Path, group: str | None = None) -> tuple[dict[str, Any], dict[st
             "noise_variance": noise,
             "scores": scores,
             "reference": reference,
+            "components": components,
         },
         extras,
     )

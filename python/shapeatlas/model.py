@@ -9,7 +9,7 @@ coefficients ``beta`` (the ``S(Q)`` of Dong et al.'s femur reconstruction).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,88 @@ def _check_faces(faces: Any, n_points: int) -> NDArray[np.int64]:
             f"Expected `faces` to index the {n_points} points, got index {f.max()}"
         )
     return _readonly(f.astype(np.int64))
+
+
+_Components = tuple[tuple[str, int, int], ...] | None
+
+
+def _check_components(components: Any, n_points: int) -> _Components:
+    """``name → (start, stop)`` ranges that cover ``[0, n_points)`` in order, as a tuple."""
+    if components is None:
+        return None
+    if isinstance(components, tuple):  # already the internal form (pickles)
+        items = [(str(n), int(a), int(b)) for n, a, b in components]
+    elif isinstance(components, Mapping):
+        items = []
+        for n, r in components.items():
+            if len(r) != 2:
+                raise ShapeatlasError(
+                    f"Expected `components[{n!r}]` to be a (start, stop) range, got {r!r}"
+                )
+            items.append((str(n), int(r[0]), int(r[1])))
+    else:
+        raise TypeError(
+            f"Expected `components` to be a mapping name → (start, stop), got "
+            f"{type(components).__name__}"
+        )
+    at = 0
+    for n, a, b in items:
+        if a != at or not b > a:
+            raise ShapeatlasError(
+                f"Expected `components` to cover the {n_points} points in order with "
+                f"non-empty ranges, got {n!r} = ({a}, {b}) after point {at}"
+            )
+        at = b
+    if at != n_points or len({n for n, _, _ in items}) != len(items):
+        raise ShapeatlasError(
+            f"Expected `components` to cover the {n_points} points with unique names, got "
+            f"{[(n, a, b) for n, a, b in items]}"
+        )
+    return tuple(items)
+
+
+def _check_faces_within(
+    faces: NDArray[np.int64], components: tuple[tuple[str, int, int], ...]
+) -> None:
+    """Every face within one structure."""
+    starts = np.array([a for _, a, _ in components])
+    which = np.searchsorted(starts, faces, side="right") - 1
+    bad = np.nonzero((which != which[:, :1]).any(axis=1))[0]
+    if len(bad):
+        raise ShapeatlasError(
+            f"Expected every face within one component, got face {int(bad[0])} = "
+            f"{faces[bad[0]].tolist()} across two"
+        )
+
+
+def _stack_components(
+    shapes: Mapping[str, Any],
+) -> tuple[NDArray[np.float64], NDArray[np.int64] | None, tuple[tuple[str, int, int], ...]]:
+    """A multi-structure population: each structure stacked, concatenated per subject."""
+    if len(shapes) == 0:
+        raise ShapeatlasError("Expected `shapes` to name at least one structure, got none")
+    parts: list[NDArray[np.float64]] = []
+    faces: list[NDArray[np.int64]] = []
+    comps: list[tuple[str, int, int]] = []
+    at = 0
+    for name, pop in shapes.items():
+        data, f = stack_shapes(pop, f"shapes[{name!r}]")
+        if parts and data.shape[0] != parts[0].shape[0]:
+            raise ShapeatlasError(
+                f"Expected `shapes[{name!r}]` to hold the {parts[0].shape[0]} subjects of the "
+                f"first structure, got {data.shape[0]}"
+            )
+        if parts and data.shape[2] != parts[0].shape[2]:
+            raise ShapeatlasError(
+                f"Expected `shapes[{name!r}]` to be {parts[0].shape[2]}D, got {data.shape[2]}D"
+            )
+        if f is not None:
+            faces.append(f + at)
+        comps.append((str(name), at, at + data.shape[1]))
+        at += data.shape[1]
+        parts.append(data)
+    merged = np.concatenate(faces) if len(faces) == len(parts) else None
+    return np.ascontiguousarray(np.concatenate(parts, axis=1)), merged, tuple(comps)
 
 
 def stack_shapes(
@@ -134,6 +216,11 @@ class ShapeModel:
         The reference shape the model's points are defined on (Statismo's and Scalismo's
         ``representer``; default: the mean). A file's reference is kept when the model is
         loaded and saved again.
+    components : mapping name → (start, stop), optional
+        A multi-structure model (e.g. femur, tibia, patella of a knee): the points
+        ``start:stop`` of each named structure, together covering all the points in order.
+        One joint PCA models them together; :meth:`component` is one structure's marginal
+        model and :meth:`conditional` predicts some structures from others.
 
     Examples
     --------
@@ -148,7 +235,7 @@ class ShapeModel:
     """
 
     _faces: NDArray[np.int64] | None
-    __slots__ = ("_core", "_shape", "_faces", "_cache", "_reference")
+    __slots__ = ("_core", "_shape", "_faces", "_cache", "_reference", "_components")
 
     def __init__(
         self,
@@ -161,6 +248,7 @@ class ShapeModel:
         noise_variance: float = 0.0,
         scores: Any = None,
         reference: Any = None,
+        components: Mapping[str, tuple[int, int]] | None = None,
     ) -> None:
         mean_a = as_array(mean, "mean")
         if mean_a.ndim != 2:
@@ -181,21 +269,38 @@ class ShapeModel:
                     f"Expected `reference` to have shape {mean_a.shape}, got {ref.shape}"
                 )
             ref = _readonly(ref.copy())
-        self._init(core, mean_a.shape, faces, ref)
+        self._init(core, mean_a.shape, faces, ref, _check_components(components, mean_a.shape[0]))
 
-    def _init(self, core: Any, shape: tuple[int, ...], faces: Any, reference: Any = None) -> None:
+    def _init(
+        self,
+        core: Any,
+        shape: tuple[int, ...],
+        faces: Any,
+        reference: Any = None,
+        components: _Components = None,
+    ) -> None:
         self._core = core
         self._shape = (int(shape[0]), int(shape[1]))
         self._faces = None if faces is None else _check_faces(faces, self._shape[0])
         self._cache: dict[str, NDArray[np.float64]] = {}
         self._reference = reference
+        self._components = components
+        if components is not None and self._faces is not None:
+            _check_faces_within(self._faces, components)
         self._post_init()
 
     @classmethod
-    def _wrap(cls, core: Any, shape: tuple[int, ...], faces: Any, reference: Any = None) -> Any:
+    def _wrap(
+        cls,
+        core: Any,
+        shape: tuple[int, ...],
+        faces: Any,
+        reference: Any = None,
+        components: _Components = None,
+    ) -> Any:
         """A model around a core ``PcaModel`` (valid by construction)."""
         model = cls.__new__(cls)
-        ShapeModel._init(model, core, shape, faces, reference)
+        ShapeModel._init(model, core, shape, faces, reference, components)
         return model
 
     def _post_init(self) -> None:
@@ -221,7 +326,7 @@ class ShapeModel:
 
     def _extra_state(self) -> dict[str, Any]:
         """Attributes beyond the core's arrays, for pickling (subclasses add theirs)."""
-        return {"_reference": self._reference}
+        return {"_reference": self._reference, "_components": self._components}
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -239,13 +344,17 @@ class ShapeModel:
 
         Parameters
         ----------
-        shapes : (N, V, D) array_like, sequence or iterator of (V, D) arrays or meshes, folder
+        shapes : (N, V, D) array_like, sequence or iterator of shapes, folder, or mapping
             The training shapes, ``N >= 2``; meshes (``trimesh.Trimesh``) keep the first
-            one's faces. Populations that need not fit in memory are built from column
-            blocks (:mod:`shapeatlas.streamed`, the Gram route, memory ``O(N² + chunk)``):
-            an iterator or generator of shapes, a folder of meshes (``str`` or ``Path``,
-            sorted by name), a ``numpy.memmap`` or ``h5py`` dataset ``(N, V, D)``, or a
-            ``dask.array`` (whose Gram matrix is computed on the workers).
+            one's faces. A mapping ``name → shapes`` (each an ``(N, V_c, D)`` array or a
+            sequence of meshes, the same ``N`` subjects in the same order) builds a
+            multi-structure model: the structures are concatenated per subject, in the
+            mapping's order, and modelled jointly (see ``components``). Populations that
+            need not fit in memory are built from column blocks (:mod:`shapeatlas.streamed`,
+            the Gram route, memory ``O(N² + chunk)``): an iterator or generator of shapes,
+            a folder of meshes (``str`` or ``Path``, sorted by name), a ``numpy.memmap`` or
+            ``h5py`` dataset ``(N, V, D)``, or a ``dask.array`` (whose Gram matrix is
+            computed on the workers).
         n_modes : int, optional
             Keep at most this many modes.
         variance_kept : float, optional
@@ -276,6 +385,16 @@ class ShapeModel:
 
         if n_modes is not None:
             n_modes = check_positive_int(n_modes, "n_modes")
+        if isinstance(shapes, Mapping):
+            data, faces, components = _stack_components(shapes)
+            n, v, d = data.shape
+            core = _core.PcaModel.fit(
+                data.reshape(n, v * d),
+                n_modes=n_modes,
+                variance_kept=None if variance_kept is None else float(variance_kept),
+                method=method,
+            )
+            return cls._wrap(core, (v, d), faces, None, components)
         if is_streamed(shapes):
             if method not in ("auto", "gram"):
                 raise ShapeatlasError(
@@ -384,6 +503,8 @@ class ShapeModel:
 
     def __repr__(self) -> str:
         mesh = f", {self._faces.shape[0]} faces" if self._faces is not None else ""
+        if self._components:
+            mesh += ", structures " + "/".join(n for n, _, _ in self._components)
         return (
             f"ShapeModel({self.n_points} points in {self.dim}D{mesh}, {self.n_modes} modes, "
             f"{100 * float(self.explained_variance_ratio.sum()):.1f}% of the variance)"
@@ -544,7 +665,7 @@ class ShapeModel:
         post = self._core.posterior(
             idx, pts, self.dim, check_real(noise_variance, "noise_variance")
         )
-        return ShapeModel._wrap(post, self._shape, self._faces, self._reference)
+        return ShapeModel._wrap(post, self._shape, self._faces, self._reference, self._components)
 
     def vertex_std(self) -> NDArray[np.float64]:
         """(V,) standard deviation of each point under the model: ``sqrt(trace(C_i) / D)``
@@ -565,7 +686,86 @@ class ShapeModel:
     def truncate(self, k: int) -> ShapeModel:
         """The model restricted to its first ``k`` modes, ``1 <= k <= K``."""
         k = check_positive_int(k, "k")
-        return ShapeModel._wrap(self._core.truncate(k), self._shape, self._faces, self._reference)
+        return ShapeModel._wrap(
+            self._core.truncate(k), self._shape, self._faces, self._reference, self._components
+        )
+
+    # ------------------------------------------------------------------ structures
+    @property
+    def components(self) -> dict[str, tuple[int, int]]:
+        """Named structures of a multi-structure model: ``name → (start, stop)`` point
+        ranges (empty for a single-structure model)."""
+        return {n: (a, b) for n, a, b in (self._components or ())}
+
+    def _component(self, name: str) -> tuple[int, int]:
+        c = self.components
+        if name not in c:
+            raise ShapeatlasError(
+                f"Expected a component among {list(c)}, got {name!r}"
+                if c
+                else "Expected a multi-structure model (built from a mapping of structures), "
+                "got a model without components"
+            )
+        return c[name]
+
+    def component_faces(self, name: str) -> NDArray[np.int64] | None:
+        """(F_c, 3) the faces of structure ``name``, indexing its own points (None without
+        faces)."""
+        a, b = self._component(name)
+        if self._faces is None:
+            return None
+        inside = (self._faces >= a).all(axis=1) & (self._faces < b).all(axis=1)
+        return _readonly(self._faces[inside] - a)
+
+    def component(self, name: str) -> ShapeModel:
+        """The marginal model of structure ``name``: its points' mean and the Gaussian of the
+        joint model restricted to them (the rows of the basis, re-diagonalized: thin QR of
+        ``B_c diag(√λ)`` and the SVD of its small factor)."""
+        a, b = self._component(name)
+        d = self.dim
+        rows = slice(a * d, b * d)
+        q, r = np.linalg.qr(self.basis[rows] * np.sqrt(self.variance))
+        u, sv, _ = np.linalg.svd(r)
+        keep = sv > (sv[0] if len(sv) else 0.0) * 1e-12
+        var = sv[keep] ** 2
+        return ShapeModel(
+            self.mean[a:b],
+            q @ u[:, keep],
+            var,
+            faces=self.component_faces(name),
+            total_variance=float(var.sum()),
+            noise_variance=self.noise_variance,
+            reference=self.reference[a:b],
+        )
+
+    def conditional(self, observed: Mapping[str, Any], noise_variance: float = 1.0) -> ShapeModel:
+        """The model given the whole of some structures: the posterior (:meth:`posterior`)
+        on all their points. Its :meth:`component` of another structure predicts that
+        structure from the observed ones (e.g. the tibia and patella from a femur).
+
+        Parameters
+        ----------
+        observed : mapping name → (V_c, D) array_like or mesh
+            Observed structures, each with all its points (in the model's frame).
+        noise_variance : float
+            Observation noise variance per coordinate (squared world units), > 0.
+        """
+        if not isinstance(observed, Mapping) or not observed:
+            raise ShapeatlasError(
+                "Expected `observed` to be a non-empty mapping name → (V_c, D) points"
+            )
+        idx, pts = [], []
+        for name, shape in observed.items():
+            a, b = self._component(name)
+            p = as_array(shape.vertices if is_mesh_like(shape) else shape, f"observed[{name!r}]")
+            if p.shape != (b - a, self.dim):
+                raise ShapeatlasError(
+                    f"Expected `observed[{name!r}]` to have shape ({b - a}, {self.dim}), got "
+                    f"{p.shape}"
+                )
+            idx.append(np.arange(a, b))
+            pts.append(p)
+        return self.posterior(np.concatenate(pts), np.concatenate(idx), noise_variance)
 
     # ------------------------------------------------------------------ files
     def save(self, path: Any) -> None:
@@ -630,6 +830,7 @@ class ShapeModel:
             noise_variance=a["noise_variance"],
             scores=scores,
             reference=None if a["reference"] is a["mean"] else a["reference"],
+            components=a.get("components"),
         )
 
     def mesh(self, beta: Any = None) -> Any:
