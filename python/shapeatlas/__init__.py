@@ -25,6 +25,8 @@ View, silhouette, project_mask, drr
     Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
 extract_contour, triangulate, initialize_from_landmarks, reconstruct_from_xrays
     A bone reconstructed from calibrated X-ray images with its shape model.
+register_volume
+    A CT's rigid pose from calibrated X-ray images (its DRRs; CMA-ES, multi-resolution).
 DepthCamera, body
     Pinhole depth cameras, Kinect-like scans, a skinned SMPL skeleton, template bodies fitted
     to scans, and laser spots located on them.
@@ -46,6 +48,7 @@ from .atlas import Atlas, RegistrationReport, build_atlas, register_template
 from .body import DepthCamera
 from .distortion import Distortion, DistortionModel
 from .fitting import FitResult, complete, fit
+from .intensity import VolumeRegistration, register_volume
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
@@ -122,6 +125,8 @@ __all__ = [
     "fit",
     "complete",
     "FitResult",
+    "VolumeRegistration",
+    "register_volume",
     "icp",
     "nonrigid_icp",
     "IcpResult",
