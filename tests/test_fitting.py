@@ -156,7 +156,7 @@ def test_outliers_are_trimmed():
         ({"robust": "trimmed", "trim": 1.5}, ValueError, r"Expected `trim` to be a fraction"),
         ({"n_modes": 0}, ValueError, r"Expected `n_modes` to be an integer >= 1"),
         ({"max_iter": 0}, ValueError, r"Expected `max_iter` to be an integer >= 1"),
-        ({"optimizer": "cma"}, ValueError, r"Expected `optimizer` to be 'icp'"),
+        ({"optimizer": "adam"}, ValueError, r"Expected `optimizer` to be one of"),
         ({"landmarks": np.zeros((3, 3))}, ValueError, r"this model has no landmark vertices"),
         ({"landmarks": ([0, 1, 99999], np.zeros((3, 3)))}, ValueError, r"vertex indices in"),
         ({"landmarks": ([0, 1], np.zeros((3, 3)))}, ValueError, r"to have 2 points"),

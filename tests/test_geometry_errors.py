@@ -451,7 +451,12 @@ def test_nonrigid_mesh_errors():
     with pytest.raises(TypeError, match=r"Expected `template` to be a shapeatlas.Mesh"):
         sa.nonrigid_icp(np.zeros((3, 3)), B)
     with pytest.raises(TypeError, match=r"Expected `target` to be a shapeatlas.Mesh"):
-        sa.nonrigid_icp(A, np.zeros((3, 3)))
+        sa.nonrigid_icp(A, "target.ply")
+    # an array is a point cloud: its points must be 3D and finite
+    with pytest.raises(ValueError, match=r"`target`"):
+        sa.nonrigid_icp(A, np.zeros((5, 2)))
+    with pytest.raises(ValueError, match=r"`target`"):
+        sa.nonrigid_icp(A, np.full((5, 3), np.nan))
     with pytest.raises(ValueError, match=r"`vertices` to contain only finite values"):
         sa.nonrigid_icp(
             A,

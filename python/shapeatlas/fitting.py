@@ -228,6 +228,8 @@ def fit(
     max_distance: float | None = None,
     symmetric: bool = True,
     optimizer: str = "icp",
+    search_modes: int = 5,
+    seed: int | None = 0,
 ) -> FitResult:
     """Fit a shape model to a surface or to points.
 
@@ -266,8 +268,18 @@ def fit(
         Ignore matches farther than this (world units).
     symmetric : bool
         For a surface target, also match its points to the model (both directions).
-    optimizer : {"icp"}
-        The closed-form alternation in Rust (other optimizers are not implemented yet).
+    optimizer : {"icp", "lm", "powell", "nelder-mead", "cma"}
+        ``"icp"``: the closed-form alternation in Rust (closest points, then a regularized
+        least-squares update of pose and β), which finds the local minimum nearest the start.
+        The others first search the pose and the first ``search_modes`` weights on the same
+        objective (:mod:`shapeatlas.fit_search`): Levenberg–Marquardt or Powell / Nelder–Mead
+        (scipy) from the start, or CMA-ES (the ``cma`` package), which explores rotations of
+        tens of degrees and translations of the target's size; the alternation then starts
+        from the pose found (``extra["search"]`` reports the search).
+    search_modes : int
+        Mode weights searched along with the pose (the alternation fits them all).
+    seed : int, optional
+        CMA-ES seed.
 
     Returns
     -------
@@ -293,8 +305,12 @@ def fit(
             "Expected `model` to be a surface model (3D points with faces): build it from "
             "meshes, or load a mesh model"
         )
-    if optimizer != "icp":
-        raise ShapeatlasError(f"Expected `optimizer` to be 'icp', got {optimizer!r}")
+    from .fit_search import SEARCHES, search_pose
+
+    if optimizer != "icp" and optimizer not in SEARCHES:
+        raise ShapeatlasError(
+            f"Expected `optimizer` to be one of {('icp', *SEARCHES)}, got {optimizer!r}"
+        )
     if pose not in ("similarity", "rigid", None):
         raise ShapeatlasError(f"Expected `pose` to be 'similarity', 'rigid' or None, got {pose!r}")
     if robust not in (None, "trimmed", "huber"):
@@ -320,6 +336,21 @@ def fit(
             )
             huber = 2.0 * float(np.sqrt((d0**2).mean()))
         h = check_real(huber, "huber")
+    search = None
+    if optimizer != "icp":
+        k = min(n_modes or model.n_modes, model.n_modes, search_modes)
+        t0, _, evaluations = search_pose(
+            model,
+            tgt,
+            t0,
+            optimizer=optimizer,
+            pose=pose,
+            n_modes=k,
+            regularization=check_real(regularization, "regularization"),
+            symmetric=bool(symmetric),
+            seed=seed,
+        )
+        search = {"optimizer": optimizer, "modes": k, "evaluations": evaluations}
     faces = np.ascontiguousarray(model.faces, dtype=np.uint32)
     r = _core.fit(
         model._core,
@@ -382,6 +413,7 @@ def fit(
             "model_distance": model_distance,
             "correspondence_vertices": cv,
             "correspondence_points": np.asarray(r["correspondence_points"]),
+            "search": search,
         },
         model=model,
     )
