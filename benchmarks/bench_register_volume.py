@@ -18,7 +18,8 @@ import numpy as np
 from _common import machine
 
 import shapeatlas as sa
-from shapeatlas.intensity import _rotation, register_volume
+from shapeatlas.intensity import register_volume
+from shapeatlas.procrustes import rotation_from_vector as _rotation
 
 DATA = os.environ.get(
     "SHAPEATLAS_DATA", os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")

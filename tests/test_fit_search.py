@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import shapeatlas as sa
-from shapeatlas.fit_search import _cube_rotations, _rotation
+from shapeatlas.fit_search import _cube_rotations
+from shapeatlas.procrustes import rotation_from_vector as _rotation
 
 pytest.importorskip("cma")
 

@@ -10,7 +10,8 @@ import pytest
 from conftest import require
 
 import shapeatlas as sa
-from shapeatlas.intensity import _rotation, register_volume
+from shapeatlas.intensity import register_volume
+from shapeatlas.procrustes import rotation_from_vector as _rotation
 
 pytest.importorskip("cma")
 

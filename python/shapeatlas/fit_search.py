@@ -23,22 +23,13 @@ from scipy.spatial import cKDTree
 from ._core import ShapeatlasError
 from .mesh import Mesh
 from .model import ShapeModel
-from .procrustes import SimilarityTransform
+from .procrustes import SimilarityTransform, rotation_from_vector
 
 __all__ = ["SEARCHES", "search_pose"]
 
 SEARCHES = ("lm", "powell", "nelder-mead", "cma")
 _SAMPLES = 1000  # points of the target and vertices of the model in the search objective
 """The global optimizers of :func:`shapeatlas.fit` (besides the default ``"icp"``)."""
-
-
-def _rotation(w: NDArray[np.float64]) -> NDArray[np.float64]:
-    t = float(np.linalg.norm(w))
-    if t < 1e-15:
-        return np.eye(3)
-    k = w / t
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(t) * kx + (1 - np.cos(t)) * (kx @ kx)
 
 
 def _cube_rotations() -> list[NDArray[np.float64]]:
@@ -117,7 +108,7 @@ def search_pose(
     def transform(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, NDArray[np.float64]]:
         if n_pose == 0:
             return np.eye(3), 1.0, np.zeros(3)
-        r = _rotation(x[:3])
+        r = rotation_from_vector(x[:3])
         s = float(np.exp(x[6])) if n_pose == 7 else 1.0
         t = centroid - s * r @ centroid + size * x[3:6]
         return r, s, t

@@ -21,7 +21,7 @@ from scipy import optimize
 
 from ._checks import as_array, check_positive_int, check_real
 from ._core import ShapeatlasError
-from .procrustes import SimilarityTransform
+from .procrustes import SimilarityTransform, rotation_from_vector
 from .volume import Volume
 from .xray import View, drr, gradient_correlation, ncc
 
@@ -54,16 +54,6 @@ class VolumeRegistration:
     converged: bool
     history: list[dict[str, Any]] = field(default_factory=list)
     seconds: float = 0.0
-
-
-def _rotation(w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation matrix of a rotation vector (radians)."""
-    t = float(np.linalg.norm(w))
-    if t < 1e-15:
-        return np.eye(3)
-    k = w / t
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(t) * kx + (1 - np.cos(t)) * (kx @ kx)
 
 
 def _downsample_volume(volume: Volume, factor: int) -> Volume:
@@ -242,7 +232,7 @@ def register_volume(
     def pose(x: NDArray[np.float64]) -> NDArray[np.float64]:
         """CT → world for the normalized parameters ``x`` (6,) about ``init``."""
         p = x * scale
-        r = _rotation(p[3:])
+        r = rotation_from_vector(p[3:])
         m = np.eye(4)
         m[:3, :3] = r
         m[:3, 3] = pivot - r @ pivot + p[:3]

@@ -15,6 +15,28 @@ from ._core import ShapeatlasError
 __all__ = ["SimilarityTransform", "procrustes", "generalized_procrustes", "GpaResult"]
 
 
+def rotation_from_vector(vector: Any) -> NDArray[np.float64]:
+    """(3, 3) the rotation of a rotation vector ``(3,)`` (axis × angle in radians; Rodrigues).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from shapeatlas.procrustes import rotation_from_vector
+    >>> r = rotation_from_vector([0, 0, np.pi / 2])
+    >>> np.allclose(r @ [1, 0, 0], [0, 1, 0])
+    True
+    """
+    w = np.asarray(vector, dtype=np.float64).reshape(-1)
+    if w.shape != (3,) or not np.isfinite(w).all():
+        raise ShapeatlasError(f"Expected `vector` to be a finite (3,) rotation vector, got {w}")
+    t = float(np.linalg.norm(w))
+    if t < 1e-15:
+        return np.eye(3)
+    k = w / t
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.asarray(np.eye(3) + np.sin(t) * kx + (1 - np.cos(t)) * (kx @ kx))
+
+
 class SimilarityTransform:
     """A similarity transform ``y = scale * R @ x + t`` in D dimensions. Immutable.
 

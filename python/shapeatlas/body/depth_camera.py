@@ -166,9 +166,11 @@ class DepthCamera:
         cam = np.stack([(c - self._cx) / self._fx, (r - self._cy) / self._fy, np.ones_like(r)], 1)
         return cam @ self._rotation.T
 
-    def _render(self, mesh: Any) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
-        depth, face = _core.render_depth(
-            as_mesh(mesh)._core,
+    def _camera(
+        self,
+    ) -> tuple[float, float, float, float, int, int, NDArray[np.float64], NDArray[np.float64]]:
+        """The camera as the core's functions take it."""
+        return (
             self._fx,
             self._fy,
             self._cx,
@@ -178,6 +180,9 @@ class DepthCamera:
             self._rotation,
             self._centre,
         )
+
+    def _render(self, mesh: Any) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+        depth, face = _core.render_depth(as_mesh(mesh)._core, *self._camera())
         if not np.isfinite(depth).any():
             raise ShapeatlasError(
                 "Expected `camera` to see the mesh, got no pixel hit (the mesh is outside the "
@@ -233,18 +238,7 @@ class DepthCamera:
         """
         d = self._check_depth(depth)
         j = check_real(max_jump, "max_jump")
-        v, f, _ = _core.depth_mesh(
-            np.ascontiguousarray(d, dtype=np.float32),
-            self._fx,
-            self._fy,
-            self._cx,
-            self._cy,
-            self._width,
-            self._height,
-            self._rotation,
-            self._centre,
-            j,
-        )
+        v, f, _ = _core.depth_mesh(np.ascontiguousarray(d, dtype=np.float32), *self._camera(), j)
         return Mesh(v, f)
 
     def to_dict(self) -> dict[str, Any]:

@@ -24,7 +24,7 @@ from .. import _core
 from .._checks import as_array, check_real
 from .._core import ShapeatlasError
 from ..mesh import Mesh, as_mesh
-from ..procrustes import procrustes
+from ..procrustes import procrustes, rotation_from_vector
 
 __all__ = [
     "SMPL_N_VERTICES",
@@ -71,10 +71,7 @@ def rotation(axis: Any, degrees: float) -> NDArray[np.float64]:
     a = as_array(axis, "axis").reshape(-1)
     if a.shape != (3,) or not np.linalg.norm(a) > 0:
         raise ShapeatlasError(f"Expected `axis` to be a non-zero (3,) vector, got {a}")
-    a = a / np.linalg.norm(a)
-    t = np.deg2rad(check_real(degrees, "degrees"))
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * (k @ k)
+    return rotation_from_vector(np.deg2rad(check_real(degrees, "degrees")) * a / np.linalg.norm(a))
 
 
 def example_pose() -> dict[str, NDArray[np.float64]]:

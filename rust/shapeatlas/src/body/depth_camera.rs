@@ -235,22 +235,29 @@ fn raster(
     }
 }
 
+/// A test camera: focal length 100 px, principal point at the image centre, axis-aligned,
+/// at `(0, 0, z)` looking along `+z`.
+#[cfg(test)]
+pub(crate) fn test_camera(w: usize, h: usize, z: f64) -> DepthCamera {
+    DepthCamera {
+        fx: 100.0,
+        fy: 100.0,
+        cx: (w as f64 - 1.0) / 2.0,
+        cy: (h as f64 - 1.0) / 2.0,
+        width: w,
+        height: h,
+        rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        centre: [0.0, 0.0, z],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::mesh::test_meshes::sphere;
 
     fn camera(w: usize, h: usize) -> DepthCamera {
-        DepthCamera {
-            fx: 100.0,
-            fy: 100.0,
-            cx: (w as f64 - 1.0) / 2.0,
-            cy: (h as f64 - 1.0) / 2.0,
-            width: w,
-            height: h,
-            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-            centre: [0.0, 0.0, -5.0],
-        }
+        test_camera(w, h, -5.0)
     }
 
     #[test]

@@ -127,16 +127,7 @@ mod tests {
     use super::*;
 
     fn camera(w: usize, h: usize) -> DepthCamera {
-        DepthCamera {
-            fx: 100.0,
-            fy: 100.0,
-            cx: (w as f64 - 1.0) / 2.0,
-            cy: (h as f64 - 1.0) / 2.0,
-            width: w,
-            height: h,
-            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-            centre: [0.0, 0.0, 0.0],
-        }
+        crate::body::depth_camera::test_camera(w, h, 0.0)
     }
 
     #[test]
