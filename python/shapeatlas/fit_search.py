@@ -101,9 +101,6 @@ def search_pose(
     if pose is None:
         n_pose = 0
     n_par = n_pose + k
-    sd = np.sqrt(model.variance[:k])
-    basis = model.basis[:, :k].reshape(model.n_points, 3, k)[rows]
-    mean = model.mean[rows]
 
     def transform(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, NDArray[np.float64]]:
         if n_pose == 0:
@@ -114,9 +111,9 @@ def search_pose(
         return r, s, t
 
     def vertices(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        beta = x[n_pose:]
-        local = mean + basis @ (sd * beta)
-        v = init.apply(local)
+        beta = np.zeros(model.n_modes)
+        beta[:k] = x[n_pose:]
+        v = init.apply(model.instance(beta)[rows])
         r, s, t = transform(x)
         return np.asarray(s * v @ r.T + t)
 

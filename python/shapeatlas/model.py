@@ -46,6 +46,18 @@ def _check_faces(faces: Any, n_points: int) -> NDArray[np.int64]:
     return _readonly(f.astype(np.int64))
 
 
+def _rediagonalize(
+    basis: NDArray[np.float64], variance: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """An orthonormal basis and variances of the Gaussian ``B diag(λ) Bᵀ`` whose ``B`` is not
+    orthonormal (Scalismo's files, the rows of one structure): thin QR of ``B diag(√λ)``, then
+    the SVD of the small factor; directions of no variance dropped."""
+    q, r = np.linalg.qr(basis * np.sqrt(variance))
+    u, sv, _ = np.linalg.svd(r)
+    keep = sv > (sv[0] if len(sv) else 0.0) * 1e-12
+    return q @ u[:, keep], sv[keep] ** 2
+
+
 _Components = tuple[tuple[str, int, int], ...] | None
 
 
@@ -724,13 +736,10 @@ class ShapeModel:
         a, b = self._component(name)
         d = self.dim
         rows = slice(a * d, b * d)
-        q, r = np.linalg.qr(self.basis[rows] * np.sqrt(self.variance))
-        u, sv, _ = np.linalg.svd(r)
-        keep = sv > (sv[0] if len(sv) else 0.0) * 1e-12
-        var = sv[keep] ** 2
+        basis, var = _rediagonalize(self.basis[rows], self.variance)
         return ShapeModel(
             self.mean[a:b],
-            q @ u[:, keep],
+            basis,
             var,
             faces=self.component_faces(name),
             total_variance=float(var.sum()),
@@ -816,11 +825,8 @@ class ShapeModel:
         if basis.ndim == 2 and basis.size and variance.shape == (basis.shape[1],):
             norms = (basis**2).sum(axis=0)
             if np.abs(norms - 1.0).max() > 1e-3 and (variance > 0).all():
-                q, r = np.linalg.qr(basis * np.sqrt(variance))
-                u, sv, _ = np.linalg.svd(r)
-                keep = sv > sv[0] * 1e-12
-                basis, variance, scores = q @ u[:, keep], sv[keep] ** 2, None
-                total = float(variance.sum())
+                basis, variance = _rediagonalize(basis, variance)
+                scores, total = None, float(variance.sum())
         return cls(
             a["mean"],
             basis,

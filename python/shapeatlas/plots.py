@@ -21,6 +21,19 @@ _VIEWS = {
 }
 
 
+def _save(fig: Any, path: Any) -> str:
+    """Write a figure as PNG atomically, close it, and return the path."""
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
+    out = str(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out
+
+
 def draw_mesh(
     ax: Any,
     vertices: NDArray[np.float64],
@@ -174,8 +187,6 @@ def plot_fit(
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
 
-    from .io import atomic_path
-
     fig, axes = plt.subplots(2, 2, figsize=(8, 8), dpi=100)
     for row, (values, title) in enumerate(
         [(distance, "distance to the data (mm)"), (std, "posterior std (mm)")]
@@ -186,11 +197,7 @@ def plot_fit(
             draw_mesh(axes[row, col], vertices, faces, view, scalars=centred, vlim=0.5 * top)
         sm = ScalarMappable(norm=Normalize(0, top), cmap=colormaps["coolwarm"])
         fig.colorbar(sm, ax=list(axes[row]), shrink=0.8, label=title)
-    out = str(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return out
+    return _save(fig, path)
 
 
 def plot_xray_overlay(
@@ -229,7 +236,6 @@ def plot_xray_overlay(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import atomic_path
     from .mesh import Mesh
     from .xray import silhouette
 
@@ -257,11 +263,7 @@ def plot_xray_overlay(
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    out = str(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return out
+    return _save(fig, path)
 
 
 def plot_body_fit(
@@ -292,7 +294,6 @@ def plot_body_fit(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import atomic_path
     from .mesh import Mesh
 
     pts = np.asarray(scan_points, dtype=np.float64)
@@ -306,8 +307,4 @@ def plot_body_fit(
         sx, sy = _VIEWS[view]
         sc = ax.scatter(pts @ sx, pts @ sy, c=dist, s=0.3, cmap="viridis", vmin=0, vmax=top)
     fig.colorbar(sc, ax=list(axes), shrink=0.8, label="scan point to body (mesh units)")
-    out = str(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return out
+    return _save(fig, path)

@@ -191,9 +191,6 @@ pub fn blend_skinning<'py>(
         )));
     }
     let w = slice2(&weights, "weights")?;
-    if w.iter().any(|x| !x.is_finite()) {
-        return Err(err("Expected `weights` to contain only finite values"));
-    }
     let t = crate::conv::slice3(&transforms, "transforms")?;
     let tr: Vec<[[f64; 4]; 3]> = t
         .chunks_exact(12)

@@ -201,20 +201,8 @@ fn nonrigid_icp<'py>(
                     "Expected `target_normals` (n, 3) with a point-cloud target, got None",
                 ));
             };
-            let normals = crate::conv::points::<3>(nrm, "target_normals")?;
-            if normals.len() != pts.len() {
-                return Err(crate::conv::err(format!(
-                    "Expected `target_normals` to have shape ({}, 3), got ({}, 3)",
-                    pts.len(),
-                    normals.len()
-                )));
-            }
-            if pts.is_empty() {
-                return Err(crate::conv::err(
-                    "Expected `target` to have at least one point, got (0, 3)",
-                ));
-            }
-            Some((pts, normals))
+            // counts are checked by the core (`nonrigid_icp_to`)
+            Some((pts, crate::conv::points::<3>(nrm, "target_normals")?))
         }
     };
     let mesh_target = match &target {

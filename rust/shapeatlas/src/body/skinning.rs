@@ -127,8 +127,8 @@ pub fn skinning_weights(mesh: &TriMesh, bones: &[Bone], smoothing: usize) -> Res
 /// row-major.
 ///
 /// # Errors
-/// [`Error::Shape`] when `weights` does not hold `V · B` values;
-/// [`Error::InvalidArgument`] for non-finite transforms.
+/// [`Error::Shape`] when `weights` does not hold `V · B` values; [`Error::NonFinite`] for a
+/// non-finite weight; [`Error::InvalidArgument`] for non-finite transforms.
 pub fn blend(vertices: &[P3], weights: &[f64], transforms: &[[[f64; 4]; 3]]) -> Result<Vec<P3>> {
     let nb = transforms.len();
     if nb == 0 || weights.len() != vertices.len() * nb {
@@ -136,6 +136,12 @@ pub fn blend(vertices: &[P3], weights: &[f64], transforms: &[[[f64; 4]; 3]]) -> 
             name: "weights",
             expected: format!("({}, {nb})", vertices.len()),
             got: format!("{} values", weights.len()),
+        });
+    }
+    if let Some(i) = weights.iter().position(|w| !w.is_finite()) {
+        return Err(Error::NonFinite {
+            name: "weights",
+            row: i / nb,
         });
     }
     if !transforms.iter().flatten().flatten().all(|x| x.is_finite()) {
