@@ -1,5 +1,6 @@
 """Rigid intensity-based 2D/3D registration (issue 11 §4): the chest CT of
-``lidc-chest-ct-diffdrr`` (512 × 512 × 133, float32) registered to two of its own DRRs (AP and
+``lidc-chest-ct-diffdrr`` (512 × 512 × 133, as ``Volume.from_nifti`` returns it: Fortran-ordered
+float64) registered to two of its own DRRs (AP and
 lateral, 256², C-arm 1020/850 mm) from 20 random starts 20 mm / 10° off; target registration
 error over a 4 × 4 × 4 grid of points in the CT's central 60 %.
 
@@ -32,8 +33,8 @@ def main() -> None:
     ap.add_argument("--starts", type=int, default=20)
     args = ap.parse_args()
     print(machine())
+    # the CT exactly as a user loads it (nibabel's Fortran-ordered float64)
     ct = sa.Volume.from_nifti(os.path.join(DATA, "lidc-chest-ct-diffdrr", "cxr.nii.gz"))
-    ct = ct.with_data(np.asfortranarray(ct.data, dtype=np.float32))
     centre = ct.index_to_world((np.array(ct.shape, dtype=float)[None] - 1) / 2)[0]
     views = [
         sa.View.from_c_arm(1020, 850, 2.0, (256, 256), primary_angle=a, isocenter=centre)

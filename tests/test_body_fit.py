@@ -285,7 +285,8 @@ def test_nonrigid_icp_to_a_point_cloud():
     # normals estimated from the cloud (turned away from its centre) do as well
     est = sa.nonrigid_icp(sphere, pts)
     assert np.abs(np.linalg.norm(est.vertices / axes, axis=1) - 1).max() < 0.02
-    assert sa.spatial.estimate_normals(pts, outward_from=np.zeros(3)) @ np.ones(3) is not None
+    est_n = sa.spatial.estimate_normals(pts, outward_from=np.zeros(3))
+    assert np.einsum("ij,ij->i", est_n, normals).min() > 0.95  # the ellipsoid's own, outwards
     with pytest.raises(ValueError, match="target_normals"):
         sa.nonrigid_icp(sphere, pts, target_normals=normals[:10])
     with pytest.raises(ValueError, match="target_normals"):

@@ -14,8 +14,6 @@ import shapeatlas as sa
 from shapeatlas.fit_search import _cube_rotations
 from shapeatlas.procrustes import rotation_from_vector as _rotation
 
-pytest.importorskip("cma")
-
 
 @pytest.fixture(scope="module")
 def setup():

@@ -13,8 +13,6 @@ import shapeatlas as sa
 from shapeatlas.intensity import register_volume
 from shapeatlas.procrustes import rotation_from_vector as _rotation
 
-pytest.importorskip("cma")
-
 
 @pytest.fixture(scope="module")
 def chest(data_dir):
