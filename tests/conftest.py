@@ -66,3 +66,51 @@ def verse_fold0(data_dir):
     raw = trimesh.load(meshes[0], process=False)
     _, landmarks = sa.io.read_landmarks(lms[0])
     return atlas, sa.Mesh(raw.vertices, raw.faces), np.asarray(landmarks)
+
+
+@pytest.fixture(scope="session")
+def verse_correspondence(data_dir, verse_fold0):
+    """All 10 VerSe L1 vertebrae with 40 points in correspondence each (the template's 10
+    landmarks and 30 spread-out vertices, carried by the registrations of ``verse_fold0``'s
+    atlas and one more registration of the left-out subject): ``(meshes, points (10, 40, 3),
+    landmarks (10, 10, 3), reference landmarks (10, 3))``."""
+    import trimesh
+    from aam_cases import correspondence_points
+
+    import shapeatlas as sa
+
+    folder = data_dir / "verse-l1-vertebrae"
+    atlas, raw0, lms0 = verse_fold0
+    ref = trimesh.load(require(folder / "ref_20.ply"), process=False)
+    _, ref_lms = sa.io.read_landmarks(require(folder / "ref_20.json"))
+    reg0, report = sa.register_template(
+        ref, raw0, np.asarray(atlas.landmark_vertices), lms0, name=VERSE_SUBJECTS[0]
+    )
+    assert reg0 is not None, report
+    assert len(atlas.names) == len(VERSE_SUBJECTS) - 1, atlas.names
+    idx = correspondence_points(ref.vertices, atlas.landmark_vertices)
+    registered = np.concatenate([reg0[None], np.asarray(atlas.registered)])
+    meshes, landmarks = [raw0], [np.asarray(lms0)]
+    for s in VERSE_SUBJECTS[1:]:
+        f = folder / "raw" / f"sub-verse{s}_segment_20.ply"
+        m = trimesh.load(require(f), process=False)
+        meshes.append(sa.Mesh(m.vertices, m.faces))
+        landmarks.append(np.asarray(sa.io.read_landmarks(f.with_suffix(".json"))[1]))
+    return meshes, registered[:, idx], np.stack(landmarks), np.asarray(ref_lms)
+
+
+@pytest.fixture(scope="session")
+def verse_radiographs(verse_correspondence):
+    """``view → (images (50, 256, 256), points (50, L, 2), subject (50,))``: lateral and AP
+    DRRs of the 10 vertebrae, 5 view rotations each (``aam_cases.radiographs``)."""
+    from aam_cases import radiographs
+
+    meshes, points, landmarks, ref = verse_correspondence
+    cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def get(view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if view not in cache:
+            cache[view] = radiographs(meshes, list(points), list(landmarks), ref, view)
+        return cache[view]
+
+    return get

@@ -1165,6 +1165,33 @@ def _base_mi() -> dict[str, Any]:
     return {"a": a, "b": b, "bins": 8, "mask": None}
 
 
+SQUARE = np.array([[1.0, 1.0], [9.0, 1.0], [9.0, 7.0], [1.0, 7.0]])
+SQUARE_T = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+
+
+@cache
+def _piecewise_affine() -> Any:
+    return _core.PiecewiseAffineCore(SQUARE, SQUARE_T, 12, 10)
+
+
+def _base_pwa_new() -> dict[str, Any]:
+    return {"points": SQUARE.copy(), "triangles": SQUARE_T.copy(), "width": 12, "height": 10}
+
+
+def _check_pwa_new(out: Any, a: dict[str, Any]) -> None:
+    assert out.n_points == len(a["points"]) and out.size > 0
+    assert out.pixels.max() < a["width"] * a["height"]
+
+
+def _base_pwa_warp() -> dict[str, Any]:
+    img = np.add.outer(np.arange(20.0), 2.0 * np.arange(24.0))
+    return {"self": _piecewise_affine(), "image": img, "points": SQUARE * 1.5 + 2.0}
+
+
+def _check_pwa_warp(out: Any, a: dict[str, Any]) -> None:
+    assert out.shape == (a["self"].size,) and np.isfinite(out).all()
+
+
 # --------------------------------------------------------------------------------------------
 # recipes per callable
 
@@ -2588,6 +2615,73 @@ SPECS: dict[str, Spec] = {
     },
     # ViewCore
     "ViewCore": Spec(_base_view_new, _check_view_new, _recipes_view_new(), _view_fp),
+    # PiecewiseAffineCore
+    "PiecewiseAffineCore": Spec(
+        _base_pwa_new,
+        _check_pwa_new,
+        {
+            **_points_recipes("points", 2),
+            "points_collinear": Recipe(
+                _val("points", np.array([[0.0, 0], [1, 1], [2, 2], [3, 3]])), RAISE
+            ),
+            "triangles_out_of_range": Recipe(
+                _val("triangles", np.array([[0, 1, 9]], dtype=np.uint32)), RAISE
+            ),
+            "triangles_zero_area": Recipe(
+                _val("triangles", np.array([[0, 1, 1]], dtype=np.uint32)), RAISE
+            ),
+            "triangles_empty": Recipe(_val("triangles", np.zeros((0, 3), np.uint32)), RAISE),
+            "triangles_4_cols": Recipe(_val("triangles", np.zeros((2, 4), np.uint32)), RAISE),
+            "triangles_int64": Recipe(_mod("triangles", lambda t: t.astype(np.int64)), RAISE),
+            "triangles_none": Recipe(_val("triangles", None), RAISE),
+            "outside_frame": Recipe(_mod("points", lambda p: p + 100.0), RAISE),
+            **_uint_recipes("width"),
+            **_uint_recipes("height"),
+            "huge_frame": Recipe(_many(width=lambda a: 2**40, height=lambda a: 2**40), RAISE),
+        },
+        lambda out: (out.size, out.pixels.tolist()),
+    ),
+    "PiecewiseAffineCore.positions": Spec(
+        lambda: {"self": _piecewise_affine(), "points": SQUARE * 2.0},
+        lambda out, a: None if out.shape == (a["self"].size, 2) else pytest.fail(str(out.shape)),
+        _points_recipes("points", 2),
+    ),
+    "PiecewiseAffineCore.warp": Spec(
+        _base_pwa_warp,
+        _check_pwa_warp,
+        {
+            **_points_recipes("points", 2),
+            **_array_recipes(
+                "image",
+                2,
+                {"1d": lambda a: np.ascontiguousarray(a).ravel(), "3d": lambda a: a[None]},
+                nan=OK,
+                inf=OK,
+                nan_ok=True,
+            ),
+            "image_bool": Recipe(_mod("image", lambda a: a > 3), RAISE),
+            "image_one_pixel": Recipe(_val("image", np.ones((1, 1))), OK),
+        },
+    ),
+    "PiecewiseAffineCore.paint": Spec(
+        lambda: {
+            "self": _piecewise_affine(),
+            "values": np.ones(_piecewise_affine().size),
+            "fill": 0.0,
+        },
+        lambda out, a: None if out.shape == (10, 12) else pytest.fail(str(out.shape)),
+        {
+            **_array_recipes(
+                "values",
+                1,
+                {"short": lambda v: v[:-1].copy(), "2d": lambda v: v[None]},
+                nan=OK,
+                inf=OK,
+                nan_ok=True,
+            ),
+            **_float_recipes("fill", nan=OK, inf=OK, nan_ok=True),
+        },
+    ),
     "ViewCore.from_intrinsics": Spec(
         _base_from_intrinsics, _check_view_new, _recipes_from_intrinsics(), _view_fp
     ),
@@ -2609,6 +2703,7 @@ SPECS: dict[str, Spec] = {
 
 # a valid instance of each class, to read its properties
 INSTANCES: dict[str, Callable[[], Any]] = {
+    "PiecewiseAffineCore": _piecewise_affine,
     "GramAccumulator": _full_accumulator,
     "StreamedModes": lambda: _full_accumulator().finish(),
     "GridCore": _vol_grid,

@@ -30,13 +30,16 @@ register_volume
 DepthCamera, body
     Pinhole depth cameras, Kinect-like scans, a skinned SMPL skeleton, template bodies fitted
     to scans, and laser spots located on them.
+AppearanceModel, appearance
+    Active appearance models of 2D images (piecewise-affine warps in Rust, shape / texture /
+    combined PCA, multi-resolution search).
 Distortion, DistortionModel
     C-arm image distortion: Bernstein fields from bead phantoms, and their model over poses.
 """
 
 import numpy as _np
 
-from . import body, distortion, io, synth, validation
+from . import appearance, body, distortion, io, synth, validation
 from ._core import NumericalError, ShapeatlasError, __version__
 
 # A singular system is also numpy's LinAlgError (what scipy raises, so `except LinAlgError`
@@ -44,6 +47,7 @@ from ._core import NumericalError, ShapeatlasError, __version__
 # in the Rust module, which cannot name a Python base, so the base is added here.
 if not issubclass(NumericalError, _np.linalg.LinAlgError):
     NumericalError.__bases__ = (ShapeatlasError, _np.linalg.LinAlgError)
+from .appearance import AppearanceModel
 from .atlas import Atlas, RegistrationReport, build_atlas, register_template
 from .body import DepthCamera
 from .distortion import Distortion, DistortionModel
@@ -85,6 +89,8 @@ from .xray import (
 
 __all__ = [
     "__version__",
+    "AppearanceModel",
+    "appearance",
     "DepthCamera",
     "Distortion",
     "DistortionModel",

@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 __version__: str
 __all__ = [
+    "PiecewiseAffineCore",
     "GramAccumulator",
     "GridCore",
     "MeshCore",
@@ -284,6 +285,21 @@ def nonrigid_icp(
     callback: Any = None,
 ) -> tuple[_F64, int, bool, bool, float, float]: ...
 def nonrigid_default_schedule() -> list[tuple[float, float, int]]: ...
+
+@final
+class PiecewiseAffineCore:
+    def __new__(
+        cls, points: _F64, triangles: NDArray[np.uint32], width: int, height: int
+    ) -> PiecewiseAffineCore: ...
+    @property
+    def size(self) -> int: ...
+    @property
+    def n_points(self) -> int: ...
+    @property
+    def pixels(self) -> NDArray[np.uint32]: ...
+    def positions(self, points: _F64) -> _F64: ...
+    def warp(self, image: NDArray[Any], points: _F64) -> _F64: ...
+    def paint(self, values: _F64, fill: float) -> _F64: ...
 
 @final
 class ViewCore:

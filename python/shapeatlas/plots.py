@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from ._core import ShapeatlasError
 
-__all__ = ["draw_mesh", "plot_modes"]
+__all__ = ["draw_mesh", "plot_modes", "plot_appearance_modes"]
 
 _VIEWS = {
     "front": (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])),  # screen x, screen y
@@ -307,4 +307,63 @@ def plot_body_fit(
         sx, sy = _VIEWS[view]
         sc = ax.scatter(pts @ sx, pts @ sy, c=dist, s=0.3, cmap="viridis", vmin=0, vmax=top)
     fig.colorbar(sc, ax=list(axes), shrink=0.8, label="scan point to body (mesh units)")
+    return _save(fig, path)
+
+
+def plot_appearance_modes(model: Any, path: Any, n_modes: int = 3, sd: float = 2.0) -> str:
+    """Write a PNG of an appearance model's mean and ``mean ± sd·σ`` along its first combined
+    modes (:meth:`shapeatlas.appearance.AppearanceModel.instance`): each row a mode,
+    ``-sd`` | mean | ``+sd``, the texture drawn on the shape, the landmarks on top.
+
+    Parameters
+    ----------
+    model : AppearanceModel
+    path : str or path
+        Output PNG path.
+    n_modes : int
+        Number of modes (rows).
+    sd : float
+        Standard deviations shown.
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .appearance import AppearanceModel
+
+    if not isinstance(model, AppearanceModel):
+        raise TypeError(f"Expected `model` to be an AppearanceModel, got {type(model).__name__}")
+    k = max(1, min(int(n_modes), model.n_params))
+    ref = model.reference(0)
+    images: list[list[tuple[NDArray[np.float64], NDArray[np.float64]]]] = []
+    for m in range(k):
+        row = []
+        for s in (-sd, 0.0, sd):
+            p = np.zeros(model.n_params)
+            p[m] = s
+            img = model.instance(p)
+            pts = model.shape(p) + ref.points[0] - model.shape()[0]
+            lo = np.floor(np.minimum(pts.min(axis=0), 0.0))
+            row.append((img, pts - lo))
+        images.append(row)
+    finite = np.concatenate([np.ravel(im[np.isfinite(im)]) for row in images for im, _ in row])
+    vmin, vmax = np.percentile(finite, [1, 99])
+    ratio = model.combined_model(0).explained_variance_ratio
+    fig, axes = plt.subplots(k, 3, figsize=(7.5, 2.8 * k), squeeze=False)
+    for m, row in enumerate(images):
+        for j, ((img, pts), s) in enumerate(zip(row, (-sd, 0.0, sd), strict=True)):
+            ax = axes[m][j]
+            ax.imshow(np.nan_to_num(img, nan=vmin), cmap="gray", vmin=vmin, vmax=vmax)
+            ax.plot(pts[:, 0], pts[:, 1], ".", color="tab:red", ms=3)
+            label = "mean" if s == 0 else f"{s:+g} sd"
+            ax.set_title(f"mode {m + 1} ({100 * ratio[m]:.1f}%): {label}", fontsize=9)
+            ax.set_axis_off()
+    fig.suptitle(f"Appearance model: mean ± {sd:g} sd along the first modes", fontsize=11)
+    fig.tight_layout()
     return _save(fig, path)

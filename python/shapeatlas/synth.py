@@ -538,11 +538,22 @@ def ct_phantom(
     lo = m.vertices.min(axis=0) - margin
     hi = m.vertices.max(axis=0) + margin
     shape = tuple(int(np.ceil((h - lo_) / spacing)) + 1 for lo_, h in zip(lo, hi, strict=True))
+    from scipy import ndimage
+
+    from .volume import voxelize
+
     grid = Volume(np.zeros(shape, dtype=np.float32), spacing, lo)
-    sd = m.signed_distance(grid.voxel_centres()).reshape(shape)
+    inside = np.asarray(voxelize(m, grid).data, dtype=bool)
+    # the exact distance only where the shell can be: an inside voxel centre within `shell`
+    # of the surface is within `shell` + 2 voxels of an outside voxel centre
+    edt = ndimage.distance_transform_edt(inside) * spacing
+    band = np.nonzero(inside & (edt <= shell + 2.0 * spacing))
     hu = np.full(shape, tissue_hu, dtype=np.float32)
-    hu[sd <= 0] = cancellous_hu
-    hu[(sd <= 0) & (sd > -shell)] = cortical_hu
+    hu[inside] = cancellous_hu
+    if band[0].size:
+        centres = grid.index_to_world(np.stack(band, axis=1).astype(np.float64))
+        near = m.closest_points(centres).distance < shell
+        hu[tuple(b[near] for b in band)] = cortical_hu
     return Volume(hu, spacing, lo)
 
 

@@ -12,6 +12,7 @@
 
 use pyo3::prelude::*;
 
+mod appearance;
 mod body;
 mod conv;
 mod fitting;
@@ -32,6 +33,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.py().get_type::<conv::ShapeatlasError>(),
     )?;
     m.add("NumericalError", m.py().get_type::<conv::NumericalError>())?;
+    appearance::register(m)?;
     body::register(m)?;
     pca::register(m)?;
     procrustes::register(m)?;

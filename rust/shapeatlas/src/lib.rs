@@ -3,6 +3,7 @@
 //! The numeric core of shapeatlas: statistical shape atlases and deformable registration of
 //! anatomy, in pure Rust (no Python dependency).
 //!
+//! - [`appearance`]: piecewise-affine warps of images between triangulated shapes (AAMs),
 //! - [`pca`]: PCA statistical shape models (thin SVD or the Gram eigenproblem),
 //! - [`procrustes`]: similarity / rigid fits and generalized Procrustes analysis,
 //! - [`rbf`]: radial-basis-function warps (thin-plate splines, scipy's kernels, compactly
@@ -46,6 +47,7 @@
 // `!(x > 0.0)` is the NaN-safe way to reject a value; keep it.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod appearance;
 pub mod body;
 pub mod error;
 pub mod fitting;
