@@ -114,3 +114,23 @@ def verse_radiographs(verse_correspondence):
         return cache[view]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def chest_vertebrae(data_dir):
+    """The chest CT, its label map, the label ids, and the 14 vertebrae T1-L2 in
+    correspondence: ``(ct, mask, ids, registered (14, V, 3), faces)`` (``density_cases``;
+    ~25 s on 2 cores)."""
+    from density_cases import label_ids, vertebra_meshes, vertebra_template
+
+    import shapeatlas as sa
+
+    folder = data_dir / "lidc-chest-ct-diffdrr"
+    ct = sa.Volume.from_nifti(require(folder / "cxr.nii.gz"))
+    mask = sa.Volume.from_nifti(require(folder / "mask.nii.gz"))
+    ids = label_ids(require(folder / "structures.csv").parent)
+    meshes = vertebra_meshes(mask, ids)
+    template = vertebra_template(require(data_dir / "verse-l1-vertebrae" / "ref_20.ply").parent)
+    atlas = sa.build_atlas(meshes, template, progress=False)
+    assert len(atlas.names) == len(meshes), [r for r in atlas.report if not r.ok]
+    return ct, mask, ids, np.asarray(atlas.registered), np.asarray(atlas.faces)

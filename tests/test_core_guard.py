@@ -1165,6 +1165,34 @@ def _base_mi() -> dict[str, Any]:
     return {"a": a, "b": b, "bins": 8, "mask": None}
 
 
+CUBE_TETS = np.array(
+    [[0, 1, 2, 6], [0, 2, 3, 6], [0, 3, 7, 6], [0, 7, 4, 6], [0, 4, 5, 6], [0, 5, 1, 6]],
+    dtype=np.uint32,
+)
+
+
+def _base_raster() -> dict[str, Any]:
+    """A cube of 6 tetrahedra filling the middle of the guard's volume grid."""
+    c = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=np.float64)
+    c = c[[0, 1, 3, 2, 4, 5, 7, 6]]  # corners in the order of CUBE_TETS
+    idx = 0.5 + c * (np.array(VOL_SHAPE) - 2.0)
+    nodes = VOL_ORIGIN + (idx * VOL_SPACING) @ VOL_DIRECTION.T
+    return {"grid": _vol_grid(), "nodes": nodes, "tets": CUBE_TETS.copy(), "skip_degenerate": False}
+
+
+def _check_raster(out: Any, a: dict[str, Any]) -> None:
+    vox, tet, bary = out
+    assert tet.shape == vox.shape and bary.shape == (len(vox), 4)
+    assert (vox < np.prod(VOL_SHAPE)).all() and (tet < len(a["tets"])).all()
+    np.testing.assert_allclose(bary.sum(axis=1), 1.0, atol=1e-9)
+
+
+def _check_basis(out: Any, a: dict[str, Any]) -> None:
+    d = a["degree"]
+    assert out.shape == (len(a["barycentric"]), (d + 1) * (d + 2) * (d + 3) // 6)
+    np.testing.assert_allclose(out.sum(axis=1), 1.0, atol=1e-9)
+
+
 SQUARE = np.array([[1.0, 1.0], [9.0, 1.0], [9.0, 7.0], [1.0, 7.0]])
 SQUARE_T = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
 
@@ -2615,6 +2643,50 @@ SPECS: dict[str, Spec] = {
     },
     # ViewCore
     "ViewCore": Spec(_base_view_new, _check_view_new, _recipes_view_new(), _view_fp),
+    "rasterize_tetrahedra": Spec(
+        _base_raster,
+        _check_raster,
+        {
+            **_grid_arg_recipes("grid"),
+            **_points_recipes("nodes"),
+            "nodes_few": Recipe(_mod("nodes", lambda p: np.ascontiguousarray(p[:5])), RAISE),
+            "tets_flat": Recipe(_set("tets", lambda: CUBE_TETS[:, [0, 1, 2, 2]].copy()), RAISE),
+            "tets_flat_skipped": Recipe(
+                _many(
+                    tets=lambda a: CUBE_TETS[:, [0, 1, 2, 2]].copy(),
+                    skip_degenerate=lambda a: True,
+                ),
+                OK,
+            ),
+            "tets_3_cols": Recipe(_set("tets", lambda: CUBE_TETS[:, :3].copy()), RAISE),
+            "tets_int64": Recipe(_mod("tets", lambda t: t.astype(np.int64)), RAISE),
+            "tets_out_of_range": Recipe(_mod("tets", lambda t: t + 100), RAISE),
+            "tets_none": Recipe(_val("tets", None), RAISE),
+            "outside_grid": Recipe(_mod("nodes", lambda p: p + 1e3), OK),
+            "skip_degenerate_none": Recipe(_val("skip_degenerate", None), RAISE),
+        },
+    ),
+    "bernstein_basis": Spec(
+        lambda: {"barycentric": _rng().dirichlet(np.ones(4), 7), "degree": 2},
+        _check_basis,
+        {
+            **_array_recipes(
+                "barycentric",
+                2,
+                {"n_by_3": lambda a: np.ascontiguousarray(a[:, :3]), "1d": lambda a: a[0].copy()},
+                empty=OK,
+            ),
+            **_uint_recipes("degree"),
+            "degree_7": Recipe(_val("degree", 7), RAISE),
+        },
+    ),
+    "bernstein_multi_indices": Spec(
+        lambda: {"degree": 3},
+        lambda out, a: (
+            None if out.shape == (20, 4) and (out.sum(1) == 3).all() else pytest.fail(str(out))
+        ),
+        {**_uint_recipes("degree"), "degree_7": Recipe(_val("degree", 7), RAISE)},
+    ),
     # PiecewiseAffineCore
     "PiecewiseAffineCore": Spec(
         _base_pwa_new,

@@ -33,13 +33,16 @@ DepthCamera, body
 AppearanceModel, appearance
     Active appearance models of 2D images (piecewise-affine warps in Rust, shape / texture /
     combined PCA, multi-resolution search).
+DensityAtlas, density
+    Shape + density atlases: tetrahedral meshes with Bernstein polynomial densities fitted to
+    CT, a joint PCA, instances rendered as volumes.
 Distortion, DistortionModel
     C-arm image distortion: Bernstein fields from bead phantoms, and their model over poses.
 """
 
 import numpy as _np
 
-from . import appearance, body, distortion, io, synth, validation
+from . import appearance, body, density, distortion, io, synth, validation
 from ._core import NumericalError, ShapeatlasError, __version__
 
 # A singular system is also numpy's LinAlgError (what scipy raises, so `except LinAlgError`
@@ -50,6 +53,7 @@ if not issubclass(NumericalError, _np.linalg.LinAlgError):
 from .appearance import AppearanceModel
 from .atlas import Atlas, RegistrationReport, build_atlas, register_template
 from .body import DepthCamera
+from .density import DensityAtlas
 from .distortion import Distortion, DistortionModel
 from .fitting import FitResult, complete, fit
 from .intensity import VolumeRegistration, register_volume
@@ -91,6 +95,8 @@ __all__ = [
     "__version__",
     "AppearanceModel",
     "appearance",
+    "DensityAtlas",
+    "density",
     "DepthCamera",
     "Distortion",
     "DistortionModel",

@@ -9,6 +9,9 @@ from numpy.typing import NDArray
 
 __version__: str
 __all__ = [
+    "bernstein_basis",
+    "bernstein_multi_indices",
+    "rasterize_tetrahedra",
     "PiecewiseAffineCore",
     "GramAccumulator",
     "GridCore",
@@ -285,6 +288,11 @@ def nonrigid_icp(
     callback: Any = None,
 ) -> tuple[_F64, int, bool, bool, float, float]: ...
 def nonrigid_default_schedule() -> list[tuple[float, float, int]]: ...
+def rasterize_tetrahedra(
+    grid: GridCore, nodes: _F64, tets: NDArray[np.uint32], skip_degenerate: bool
+) -> tuple[NDArray[np.uint64], NDArray[np.uint32], _F64]: ...
+def bernstein_basis(barycentric: _F64, degree: int) -> _F64: ...
+def bernstein_multi_indices(degree: int) -> NDArray[np.uint8]: ...
 
 @final
 class PiecewiseAffineCore:

@@ -15,6 +15,7 @@ use pyo3::prelude::*;
 mod appearance;
 mod body;
 mod conv;
+mod density;
 mod fitting;
 mod mesh;
 mod pca;
@@ -35,6 +36,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("NumericalError", m.py().get_type::<conv::NumericalError>())?;
     appearance::register(m)?;
     body::register(m)?;
+    density::register(m)?;
     pca::register(m)?;
     procrustes::register(m)?;
     rbf::register(m)?;

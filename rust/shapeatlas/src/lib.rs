@@ -4,6 +4,7 @@
 //! anatomy, in pure Rust (no Python dependency).
 //!
 //! - [`appearance`]: piecewise-affine warps of images between triangulated shapes (AAMs),
+//! - [`density`]: voxels of tetrahedral meshes and Bernstein polynomial densities over them,
 //! - [`pca`]: PCA statistical shape models (thin SVD or the Gram eigenproblem),
 //! - [`procrustes`]: similarity / rigid fits and generalized Procrustes analysis,
 //! - [`rbf`]: radial-basis-function warps (thin-plate splines, scipy's kernels, compactly
@@ -49,6 +50,7 @@
 
 pub mod appearance;
 pub mod body;
+pub mod density;
 pub mod error;
 pub mod fitting;
 pub mod mesh;
