@@ -146,6 +146,35 @@ def test_drr_through_a_distortion():
         )
 
 
+def test_view_projects_and_back_projects_through_a_distortion():
+    """``View.project(distortion=)`` is where the distorting C-arm shows a point;
+    ``View.rays(distortion=)`` of that pixel passes through the point again."""
+    shape = (128, 128)
+    view = sa.View.from_c_arm(1000.0, 600.0, 1.6, (128, 128))
+    truth = synth.CarmDistortion(60.0, shape, pincushion=2.0, sag=2.0)
+    grid = synth.bead_grid(shape, 10, margin=8)
+    d = Distortion.fit(grid, truth.forward(grid), shape, degree=4)
+    pts = np.random.default_rng(0).uniform(-40.0, 40.0, (20, 3))
+    ideal = view.project(pts)
+    seen = view.project(pts, distortion=d)
+    np.testing.assert_allclose(seen, d.distort_points(ideal))
+    np.testing.assert_allclose(seen, truth.forward(ideal), atol=0.05)
+    assert np.abs(seen - ideal).max() > 1.0
+    o, u = view.rays(seen, distortion=d)
+    # distance of each point from its ray: the inverse field's fit error (pixels) × the
+    # pixel size at the point (< 1.6 mm / magnification)
+    r = pts - o
+    dist = np.linalg.norm(r - (r * u).sum(axis=1, keepdims=True) * u, axis=1)
+    assert dist.max() < 0.05, dist.max()
+    # behind the source: NaN with or without the distortion
+    behind = view.source + (view.source - pts[:1])
+    assert np.isnan(view.project(behind, distortion=d)).all()
+    with pytest.raises(ValueError, match="image shape"):
+        view.project(pts, distortion=Distortion.fit(grid * 2, grid * 2, (256, 256), 3))
+    with pytest.raises(TypeError, match="distortion"):
+        view.rays(seen, distortion="pincushion")
+
+
 def test_distortion_is_picklable_and_json(tmp_path):
     grid = synth.bead_grid(SHAPE, 12)
     d = Distortion.fit(grid, synth.CarmDistortion(10.0).forward(grid), SHAPE, degree=4)

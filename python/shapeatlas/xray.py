@@ -281,12 +281,19 @@ class View:
         k, r, t = self._core.decompose()
         return k, r, t
 
-    def project(self, points: Any) -> NDArray[np.float64]:
+    def project(self, points: Any, *, distortion: Any = None) -> NDArray[np.float64]:
         """Pixels ``(M, 2)`` (u = column, v = row) of world ``points (M, 3)``; rows of NaN for
-        points at or behind the source (see :meth:`depth`)."""
+        points at or behind the source (see :meth:`depth`). With ``distortion`` (a
+        :class:`shapeatlas.Distortion` of this view's image size) the pixels are where that
+        C-arm's image shows the points."""
         p = as_points(points, "points", dim=3, min_points=0)
+        d = _check_distortion(distortion, self)
         uv, w = self._core.project(p)
-        uv[w <= 0] = np.nan
+        behind = w <= 0
+        if d is not None:
+            uv[behind] = 0.0
+            uv = d.distort_points(uv)
+        uv[behind] = np.nan
         return uv
 
     def depth(self, points: Any) -> NDArray[np.float64]:
@@ -294,10 +301,16 @@ class View:
         p = as_points(points, "points", dim=3, min_points=0)
         return self._core.project(p)[1]
 
-    def rays(self, pixels: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def rays(
+        self, pixels: Any, *, distortion: Any = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Back-projection rays through ``pixels (M, 2)``: ``(origins (M, 3), unit directions
-        (M, 3))``, all origins at the source."""
+        (M, 3))``, all origins at the source. With ``distortion``, ``pixels`` are positions
+        in the distorted image (as detected in it) and are corrected first."""
         px = as_points(pixels, "pixels", dim=2, min_points=0)
+        dist = _check_distortion(distortion, self)
+        if dist is not None:
+            px = dist.undistort_points(px)
         d = self._core.ray_directions(px)
         return np.tile(self._source, (len(px), 1)), d
 
@@ -346,6 +359,24 @@ class View:
 
     def __repr__(self) -> str:
         return f"View({self.width}×{self.height}, source={np.round(self._source, 2).tolist()})"
+
+
+def _check_distortion(distortion: Any, view: View) -> Any:
+    """``distortion`` (None or a Distortion of ``view``'s image size), or a clear error."""
+    if distortion is None:
+        return None
+    from .distortion import Distortion
+
+    if not isinstance(distortion, Distortion):
+        raise TypeError(
+            f"Expected `distortion` to be a shapeatlas.Distortion, got {type(distortion).__name__}"
+        )
+    if distortion.shape != (view.height, view.width):
+        raise ShapeatlasError(
+            "Expected `distortion` to have the view's image shape "
+            f"{(view.height, view.width)}, got {distortion.shape}"
+        )
+    return distortion
 
 
 def _view_from(matrix: Any, width: int, height: int, pixel_spacing: Any, mirrored: bool) -> View:
@@ -533,19 +564,7 @@ def drr(
         size): the DRR is rendered in the ideal geometry and then shown as that C-arm would
         (:meth:`Distortion.distort`; NaN where the distorted image sees outside the ideal one).
     """
-    if distortion is not None:
-        from .distortion import Distortion
-
-        if not isinstance(distortion, Distortion):
-            raise TypeError(
-                "Expected `distortion` to be a shapeatlas.Distortion, got "
-                f"{type(distortion).__name__}"
-            )
-        if distortion.shape != (view.height, view.width):
-            raise ShapeatlasError(
-                "Expected `distortion` to have the view's image shape "
-                f"{(view.height, view.width)}, got {distortion.shape}"
-            )
+    if _check_distortion(distortion, view) is not None:
         ideal = drr(
             volume,
             view,
