@@ -18,7 +18,7 @@ voxelize, signed_distance_volume, sample_inside, sample_profiles, mesh_from_volu
     Mesh ↔ volume.
 icp, nonrigid_icp
     Rigid/similarity ICP and non-rigid template fitting.
-fit, complete, ShapeModel.posterior
+fit, complete, fit_to_volume, ShapeModel.posterior
     A shape model fitted to a patient's surface, points or part of a bone, with its
     uncertainty.
 View, silhouette, project_mask, drr
@@ -55,6 +55,7 @@ from .atlas import Atlas, RegistrationReport, build_atlas, register_template
 from .body import DepthCamera
 from .density import DensityAtlas
 from .distortion import Distortion, DistortionModel
+from .fit_volume import fit_to_volume
 from .fitting import FitResult, complete, fit
 from .intensity import VolumeRegistration, register_volume
 from .mesh import Mesh, as_mesh
@@ -135,6 +136,7 @@ __all__ = [
     "sample_profiles",
     "mesh_from_volume",
     "fit",
+    "fit_to_volume",
     "complete",
     "FitResult",
     "VolumeRegistration",

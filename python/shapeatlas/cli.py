@@ -389,6 +389,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     atlas = Atlas.load(args.model)
     if atlas.faces is None:
         raise ShapeatlasError(f"the model in {args.model!r} has no faces: it cannot be fitted")
+    if args.target.lower().endswith((".nii", ".nii.gz")):
+        return _fit_ct(args, atlas)
     v, f = _read_target(args.target, read_mesh)
     target: Any = Mesh(v, f) if (len(f) and not args.partial) else v
     landmarks = None
@@ -446,12 +448,73 @@ def cmd_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def _init_matrix(path: str | None, what: str) -> Any:
+    """A SimilarityTransform from a JSON 4 × 4 matrix file, or None."""
+    from .procrustes import SimilarityTransform
+
+    if not path:
+        return None
+    with open(path, encoding="utf-8") as f:
+        m = np.asarray(json.load(f), dtype=np.float64)
+    if m.shape != (4, 4):
+        raise ShapeatlasError(f"Expected a 4 × 4 {what} matrix in {path!r}, got {m.shape}")
+    return SimilarityTransform.from_matrix(m)
+
+
+def _fit_ct(args: argparse.Namespace, atlas: Any) -> int:
+    """``shapeatlas fit atlas.h5 ct.nii.gz --init init.json -o bone.ply``."""
+    from .fit_volume import fit_to_volume
+    from .io import write_mesh
+    from .plots import plot_fit
+    from .volume import Volume
+
+    if args.partial or args.landmarks or args.refine:
+        raise ShapeatlasError(
+            "Expected no --partial, --landmarks or --refine with a CT target (its fit has its "
+            "own local deformation)"
+        )
+    init = _init_matrix(args.init, "model → CT world")
+    if init is None:
+        raise ShapeatlasError(
+            "Expected --init (a JSON 4 × 4 model → CT world matrix, a few mm and degrees from "
+            "the bone) for a CT target"
+        )
+    ct = Volume.from_nifti(args.target)
+    t0 = time.perf_counter()
+    res = fit_to_volume(atlas, ct, init, n_modes=args.n_modes, noise_variance=args.regularization)
+    seconds = time.perf_counter() - t0
+    write_mesh(args.output, (res.vertices, res.faces))
+    base = os.path.splitext(args.output)[0]
+    std = res.vertex_std
+    png = plot_fit(
+        res.vertices, res.faces, np.abs(res.extra["boundary_offset"]), std, base + "_fit.png"
+    )
+    report = {
+        "model": str(args.model),
+        "target": str(args.target),
+        "distance_mm": res.distance,
+        "beta": res.beta.tolist(),
+        "transform": res.transform.matrix.tolist(),
+        "iterations": res.iterations,
+        "converged": res.converged,
+        "boundary_strength": res.extra["boundary_strength"],
+        "seconds": seconds,
+        "vertex_std_mm": {"mean": float(std.mean()), "max": float(std.max())},
+    }
+    _write_json_atomic(base + "_fit.json", report)
+    d = res.distance["model_to_boundary"]
+    print(
+        f"fitted to the CT in {seconds:.2f} s ({res.iterations} iterations): mean offset to the "
+        f"boundary {d['mean']:.3f} mm; wrote {args.output}, {base}_fit.json and {png}"
+    )
+    return 0
+
+
 def cmd_reconstruct(args: argparse.Namespace) -> int:
     """Reconstruct a bone from calibrated X-ray images with an atlas: the mesh, a JSON report
     and one overlay PNG per view."""
     from .atlas import Atlas
     from .io import write_mesh
-    from .procrustes import SimilarityTransform
     from .reconstruct import read_image, reconstruct_from_xrays
     from .xray import View
 
@@ -464,13 +527,7 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
         raise ShapeatlasError(f"the model in {args.model!r} has no faces: it cannot be fitted")
     views = [View.from_json(p) for p in args.view]
     images = [read_image(p) for p in args.image]
-    init = None
-    if args.init:
-        with open(args.init, encoding="utf-8") as f:
-            m = np.asarray(json.load(f), dtype=np.float64)
-        if m.shape != (4, 4):
-            raise ShapeatlasError(f"Expected a 4 × 4 matrix in {args.init!r}, got {m.shape}")
-        init = SimilarityTransform.from_matrix(m)
+    init = _init_matrix(args.init, "model → world")
     t0 = time.perf_counter()
     res = reconstruct_from_xrays(
         atlas,
@@ -721,7 +778,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     ft = sub.add_parser("fit", help="fit an atlas to a patient's surface, points or part of a bone")
     ft.add_argument("model", help="atlas / model file (.h5 or .npz)")
-    ft.add_argument("target", help="the patient's surface or points (any mesh or point file)")
+    ft.add_argument(
+        "target",
+        help="the patient's surface or points (any mesh or point file), or a CT (.nii/.nii.gz)",
+    )
     ft.add_argument("-o", "--output", required=True, help="fitted mesh (e.g. fitted.ply)")
     ft.add_argument(
         "--partial", action="store_true", help="the target covers part of the bone: complete it"
@@ -731,6 +791,10 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--n-modes", type=int, default=None, help="fit at most this many modes")
     ft.add_argument(
         "--regularization", type=float, default=1.0, help="noise variance, mm² (default: 1)"
+    )
+    ft.add_argument(
+        "--init",
+        help="a CT target (.nii/.nii.gz): JSON 4 × 4 model → CT world matrix of a first placement",
     )
     ft.set_defaults(func=cmd_fit)
 
