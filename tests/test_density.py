@@ -118,7 +118,7 @@ def test_density_errors_name_the_argument(ball) -> None:
         DensityAtlas.build(shapes[..., :2], ball.faces, vol)
 
 
-def test_synthetic_atlas_instances_and_pickle(ball) -> None:
+def test_synthetic_atlas_instances_files_and_pickle(ball, tmp_path) -> None:
     """Balls of growing radius whose density grows towards the surface: the first mode
     carries size and density together; instances render as volumes."""
     g = _grid(0.8)
@@ -145,6 +145,13 @@ def test_synthetic_atlas_instances_and_pickle(ball) -> None:
     assert np.linalg.norm(c2 - c_true) < 0.05 * np.linalg.norm(c_true - c)
     other = pickle.loads(pickle.dumps(da))
     np.testing.assert_array_equal(other.instance_volume(like=g).data, vol.data)
+    da.save(tmp_path / "atlas.npz")
+    loaded = DensityAtlas.load(tmp_path / "atlas.npz")
+    np.testing.assert_allclose(loaded.instance_volume(like=g).data, vol.data, atol=1e-3)
+    np.testing.assert_allclose(loaded.poses[1].matrix, da.poses[1].matrix)
+    np.savez(tmp_path / "other.npz", x=np.zeros(2))
+    with pytest.raises(ValueError, match="format tag"):
+        DensityAtlas.load(tmp_path / "other.npz")
 
 
 # -- the chest CT's vertebrae ----------------------------------------------------------------------

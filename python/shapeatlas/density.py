@@ -470,6 +470,71 @@ class DensityAtlas:
         model = ShapeModel.build(joint[:, :, None], variance_kept=float(variance_kept))
         return cls(tm, np.asarray(surf.faces, np.int64), mean, d, model, w, fits, poses)
 
+    # -- files ---------------------------------------------------------------------------------
+
+    def save(self, path: Any) -> None:
+        """Write the atlas to ``path`` (``.npz``, no pickles; written atomically)."""
+        from .io import atomic_path
+
+        m = self.model
+        arrays: dict[str, Any] = {
+            "format": np.array("shapeatlas-density-atlas-1"),
+            "nodes": self.tetmesh.nodes,
+            "tets": self.tetmesh.tets,
+            "surface": self.tetmesh.surface,
+            "faces": self.faces,
+            "mean_surface": self.mean_surface,
+            "degree": np.array(self.degree),
+            "density_weight": np.array(self.density_weight),
+            "model/mean": m.mean,
+            "model/basis": m.basis,
+            "model/variance": m.variance,
+            "model/total_variance": np.array(m.total_variance),
+            "fits/coefficients": np.stack([f.coefficients for f in self.fits]),
+            "fits/rms": np.array([f.rms for f in self.fits]),
+            "fits/n_voxels": np.array([f.n_voxels for f in self.fits]),
+            "poses": np.stack([p.matrix for p in self.poses]),
+        }
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+    @classmethod
+    def load(cls, path: Any) -> DensityAtlas:
+        """An atlas written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+        if str(a.get("format", "")) != "shapeatlas-density-atlas-1":
+            raise ShapeatlasError(
+                "Expected `path` to be a density atlas written by DensityAtlas.save, got a file "
+                f"without its format tag: {path}"
+            )
+        model = ShapeModel(
+            a["model/mean"],
+            a["model/basis"],
+            a["model/variance"],
+            total_variance=float(a["model/total_variance"]),
+        )
+        fits = [
+            DensityFit(_readonly(c), float(r), int(n))
+            for c, r, n in zip(
+                a["fits/coefficients"], a["fits/rms"], a["fits/n_voxels"], strict=True
+            )
+        ]
+        poses = [SimilarityTransform.from_matrix(m) for m in a["poses"]]
+        tm = TetMesh(
+            _readonly(a["nodes"]), _readonly(a["tets"].astype(np.int64)), _readonly(a["surface"])
+        )
+        return cls(
+            tm,
+            a["faces"].astype(np.int64),
+            a["mean_surface"],
+            int(a["degree"]),
+            model,
+            float(a["density_weight"]),
+            fits,
+            poses,
+        )
+
     # -- instances -----------------------------------------------------------------------------
 
     def _split(self, x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
