@@ -21,6 +21,7 @@ __all__ = [
     "as_points",
     "as_vector",
     "as_index_array",
+    "as_cells",
     "is_mesh_like",
     "fmt_shape",
 ]
@@ -150,6 +151,20 @@ def as_index_array(x: Any, name: str, *, upper: int) -> NDArray[np.uint64]:
         bad = arr[(arr < 0) | (arr >= upper)][0]
         raise ShapeatlasError(f"Expected `{name}` to hold indices in [0, {upper}), got {bad}")
     return contiguous(arr, np.uint64)
+
+
+def as_cells(x: Any, name: str, *, width: int, upper: int, letter: str = "T") -> NDArray[np.uint32]:
+    """Convert ``x`` to a non-empty ``(T, width)`` uint32 array of indices in ``[0, upper)``
+    (triangles, tetrahedra)."""
+    t = np.asarray(x)
+    if t.dtype == np.bool_ or not np.issubdtype(t.dtype, np.integer):
+        raise TypeError(f"Expected `{name}` to be integer indices, got dtype {t.dtype}")
+    if t.ndim != 2 or t.shape[1] != width or t.shape[0] == 0:
+        raise ShapeatlasError(f"Expected `{name}` to have shape ({letter}, {width}), got {t.shape}")
+    if t.min() < 0 or t.max() >= upper:
+        bad = int(t.min()) if t.min() < 0 else int(t.max())
+        raise ShapeatlasError(f"Expected `{name}` to hold indices in [0, {upper}), got {bad}")
+    return contiguous(t, np.uint32)
 
 
 def check_positive_int(x: Any, name: str, *, minimum: int = 1) -> int:

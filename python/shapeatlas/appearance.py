@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import as_array, as_points, check_positive_int, check_real, contiguous
+from ._checks import as_array, as_cells, as_points, check_positive_int, check_real, contiguous
 from ._core import ShapeatlasError
 from .model import ShapeModel
 from .procrustes import SimilarityTransform, generalized_procrustes, procrustes
@@ -71,17 +71,7 @@ def _image(x: Any, name: str) -> NDArray[Any]:
 
 
 def _triangles(x: Any, n_points: int) -> NDArray[np.uint32]:
-    t = np.asarray(x)
-    if t.dtype == np.bool_ or not np.issubdtype(t.dtype, np.integer):
-        raise TypeError(f"Expected `triangles` to be integer indices, got dtype {t.dtype}")
-    if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] == 0:
-        raise ShapeatlasError(f"Expected `triangles` to have shape (T, 3), got {t.shape}")
-    if t.min() < 0 or t.max() >= n_points:
-        raise ShapeatlasError(
-            f"Expected `triangles` to hold indices in [0, {n_points}), got "
-            f"{int(t.min()) if t.min() < 0 else int(t.max())}"
-        )
-    return contiguous(t, np.uint32)
+    return as_cells(x, "triangles", width=3, upper=n_points)
 
 
 class PiecewiseAffineWarp:

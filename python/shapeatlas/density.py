@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import as_array, as_points, check_positive_int, check_real, contiguous
+from ._checks import as_array, as_cells, as_points, check_positive_int, check_real, contiguous
 from ._core import ShapeatlasError
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
@@ -86,17 +86,7 @@ class TetMesh:
 
 
 def _check_tets(tets: Any, n_nodes: int) -> NDArray[np.uint32]:
-    t = np.asarray(tets)
-    if t.dtype == np.bool_ or not np.issubdtype(t.dtype, np.integer):
-        raise TypeError(f"Expected `tets` to be integer indices, got dtype {t.dtype}")
-    if t.ndim != 2 or t.shape[1] != 4 or t.shape[0] == 0:
-        raise ShapeatlasError(f"Expected `tets` to have shape (T, 4), got {t.shape}")
-    if t.min() < 0 or t.max() >= n_nodes:
-        raise ShapeatlasError(
-            f"Expected `tets` to hold indices in [0, {n_nodes}), got "
-            f"{int(t.min()) if t.min() < 0 else int(t.max())}"
-        )
-    return contiguous(t, np.uint32)
+    return as_cells(tets, "tets", width=4, upper=n_nodes)
 
 
 def tetrahedralize(mesh: Any, spacing: float | None = None) -> TetMesh:
