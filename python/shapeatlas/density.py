@@ -441,9 +441,8 @@ class DensityAtlas:
         for i in range(n):
             nodes_w = _carry(tm, mean, arr[i])
             fits.append(_fit(layout, vols[i], nodes_w, reg))
-            t = procrustes(tm.nodes, nodes_w)  # model frame -> world
-            poses.append(t)
-            nodes_aligned.append(t.inverse()(nodes_w))
+            poses.append(procrustes(tm.nodes, nodes_w))  # model frame -> world
+            nodes_aligned.append(poses[-1].inverse()(nodes_w))
         x_shape = np.stack(nodes_aligned).reshape(n, -1)
         x_dens = np.stack([f.coefficients for f in fits])
         if density_weight is None:
@@ -531,6 +530,11 @@ class DensityAtlas:
         k = 3 * self.n_nodes
         return x[:k].reshape(-1, 3), x[k:] / self.density_weight
 
+    def _align(self, nodes: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Nodes in the model frame, aligned as the training shapes were (the inverse of the
+        mean's similarity onto them: a scaled Procrustes fit is not symmetric)."""
+        return procrustes(self.tetmesh.nodes, nodes).inverse()(nodes)
+
     def instance(self, beta: Any = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(nodes (N, 3) model frame, coefficients (C,))`` of standardized coefficients
         ``beta`` (default: the mean)."""
@@ -545,7 +549,7 @@ class DensityAtlas:
             raise ShapeatlasError(
                 f"Expected `coefficients` to have shape ({self.n_coefficients},), got {c.shape}"
             )
-        aligned = procrustes(p, self.tetmesh.nodes)(p)
+        aligned = self._align(p)
         x = np.concatenate([aligned.ravel(), self.density_weight * c])
         return self.model.project(x[:, None])
 
@@ -580,7 +584,7 @@ class DensityAtlas:
             density on the chest CT's vertebrae; BENCHMARKS.md).
         """
         p = as_points(nodes, "nodes", dim=3, n=self.n_nodes)
-        aligned = procrustes(p, self.tetmesh.nodes)(p).ravel()
+        aligned = self._align(p).ravel()
         k = 3 * self.n_nodes
         if noise_variance is None:
             basis = self.model.basis[:k] * self.model.std
