@@ -27,7 +27,7 @@ and :meth:`shapeatlas.View.project`.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -178,13 +178,13 @@ class PiecewiseAffineWarp:
             The shape-free patch, in the order of :attr:`pixels`.
         """
         img = _image(image, "image")
-        p = as_points(points, "points", dim=2, n=self._points.shape[0])
+        p = as_points(points, "points", dim=2)  # the core checks the count
         return self._core.warp(img, p)
 
     def positions(self, points: Any) -> NDArray[np.float64]:
         """(P, 2): where each sampled pixel lies when the triangles are moved onto
         ``points (L, 2)``."""
-        p = as_points(points, "points", dim=2, n=self._points.shape[0])
+        p = as_points(points, "points", dim=2)  # the core checks the count
         return self._core.positions(p)
 
     def image(self, values: Any, fill: float = float("nan")) -> NDArray[np.float64]:
@@ -397,7 +397,7 @@ def _check_training(images: Any, landmarks: Any) -> tuple[list[NDArray[Any]], ND
     out: list[NDArray[Any]] = []
     for i, im in enumerate(imgs):
         a = _image(im, f"images[{i}]")
-        if a.shape != out[0].shape if out else False:
+        if out and a.shape != out[0].shape:
             raise ShapeatlasError(
                 f"Expected `images[{i}]` to have the shape of `images[0]` {out[0].shape}, "
                 f"got {a.shape}"
@@ -408,6 +408,9 @@ def _check_training(images: Any, landmarks: Any) -> tuple[list[NDArray[Any]], ND
     for i, lm in enumerate(lms_in[1:], start=1):
         lms.append(as_points(lm, f"landmarks[{i}]", dim=2, n=first.shape[0]))
     return out, np.stack(lms)
+
+
+_AAM_FORMAT = "shapeatlas-aam-1"
 
 
 class AppearanceModel:
@@ -563,9 +566,10 @@ class AppearanceModel:
         order = np.linspace(0, len(imgs) - 1, min(n_jac, len(imgs))).round().astype(int)
         order = np.unique(order)
 
+        all_pyramids = [_pyramid(im, n_levels) for im in imgs]
         built = []
         for level in range(n_levels):
-            pyramids = [_pyramid(im, level + 1)[level] for im in imgs]
+            pyramids = [p[level] for p in all_pyramids]
             ref = mean / 2.0**level
             lo = ref.min(axis=0)
             offset = 1.0 - lo
@@ -631,7 +635,7 @@ class AppearanceModel:
                 ]
             )
             built.append(
-                _replace(
+                replace(
                     lvl,
                     update=_readonly(np.linalg.pinv(jac)),
                     shape_jacobian=_readonly(jac_po),
@@ -644,10 +648,9 @@ class AppearanceModel:
 
     def save(self, path: Any) -> None:
         """Write the model to ``path`` (``.npz``, no pickles; written atomically)."""
-        from .io import atomic_path
+        from .io import write_tagged_npz
 
         arrays: dict[str, Any] = {
-            "format": np.array("shapeatlas-aam-1"),
             "triangles": self._triangles,
             "image_shape": np.asarray(self._image_shape, dtype=np.int64),
             "n_levels": np.array(self.n_levels),
@@ -665,19 +668,14 @@ class AppearanceModel:
             arrays[f"{k}/residual_energy"] = np.array(lv.residual_energy)
             _put_model(arrays, f"{k}/texture", lv.texture)
             _put_model(arrays, f"{k}/combined", lv.combined)
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+        write_tagged_npz(path, _AAM_FORMAT, arrays)
 
     @classmethod
     def load(cls, path: Any) -> AppearanceModel:
         """A model written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as z:
-            a = {k: z[k] for k in z.files}
-        if str(a.get("format", "")) != "shapeatlas-aam-1":
-            raise ShapeatlasError(
-                f"Expected `path` to be an appearance model written by AppearanceModel.save, "
-                f"got a file without its format tag: {path}"
-            )
+        from .io import read_tagged_npz
+
+        a = read_tagged_npz(path, _AAM_FORMAT, "AppearanceModel.save")
         shape_model = _get_model(a, "shape")
         tri = a["triangles"].astype(np.int64)
         levels = []
@@ -1039,12 +1037,6 @@ def _get_model(a: dict[str, Any], key: str) -> ShapeModel:
         a[f"{key}/variance"],
         total_variance=float(a[f"{key}/total_variance"]),
     )
-
-
-def _replace(lv: _Level, **kw: Any) -> _Level:
-    from dataclasses import replace
-
-    return replace(lv, **kw)
 
 
 def _pose_from(mean: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:

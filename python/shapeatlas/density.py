@@ -312,6 +312,9 @@ def _volumes(volumes: Any, n: int) -> list[Volume]:
     )
 
 
+_DENSITY_FORMAT = "shapeatlas-density-atlas-1"
+
+
 class DensityAtlas:
     """A statistical atlas of shape and density on a tetrahedral mesh. Immutable; build one
     with :meth:`build`.
@@ -463,11 +466,10 @@ class DensityAtlas:
 
     def save(self, path: Any) -> None:
         """Write the atlas to ``path`` (``.npz``, no pickles; written atomically)."""
-        from .io import atomic_path
+        from .io import write_tagged_npz
 
         m = self.model
         arrays: dict[str, Any] = {
-            "format": np.array("shapeatlas-density-atlas-1"),
             "nodes": self.tetmesh.nodes,
             "tets": self.tetmesh.tets,
             "surface": self.tetmesh.surface,
@@ -484,19 +486,14 @@ class DensityAtlas:
             "fits/n_voxels": np.array([f.n_voxels for f in self.fits]),
             "poses": np.stack([p.matrix for p in self.poses]),
         }
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+        write_tagged_npz(path, _DENSITY_FORMAT, arrays)
 
     @classmethod
     def load(cls, path: Any) -> DensityAtlas:
         """An atlas written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as z:
-            a = {k: z[k] for k in z.files}
-        if str(a.get("format", "")) != "shapeatlas-density-atlas-1":
-            raise ShapeatlasError(
-                "Expected `path` to be a density atlas written by DensityAtlas.save, got a file "
-                f"without its format tag: {path}"
-            )
+        from .io import read_tagged_npz
+
+        a = read_tagged_npz(path, _DENSITY_FORMAT, "DensityAtlas.save")
         model = ShapeModel(
             a["model/mean"],
             a["model/basis"],

@@ -237,10 +237,8 @@ def fit_to_volume(
             "hausdorff": float(a.max()),
         }
     }
-    if post is None:
-        post = model.posterior(
-            model.mean[:4], np.arange(4), noise_variance=1e6
-        )  # nothing observed: the prior (same points and faces)
+    if post is None:  # no level updated the modes: nothing conditions the model
+        post = model
     converged = len(history) >= 2 and abs(history[-1] - history[-2]) < 0.1 * st
     return FitResult(
         vertices=vertices,

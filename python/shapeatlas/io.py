@@ -404,6 +404,25 @@ def _fixed(text: str) -> np.bytes_:
     return np.bytes_(text.encode("ascii", "replace"))
 
 
+def write_tagged_npz(path: Any, tag: str, arrays: dict[str, Any]) -> None:
+    """Write ``arrays`` to ``path`` as ``.npz`` (no pickles) with a ``format`` tag, atomically."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, format=np.array(tag), **arrays)
+
+
+def read_tagged_npz(path: Any, tag: str, writer: str) -> dict[str, Any]:
+    """The arrays of a file :func:`write_tagged_npz` wrote with ``tag`` (``writer`` names the
+    method that writes such files, for the error message)."""
+    with np.load(path, allow_pickle=False) as z:
+        a = {k: z[k] for k in z.files}
+    if str(a.pop("format", "")) != tag:
+        raise ShapeatlasError(
+            f"Expected `path` to be a file written by {writer}, got a file without its format "
+            f"tag: {path}"
+        )
+    return a
+
+
 def save_model(model: Any, path: Any, extras: dict[str, Any] | None = None) -> None:
     """Write a :class:`~shapeatlas.ShapeModel` atomically; the format from the suffix.
 
