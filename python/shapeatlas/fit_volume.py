@@ -247,7 +247,6 @@ def fit_to_volume(
         beta=beta,
         model_vertices=model_vertices,
         distance=dist,
-        posterior=post,
         history=np.asarray(history),
         iterations=len(history),
         converged=bool(converged),
@@ -259,4 +258,5 @@ def fit_to_volume(
             "starts": len(offsets),
         },
         model=model,
+        _posterior=post,
     )

@@ -14,8 +14,9 @@ correction in between (Grupp et al. 2015), so there is no seam.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, partial
 from typing import Any
 
 import numpy as np
@@ -52,7 +53,8 @@ class FitResult:
         (every fitted vertex; for points, to the nearest point), ``"target_to_model"`` (every
         target point to the fitted surface), and ``"symmetric"`` (their mean) for a surface.
     posterior : ShapeModel
-        The model (in model space) conditioned on the final correspondences.
+        (A property, computed on first access.) The model (in model space) conditioned on
+        the final correspondences.
     vertex_std : (V,) float64
         (A property, computed on first access.) Per-vertex uncertainty of the result in the
         target's space (world units): the posterior's ``vertex_std()`` combined with the
@@ -75,13 +77,24 @@ class FitResult:
     beta: NDArray[np.float64]
     model_vertices: NDArray[np.float64]
     distance: dict[str, dict[str, float]]
-    posterior: ShapeModel
     history: NDArray[np.float64]
     iterations: int
     converged: bool
     refine: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     model: ShapeModel | None = field(default=None, repr=False)
+    #: the posterior, or a function of no arguments that computes it
+    _posterior: ShapeModel | Callable[[], ShapeModel] | None = field(default=None, repr=False)
+
+    @cached_property
+    def posterior(self) -> ShapeModel:
+        """The model conditioned on the final correspondences (computed on first access)."""
+        p = self._posterior
+        if isinstance(p, ShapeModel):
+            return p
+        if p is None:
+            raise AttributeError("this FitResult was made without a posterior")
+        return p()
 
     @cached_property
     def vertex_std(self) -> NDArray[np.float64]:
@@ -382,8 +395,12 @@ def fit(
             stacklevel=2,
         )
     cv = np.asarray(r["correspondence_vertices"], dtype=np.int64)
-    post = model.posterior(
-        r["correspondence_points"], cv, noise_variance=float(regularization) / transform.scale**2
+    # the posterior on first access (it costs as much as a few iterations of the fit)
+    post = partial(
+        model.posterior,
+        np.asarray(r["correspondence_points"]),
+        cv,
+        noise_variance=float(regularization) / transform.scale**2,
     )
     vertices = model_vertices
     if refine == "rbf":
@@ -404,7 +421,6 @@ def fit(
         beta=np.asarray(r["beta"]),
         model_vertices=model_vertices,
         distance=model_distance if refine is None else _distances(vertices, model.faces, tgt),
-        posterior=post,
         history=np.asarray(r["history"]),
         iterations=int(r["iterations"]),
         converged=bool(r["converged"]),
@@ -416,6 +432,7 @@ def fit(
             "search": search,
         },
         model=model,
+        _posterior=post,
     )
 
 

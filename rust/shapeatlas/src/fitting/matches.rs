@@ -5,8 +5,6 @@ use super::{FitOptions, FitTarget, Robust};
 use crate::error::Result;
 use crate::mesh::P3;
 use crate::procrustes::Similarity;
-use crate::spatial::KdTree;
-use rayon::prelude::*;
 
 /// One match: a point of the model surface (a barycentric combination of up to three model
 /// vertices) and the target point it should move to.
@@ -85,6 +83,7 @@ impl Matches {
         rings: &OneRings,
         target: FitTarget<'_>,
         backward_points: &[P3],
+        backward_hints: &mut [u32],
         landmarks: &[(u32, P3)],
         options: &FitOptions,
     ) -> Result<Self> {
@@ -111,7 +110,7 @@ impl Matches {
         // target → model: every (sampled) target point to its closest model surface point
         let backward = matches!(target, FitTarget::Points(_)) || options.symmetric;
         if backward && !faces.is_empty() {
-            let cp = closest_on_surface(y, faces, rings, backward_points);
+            let cp = closest_on_surface(y, faces, rings, backward_points, backward_hints);
             let dist: Vec<f64> = cp.iter().map(|c| c.2).collect();
             let w = robust_weights(&dist, options);
             let total: f64 = w.iter().sum();
@@ -185,39 +184,37 @@ fn face_normal(y: &[P3], f: [u32; 3]) -> P3 {
     }
 }
 
-/// At most `max` of `points`, evenly strided (all of them when there are fewer).
-pub(super) fn subsample(points: &[P3], max: usize) -> Vec<P3> {
-    if points.len() <= max {
-        return points.to_vec();
+/// The indices of at most `max` of `n` points, evenly strided (all of them when there are
+/// fewer).
+pub(super) fn subsample(n: usize, max: usize) -> Vec<usize> {
+    if n <= max {
+        return (0..n).collect();
     }
-    let step = points.len() as f64 / max as f64;
+    let step = n as f64 / max as f64;
     (0..max)
-        .map(|i| points[((i as f64 * step) as usize).min(points.len() - 1)])
+        .map(|i| ((i as f64 * step) as usize).min(n - 1))
         .collect()
 }
 
-/// Distances of the fitted `vertices` to the target (a point target: to its nearest point),
-/// and of every target point to the fitted surface.
+/// Distances of the fitted `vertices` to a mesh target (empty for a point target: a part of
+/// the surface says nothing about the model's distance elsewhere), and of every target point
+/// to the fitted surface (`hints`: as for [`closest_on_surface`]).
 pub(super) fn distances(
     vertices: &[P3],
     faces: &[[u32; 3]],
     rings: &OneRings,
     target: FitTarget<'_>,
-    tree: Option<&KdTree>,
     target_points: &[P3],
+    hints: &mut [u32],
 ) -> (Vec<f64>, Vec<f64>) {
-    let forward = match (target, tree) {
-        (FitTarget::Mesh(m), _) => m.closest_points_of(vertices).distances,
-        (FitTarget::Points(_), Some(t)) => vertices
-            .par_iter()
-            .map(|q| t.nearest(*q).map_or(f64::INFINITY, |(_, d2)| d2.sqrt()))
-            .collect(),
-        (FitTarget::Points(_), None) => vec![f64::NAN; vertices.len()],
+    let forward = match target {
+        FitTarget::Mesh(m) => m.closest_points_of(vertices).distances,
+        FitTarget::Points(_) => Vec::new(),
     };
     let backward = if faces.is_empty() {
         Vec::new()
     } else {
-        closest_on_surface(vertices, faces, rings, target_points)
+        closest_on_surface(vertices, faces, rings, target_points, hints)
             .into_iter()
             .map(|c| c.2)
             .collect()

@@ -33,7 +33,6 @@ use crate::error::{Error, Result};
 use crate::mesh::{TriMesh, P3};
 use crate::pca::PcaModel;
 use crate::procrustes::{fit_similarity, ProcrustesOptions, Similarity};
-use crate::spatial::KdTree;
 use faer::MatRef;
 use matches::Matches;
 pub(crate) use matches::Observation;
@@ -66,8 +65,7 @@ pub struct FitResult {
     pub iterations: usize,
     /// Whether the objective's relative change fell below the tolerance.
     pub converged: bool,
-    /// Distance of every fitted vertex to the target (`(V,)`; for a point target, to the
-    /// nearest target point).
+    /// Distance of every fitted vertex to a mesh target (`(V,)`; empty for a point target).
     pub forward_distances: Vec<f64>,
     /// Distance of every target point (a mesh's vertices) to the fitted surface.
     pub backward_distances: Vec<f64>,
@@ -154,11 +152,11 @@ pub fn fit(
             row: i,
         });
     }
-    let tree = match target {
-        FitTarget::Points(_) => Some(KdTree::new(target_points.clone())),
-        FitTarget::Mesh(_) => None,
-    };
-    let backward_points = matches::subsample(&target_points, options.max_target_points);
+    let backward_index = matches::subsample(target_points.len(), options.max_target_points);
+    let backward_points: Vec<P3> = backward_index.iter().map(|&i| target_points[i]).collect();
+    // each backward point's nearest model vertex in the last iteration: it bounds the next
+    // search (the model moves little between iterations)
+    let mut backward_hints = vec![u32::MAX; backward_points.len()];
     let rings = surface::OneRings::new(v, faces);
     let mut t = init.clone();
     let mut beta = vec![0.0; k];
@@ -178,6 +176,7 @@ pub fn fit(
             &rings,
             target,
             &backward_points,
+            &mut backward_hints,
             landmarks,
             options,
         )?;
@@ -216,14 +215,12 @@ pub fn fit(
     let correspondences = last_matches.map_or_else(Vec::new, |m| m.per_vertex_model_space(&t, v));
     let model_points = phi.instance(&beta);
     let vertices: Vec<P3> = model_points.iter().map(|q| t.apply_point(*q)).collect();
-    let (forward_distances, backward_distances) = matches::distances(
-        &vertices,
-        faces,
-        &rings,
-        target,
-        tree.as_ref(),
-        &target_points,
-    );
+    let mut hints = vec![u32::MAX; target_points.len()];
+    for (&i, &h) in backward_index.iter().zip(&backward_hints) {
+        hints[i] = h;
+    }
+    let (forward_distances, backward_distances) =
+        matches::distances(&vertices, faces, &rings, target, &target_points, &mut hints);
     Ok(FitResult {
         transform: t,
         beta,
@@ -378,108 +375,93 @@ impl Phi {
             let q = o.model_point(&x);
             c += (sr * Vector3::new(q[0], q[1], q[2]) + tr) * (o.weight / wsum);
         }
-        // normal equations, accumulated in parallel over the matches
+        // the normal equations A δ = −g with A = Jᵀ W J, g = Jᵀ W r over the matches, where
+        // W = w (pw I + n nᵀ) (point-to-point plus point-to-plane; n a unit normal, or zero):
+        // the rows S J and S r with S = W^½ = √w (√pw I + (√(pw + 1) − √pw) n nᵀ) are built in
+        // parallel (3 per match), then A = (S J)ᵀ (S J) and g = (S J)ᵀ (S r) are one matrix
+        // product each (in a fixed order: the same result on any number of threads)
         let srm: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| sr[(i, j)]));
-        // fixed chunks summed in order: the same result on any number of threads
-        let partial: Vec<(Vec<f64>, Vec<f64>)> = obs
-            .par_chunks(1024)
-            .map(|chunk| {
-                chunk.iter().fold(
-                    (vec![0.0; n * n], vec![0.0; n], vec![0.0; 3 * n]),
-                    |(mut av, mut gv, mut jac), o| {
-                        let q = o.model_point(&x);
-                        let y = sr * Vector3::new(q[0], q[1], q[2]) + tr;
-                        let res = [y[0] - o.target[0], y[1] - o.target[1], y[2] - o.target[2]];
-                        let rel = [y[0] - c[0], y[1] - c[1], y[2] - c[2]];
-                        jac.iter_mut().for_each(|v| *v = 0.0);
-                        // row d of J: [∂y_d/∂ω, ∂y_d/∂δt, ∂y_d/∂δlog s, ∂y_d/∂β]
-                        if np > 0 {
-                            // ∂y/∂ω = −[y − c]ₓ
-                            let skew = [
-                                [0.0, rel[2], -rel[1]],
-                                [-rel[2], 0.0, rel[0]],
-                                [rel[1], -rel[0], 0.0],
-                            ];
-                            for d in 0..3 {
-                                jac[d * n..d * n + 3].copy_from_slice(&skew[d]);
-                                jac[d * n + 3 + d] = 1.0;
-                                if np == 7 {
-                                    jac[d * n + 6] = rel[d];
-                                }
-                            }
+        let m = obs.len();
+        let mut jm = vec![0.0; 3 * m * n];
+        let mut rv = vec![0.0; 3 * m];
+        jm.par_chunks_mut(3 * n)
+            .zip(rv.par_chunks_mut(3))
+            .zip(obs.par_iter())
+            .with_min_len(256)
+            .for_each(|((jac, rr), o)| {
+                let q = o.model_point(&x);
+                let y = sr * Vector3::new(q[0], q[1], q[2]) + tr;
+                let res = [y[0] - o.target[0], y[1] - o.target[1], y[2] - o.target[2]];
+                let rel = [y[0] - c[0], y[1] - c[1], y[2] - c[2]];
+                // row d of J: [∂y_d/∂ω, ∂y_d/∂δt, ∂y_d/∂δlog s, ∂y_d/∂β]
+                if np > 0 {
+                    // ∂y/∂ω = −[y − c]ₓ
+                    let skew = [
+                        [0.0, rel[2], -rel[1]],
+                        [-rel[2], 0.0, rel[0]],
+                        [rel[1], -rel[0], 0.0],
+                    ];
+                    for d in 0..3 {
+                        jac[d * n..d * n + 3].copy_from_slice(&skew[d]);
+                        jac[d * n + 3 + d] = 1.0;
+                        if np == 7 {
+                            jac[d * n + 6] = rel[d];
                         }
-                        for (&vi, &wb) in o.vertices.iter().zip(&o.barycentric) {
-                            if wb == 0.0 {
-                                continue;
-                            }
-                            for e in 0..3 {
-                                let src = &self.rows
-                                    [(3 * vi as usize + e) * k..(3 * vi as usize + e + 1) * k];
-                                for d in 0..3 {
-                                    let f = wb * srm[d][e];
-                                    let dst = &mut jac[d * n + np..d * n + np + k];
-                                    for (dv, sv) in dst.iter_mut().zip(src) {
-                                        *dv += f * sv;
-                                    }
-                                }
-                            }
-                        }
-                        let w = o.weight / sigma2;
-                        let mut add = |row: &[f64], r: f64, w: f64| {
-                            for i in 0..n {
-                                let wi = w * row[i];
-                                if wi == 0.0 {
-                                    continue;
-                                }
-                                gv[i] += wi * r;
-                                for j in 0..=i {
-                                    av[i * n + j] += wi * row[j];
-                                }
-                            }
-                        };
-                        let pw = if o.normal == [0.0; 3] {
-                            1.0
-                        } else {
-                            o.point_weight
-                        };
-                        for d in 0..3 {
-                            add(&jac[d * n..(d + 1) * n], res[d], w * pw);
-                        }
-                        if o.normal != [0.0; 3] {
-                            let nv = o.normal;
-                            let row: Vec<f64> = (0..n)
-                                .map(|i| {
-                                    nv[0] * jac[i] + nv[1] * jac[n + i] + nv[2] * jac[2 * n + i]
-                                })
-                                .collect();
-                            let rn = nv[0] * res[0] + nv[1] * res[1] + nv[2] * res[2];
-                            add(&row, rn, w);
-                        }
-                        (av, gv, jac)
-                    },
-                )
-            })
-            .map(|(a, g, _)| (a, g))
-            .collect();
-        let mut av = vec![0.0; n * n];
-        let mut gv = vec![0.0; n];
-        for (a, g) in &partial {
-            av.iter_mut().zip(a).for_each(|(x, y)| *x += y);
-            gv.iter_mut().zip(g).for_each(|(x, y)| *x += y);
-        }
-        let mut a =
-            DMatrix::<f64>::from_fn(
-                n,
-                n,
-                |i, j| {
-                    if j <= i {
-                        av[i * n + j]
-                    } else {
-                        av[j * n + i]
                     }
-                },
-            );
-        let mut g = DVector::<f64>::from_column_slice(&gv);
+                }
+                for (&vi, &wb) in o.vertices.iter().zip(&o.barycentric) {
+                    if wb == 0.0 {
+                        continue;
+                    }
+                    for e in 0..3 {
+                        let src =
+                            &self.rows[(3 * vi as usize + e) * k..(3 * vi as usize + e + 1) * k];
+                        for d in 0..3 {
+                            let f = wb * srm[d][e];
+                            let dst = &mut jac[d * n + np..d * n + np + k];
+                            for (dv, sv) in dst.iter_mut().zip(src) {
+                                *dv += f * sv;
+                            }
+                        }
+                    }
+                }
+                let w = o.weight / sigma2;
+                let nv = o.normal;
+                let pw = if nv == [0.0; 3] { 1.0 } else { o.point_weight };
+                let (a, b) = ((w * pw).sqrt(), w.sqrt() * ((pw + 1.0).sqrt() - pw.sqrt()));
+                let sm: [[f64; 3]; 3] = std::array::from_fn(|i| {
+                    std::array::from_fn(|j| if i == j { a } else { 0.0 } + b * nv[i] * nv[j])
+                });
+                let apply = |v: [f64; 3]| -> [f64; 3] {
+                    std::array::from_fn(|i| sm[i][0] * v[0] + sm[i][1] * v[1] + sm[i][2] * v[2])
+                };
+                rr.copy_from_slice(&apply(res));
+                for i in 0..n {
+                    let sv = apply([jac[i], jac[n + i], jac[2 * n + i]]);
+                    (jac[i], jac[n + i], jac[2 * n + i]) = (sv[0], sv[1], sv[2]);
+                }
+            });
+        let jr = MatRef::from_row_major_slice(&jm, 3 * m, n);
+        let mut am = faer::Mat::<f64>::zeros(n, n);
+        faer::linalg::matmul::matmul(
+            am.as_mut(),
+            faer::Accum::Replace,
+            jr.transpose(),
+            jr,
+            1.0,
+            faer::Par::Seq,
+        );
+        let mut gm = faer::Mat::<f64>::zeros(n, 1);
+        faer::linalg::matmul::matmul(
+            gm.as_mut(),
+            faer::Accum::Replace,
+            jr.transpose(),
+            MatRef::from_column_major_slice(&rv, 3 * m, 1),
+            1.0,
+            faer::Par::Seq,
+        );
+        let mut a = DMatrix::<f64>::from_fn(n, n, |i, j| am[(i, j)]);
+        let mut g = DVector::<f64>::from_fn(n, |i, _| gm[(i, 0)]);
         for cc in 0..k {
             a[(np + cc, np + cc)] += 1.0;
             g[np + cc] += beta[cc];

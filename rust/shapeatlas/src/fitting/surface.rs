@@ -48,35 +48,57 @@ impl OneRings {
 pub(super) type SurfacePoint = (u32, [f64; 3], f64);
 
 /// The closest point of each query on the surface `(vertices, faces)`.
+///
+/// `hints (queries.len(),)`: for each query, a vertex near its answer (the answer of the
+/// previous iteration; `u32::MAX`: none, then the previous query's answer bounds the search),
+/// overwritten with the nearest vertex found. Hints only bound the search: the answer is the
+/// same without them.
+///
+/// # Panics
+/// If `hints` and `queries` differ in length.
 pub(super) fn closest_on_surface(
     vertices: &[P3],
     faces: &[[u32; 3]],
     rings: &OneRings,
     queries: &[P3],
+    hints: &mut [u32],
 ) -> Vec<SurfacePoint> {
+    assert_eq!(hints.len(), queries.len(), "one hint per query");
     let tree = KdTree::new(vertices.to_vec());
-    queries
-        .par_iter()
-        .with_min_len(256)
-        .map(|&q| {
-            let (v, _) = tree.nearest(q).unwrap_or((0, f64::INFINITY));
-            let mut best: SurfacePoint = (u32::MAX, [1.0, 0.0, 0.0], f64::INFINITY);
-            for &fi in rings.of(v) {
-                let f = faces[fi as usize];
-                let (b, d2) = closest_on_triangle(
-                    q,
-                    vertices[f[0] as usize],
-                    vertices[f[1] as usize],
-                    vertices[f[2] as usize],
-                );
-                if d2 < best.2 {
-                    best = (fi, b, d2);
+    let mut out: Vec<SurfacePoint> =
+        vec![(u32::MAX, [1.0, 0.0, 0.0], f64::INFINITY); queries.len()];
+    out.par_chunks_mut(QUERY_CHUNK)
+        .zip(queries.par_chunks(QUERY_CHUNK))
+        .zip(hints.par_chunks_mut(QUERY_CHUNK))
+        .for_each(|((out, queries), hints)| {
+            let mut previous = u32::MAX;
+            for ((o, &q), h) in out.iter_mut().zip(queries).zip(hints.iter_mut()) {
+                let hint = if *h == u32::MAX { previous } else { *h };
+                let (v, _) = tree
+                    .nearest_from(q, hint as usize)
+                    .unwrap_or((0, f64::INFINITY));
+                (*h, previous) = (v as u32, v as u32);
+                let mut best: SurfacePoint = (u32::MAX, [1.0, 0.0, 0.0], f64::INFINITY);
+                for &fi in rings.of(v) {
+                    let f = faces[fi as usize];
+                    let (b, d2) = closest_on_triangle(
+                        q,
+                        vertices[f[0] as usize],
+                        vertices[f[1] as usize],
+                        vertices[f[2] as usize],
+                    );
+                    if d2 < best.2 {
+                        best = (fi, b, d2);
+                    }
                 }
+                *o = (best.0, best.1, best.2.sqrt());
             }
-            (best.0, best.1, best.2.sqrt())
-        })
-        .collect()
+        });
+    out
 }
+
+/// Queries per parallel task of [`closest_on_surface`].
+const QUERY_CHUNK: usize = 256;
 
 /// Barycentric coordinates of the point of triangle `abc` closest to `p`, and the squared
 /// distance (Ericson, *Real-Time Collision Detection*, 5.1.5).

@@ -2,17 +2,24 @@
 //! the symmetric term of non-rigid ICP).
 
 /// A static k-d tree over 3D points, for nearest-neighbour queries.
+///
+/// The tree is balanced (median splits along the widest axis) and its leaves hold their
+/// points contiguously, so a query scans memory in order; queries that come in spatial order
+/// (the vertices of a mesh, the points of a scan) can pass the previous answer as a hint
+/// ([`KdTree::nearest_from`]), which bounds the search from the start.
 #[derive(Debug, Clone)]
 pub struct KdTree {
     points: Vec<[f64; 3]>,
-    /// permutation of point indices; leaves are contiguous ranges
+    /// the points in leaf order
+    sorted: Vec<[f64; 3]>,
+    /// `order[j]`: the index in `points` of `sorted[j]`
     order: Vec<u32>,
     nodes: Vec<KdNode>,
 }
 
 #[derive(Debug, Clone, Copy)]
 struct KdNode {
-    /// range in `order`
+    /// range in `sorted`
     start: u32,
     end: u32,
     /// split axis (3 = leaf) and value
@@ -25,46 +32,55 @@ struct KdNode {
 
 const LEAF: usize = 12;
 
+/// Subtrees at least this large are built in parallel.
+const PARALLEL_BUILD: usize = 2048;
+
+/// The traversal stack of a query: a balanced tree over `u32` indices is < 64 levels deep.
+const STACK: usize = 64;
+
 impl KdTree {
     /// Builds the tree over `points`.
     pub fn new(points: Vec<[f64; 3]>) -> Self {
-        let mut order: Vec<u32> = (0..points.len() as u32).collect();
+        let mut items: Vec<([f64; 3], u32)> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (*p, i as u32))
+            .collect();
         let mut nodes = Vec::with_capacity(2 * points.len() / LEAF + 1);
-        if !points.is_empty() {
-            Self::build(&points, &mut order, 0, points.len(), &mut nodes);
+        if !items.is_empty() {
+            Self::build(&mut items, 0, &mut nodes);
         }
+        let (sorted, order) = items.into_iter().unzip();
         Self {
             points,
+            sorted,
             order,
             nodes,
         }
     }
 
-    fn build(
-        pts: &[[f64; 3]],
-        order: &mut [u32],
-        start: usize,
-        end: usize,
-        nodes: &mut Vec<KdNode>,
-    ) -> u32 {
+    /// Builds the subtree over `items` (which start at `offset` in leaf order) and appends
+    /// its nodes, root first, to `nodes`; returns the root's index.
+    fn build(items: &mut [([f64; 3], u32)], offset: usize, nodes: &mut Vec<KdNode>) -> u32 {
         let id = nodes.len() as u32;
+        let n = items.len();
         nodes.push(KdNode {
-            start: start as u32,
-            end: end as u32,
+            start: offset as u32,
+            end: (offset + n) as u32,
             axis: 3,
             split: 0.0,
             left: 0,
             right: 0,
         });
-        if end - start <= LEAF {
+        if n <= LEAF {
             return id;
         }
         let mut lo = [f64::INFINITY; 3];
         let mut hi = [f64::NEG_INFINITY; 3];
-        for &i in &order[start..end] {
+        for (p, _) in items.iter() {
             for d in 0..3 {
-                lo[d] = lo[d].min(pts[i as usize][d]);
-                hi[d] = hi[d].max(pts[i as usize][d]);
+                lo[d] = lo[d].min(p[d]);
+                hi[d] = hi[d].max(p[d]);
             }
         }
         let axis = (0..3)
@@ -73,18 +89,47 @@ impl KdTree {
         if hi[axis] - lo[axis] <= 0.0 {
             return id; // all points equal: a leaf
         }
-        let mid = (start + end) / 2;
-        order[start..end].select_nth_unstable_by(mid - start, |&a, &b| {
-            pts[a as usize][axis].total_cmp(&pts[b as usize][axis])
-        });
-        let split = pts[order[mid] as usize][axis];
-        let left = Self::build(pts, order, start, mid, nodes);
-        let right = Self::build(pts, order, mid, end, nodes);
-        let n = &mut nodes[id as usize];
-        n.axis = axis as u8;
-        n.split = split;
-        n.left = left;
-        n.right = right;
+        let mid = n / 2;
+        items.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]));
+        let split = items[mid].0[axis];
+        let (left_items, right_items) = items.split_at_mut(mid);
+        let (left, right) = if n >= PARALLEL_BUILD {
+            // each half into its own node list, then appended with offset indices
+            let (mut a, mut b) = rayon::join(
+                || {
+                    let mut v = Vec::new();
+                    Self::build(left_items, offset, &mut v);
+                    v
+                },
+                || {
+                    let mut v = Vec::new();
+                    Self::build(right_items, offset + mid, &mut v);
+                    v
+                },
+            );
+            let base_a = nodes.len() as u32;
+            let base_b = base_a + a.len() as u32;
+            for (v, base) in [(&mut a, base_a), (&mut b, base_b)] {
+                for nd in v.iter_mut() {
+                    if nd.axis != 3 {
+                        nd.left += base;
+                        nd.right += base;
+                    }
+                }
+            }
+            nodes.extend(a);
+            nodes.extend(b);
+            (base_a, base_b)
+        } else {
+            let left = Self::build(left_items, offset, nodes);
+            let right = Self::build(right_items, offset + mid, nodes);
+            (left, right)
+        };
+        let nd = &mut nodes[id as usize];
+        nd.axis = axis as u8;
+        nd.split = split;
+        nd.left = left;
+        nd.right = right;
         id
     }
 
@@ -95,23 +140,39 @@ impl KdTree {
 
     /// Index of and squared distance to the nearest point of `q` (`None` for an empty tree).
     pub fn nearest(&self, q: [f64; 3]) -> Option<(usize, f64)> {
+        self.search(q, (usize::MAX, f64::INFINITY))
+    }
+
+    /// [`KdTree::nearest`], starting from the bound of the point `hint` (an index into
+    /// [`KdTree::points`], e.g. the answer of the previous query of a coherent sequence; out
+    /// of range: no hint). The distance is the same (on an exact tie the index may be another
+    /// of the tied points); only the work is less when the hint is near.
+    pub fn nearest_from(&self, q: [f64; 3], hint: usize) -> Option<(usize, f64)> {
+        match self.points.get(hint) {
+            Some(p) => self.search(q, (hint, d2(p, &q))),
+            None => self.nearest(q),
+        }
+    }
+
+    fn search(&self, q: [f64; 3], mut best: (usize, f64)) -> Option<(usize, f64)> {
         if self.nodes.is_empty() {
             return None;
         }
-        let mut best = (usize::MAX, f64::INFINITY);
-        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
-        stack.push((0, 0.0));
-        while let Some((id, dmin)) = stack.pop() {
-            if dmin >= best.1 {
+        let mut stack = [(0u32, 0.0f64); STACK];
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let (id, dmin) = stack[top];
+            if dmin >= best.1 && best.0 != usize::MAX {
                 continue;
             }
             let n = self.nodes[id as usize];
             if n.axis == 3 {
-                for &i in &self.order[n.start as usize..n.end as usize] {
-                    let p = self.points[i as usize];
-                    let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                    if d < best.1 {
-                        best = (i as usize, d);
+                let (s, e) = (n.start as usize, n.end as usize);
+                for (j, p) in self.sorted[s..e].iter().enumerate() {
+                    let d = d2(p, &q);
+                    if d < best.1 || best.0 == usize::MAX {
+                        best = (self.order[s + j] as usize, d);
                     }
                 }
                 continue;
@@ -122,8 +183,9 @@ impl KdTree {
             } else {
                 (n.right, n.left)
             };
-            stack.push((far, dmin.max(diff * diff)));
-            stack.push((near, dmin));
+            stack[top] = (far, dmin.max(diff * diff));
+            stack[top + 1] = (near, dmin);
+            top += 2;
         }
         Some(best)
     }
@@ -134,19 +196,22 @@ impl KdTree {
         if self.nodes.is_empty() || k == 0 {
             return best;
         }
-        let mut stack: Vec<(u32, f64)> = vec![(0, 0.0)];
-        while let Some((id, dmin)) = stack.pop() {
+        let mut stack = [(0u32, 0.0f64); STACK];
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let (id, dmin) = stack[top];
             if best.len() == k && dmin >= best[k - 1].1 {
                 continue;
             }
             let n = self.nodes[id as usize];
             if n.axis == 3 {
-                for &i in &self.order[n.start as usize..n.end as usize] {
-                    let p = self.points[i as usize];
-                    let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                let (s, e) = (n.start as usize, n.end as usize);
+                for (j, p) in self.sorted[s..e].iter().enumerate() {
+                    let d = d2(p, &q);
                     if best.len() < k || d < best[k - 1].1 {
                         let pos = best.partition_point(|b| b.1 <= d);
-                        best.insert(pos, (i as usize, d));
+                        best.insert(pos, (self.order[s + j] as usize, d));
                         best.truncate(k);
                     }
                 }
@@ -158,11 +223,18 @@ impl KdTree {
             } else {
                 (n.right, n.left)
             };
-            stack.push((far, dmin.max(diff * diff)));
-            stack.push((near, dmin));
+            stack[top] = (far, dmin.max(diff * diff));
+            stack[top + 1] = (near, dmin);
+            top += 2;
         }
         best
     }
+}
+
+/// Squared distance.
+#[inline]
+fn d2(p: &[f64; 3], q: &[f64; 3]) -> f64 {
+    (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
 }
 
 #[cfg(test)]
@@ -197,7 +269,36 @@ mod kd_tests {
             }
         }
         assert!(KdTree::new(vec![]).nearest([0.0; 3]).is_none());
+        assert!(KdTree::new(vec![]).nearest_from([0.0; 3], 0).is_none());
         let same = KdTree::new(vec![[1.0; 3]; 100]);
         assert_eq!(same.nearest([0.0; 3]).unwrap().1, 3.0);
+    }
+
+    #[test]
+    fn parallel_build_and_hinted_queries_equal_brute_force() {
+        let mut rng = Rng::new(9);
+        // large enough for the parallel build, with duplicated points
+        let mut pts: Vec<[f64; 3]> = (0..20_000)
+            .map(|_| [rng.normal() * 5.0, rng.normal(), rng.normal() * 2.0])
+            .collect();
+        pts.extend_from_slice(&pts[..500].to_vec());
+        let t = KdTree::new(pts.clone());
+        assert_eq!(t.points(), &pts[..]);
+        let mut hint = 0;
+        for i in 0..400 {
+            let q = [rng.normal() * 5.0, rng.normal(), rng.normal() * 2.0];
+            let d2 = |p: &[f64; 3]| (0..3).map(|d| (p[d] - q[d]).powi(2)).sum::<f64>();
+            let bd = pts.iter().map(d2).fold(f64::INFINITY, f64::min);
+            let (j, d) = t.nearest(q).unwrap();
+            assert_eq!(d, bd);
+            assert_eq!(d2(&pts[j]), bd);
+            // a near hint, a far one, and none
+            for h in [hint, (i * 7919) % pts.len(), usize::MAX] {
+                let (jh, dh) = t.nearest_from(q, h).unwrap();
+                assert_eq!(dh, bd);
+                assert_eq!(d2(&pts[jh]), bd);
+            }
+            hint = j;
+        }
     }
 }
