@@ -132,11 +132,11 @@ def main() -> None:
         if i == folds[0]:
             pts = np.ascontiguousarray(target.vertices)
             t0 = sa.SimilarityTransform(np.eye(3), 1.0, pts.mean(axis=0) - atlas.mean.mean(axis=0))
-            t_ours, _ = best_of(lambda a=atlas, p=pts, t0=t0: sa.fit(a, p, init=t0), 3)
+            t_ours, _ = best_of(lambda a=atlas, p=pts, t0=t0: sa.fit(a, p, init=t0), 5)
             ours = sa.fit(atlas, pts, init=t0)
-            t = time.perf_counter()
-            theirs_v = numpy_fit(atlas, pts, t0, ours.iterations)
-            t_theirs = time.perf_counter() - t
+            t_theirs, theirs_v = best_of(
+                lambda a=atlas, p=pts, t0=t0, n=ours.iterations: numpy_fit(a, p, t0, n), 3
+            )
             report(
                 f"fit, 5,000-vertex atlas to a {len(pts):,}-point target ({ours.iterations} "
                 "iterations)",
