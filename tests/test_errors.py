@@ -36,7 +36,7 @@ def test_build_rejects_nan():
     bad[3, 2, 1] = np.nan
     with pytest.raises(
         ValueError,
-        match=r"Expected `shapes` to contain only finite values, got a non-finite value at row 3",
+        match=r"Expected `shapes` to contain only finite values, got a non-finite value in row 3",
     ):
         sa.ShapeModel.build(bad)
 
@@ -130,7 +130,7 @@ def test_procrustes_values():
     bad[4, 0] = np.nan
     with pytest.raises(
         ValueError,
-        match=r"Expected `target` to contain only finite values, got a non-finite value at row 4",
+        match=r"Expected `target` to contain only finite values, got a non-finite value in row 4",
     ):
         sa.procrustes(PTS3, bad)
     with pytest.raises(
@@ -294,7 +294,7 @@ def test_rbf_evaluation_shape():
         w(np.zeros((5, 2)))
     with pytest.raises(
         ValueError,
-        match=r"Expected `points` to contain only finite values, got a non-finite value at row 0",
+        match=r"Expected `points` to contain only finite values, got a non-finite value in row 0",
     ):
         w(np.full((1, 3), np.inf))
     assert w(np.zeros((0, 3))).shape == (0, 3)

@@ -100,7 +100,7 @@ def test_non_finite_vertices(bad):
     v[2, 1] = bad
     with pytest.raises(
         ValueError,
-        match=r"Expected `vertices` to contain only finite values, got a non-finite value at row 2",
+        match=r"Expected `vertices` to contain only finite values, got a non-finite value in row 2",
     ):
         sa.Mesh(v, F)
     with pytest.raises(ValueError, match=r"`vertices`.*finite"):
@@ -172,7 +172,7 @@ def test_mesh_is_immutable():
         (np.zeros(3), r"Expected `points` to have shape \(n, 3\), got \(3,\)"),
         (
             np.array([[0.0, np.nan, 0.0]]),
-            r"Expected `points` to contain only finite values, got a non-finite value at row 0",
+            r"Expected `points` to contain only finite values, got a non-finite value in row 0",
         ),
     ],
     ids=["n-by-2", "flat", "nan"],
@@ -198,7 +198,7 @@ def test_ray_arguments():
         MESH.ray_cast(np.zeros((2, 2)), np.ones((2, 3)))
     with pytest.raises(
         ValueError,
-        match=r"`directions` to contain only finite values, got a non-finite value at row 1",
+        match=r"`directions` to contain only finite values, got a non-finite value in row 1",
     ):
         MESH.ray_cast(o, np.array([[0, 0, 1.0], [np.nan, 0, 0]]))
 

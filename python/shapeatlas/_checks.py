@@ -79,9 +79,10 @@ def as_array(x: Any, name: str, *, finite: bool = True) -> NDArray[np.float64]:
     out = contiguous(arr, np.float64)
     if finite and out.size and not np.isfinite(out).all():
         bad = np.argwhere(~np.isfinite(out))[0]
-        where = f"row {bad[0]}" if out.ndim >= 1 else "the value"
+        # the core's wording (Error::NonFinite)
+        where = f" in row {bad[0]}" if out.ndim >= 1 else ""
         raise ShapeatlasError(
-            f"Expected `{name}` to contain only finite values, got a non-finite value at {where}"
+            f"Expected `{name}` to contain only finite values, got a non-finite value{where}"
         )
     return out
 

@@ -141,7 +141,7 @@ def _stack_components(
 
 
 def stack_shapes(
-    shapes: Any, name: str = "shapes"
+    shapes: Any, name: str = "shapes", *, finite: bool = True
 ) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
     """Stack a population into an ``(N, V, D)`` float64 array.
 
@@ -151,6 +151,8 @@ def stack_shapes(
         Meshes are anything with ``.vertices`` and ``.faces`` (e.g. ``trimesh.Trimesh``).
     name : str
         Argument name for error messages.
+    finite : bool
+        Check that an array population is finite (False where the core checks it).
 
     Returns
     -------
@@ -160,7 +162,7 @@ def stack_shapes(
     """
     faces = None
     if isinstance(shapes, np.ndarray) and shapes.dtype != object:
-        arr = as_array(shapes, name)
+        arr = as_array(shapes, name, finite=finite)
         if arr.ndim != 3:
             raise ShapeatlasError(f"Expected `{name}` to have shape (N, V, D), got {arr.shape}")
         return arr, None
@@ -420,7 +422,8 @@ class ShapeModel:
             )
             core, shape, faces = build_streamed(shapes, n_modes, variance_kept, chunk, spool_dir)
             return cls._wrap(core, shape, faces)
-        data, faces = stack_shapes(shapes)
+        # the core checks that the shapes are finite (and names the first bad one)
+        data, faces = stack_shapes(shapes, finite=False)
         n, v, d = data.shape
         core = _core.PcaModel.fit(
             data.reshape(n, v * d),

@@ -1,7 +1,9 @@
 //! Bindings of `shapeatlas::pca`: the model object, owned by Rust, created once.
 
 use crate::conv::{detached, err, mat_to_py, slice2, vec1_to_py, vec2_to_py, view};
-use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use shapeatlas::pca::{GramAccumulator, PcaMethod, PcaModel, PcaOptions, StreamedModes};
 
@@ -101,10 +103,8 @@ impl PyPcaModel {
     #[getter]
     fn basis<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let b = self.inner.basis();
-        let v: Vec<f64> = (0..b.nrows())
-            .flat_map(|i| (0..b.ncols()).map(move |j| b[(i, j)]))
-            .collect();
-        vec2_to_py(py, v, b.nrows(), b.ncols())
+        // one copy of the row-major buffer into numpy's memory
+        PyArray1::from_slice(py, self.inner.basis_row_major()).reshape([b.nrows(), b.ncols()])
     }
 
     /// `(K,)` variances, decreasing.

@@ -82,8 +82,7 @@ impl Matches {
         faces: &[[u32; 3]],
         rings: &OneRings,
         target: FitTarget<'_>,
-        backward_points: &[P3],
-        backward_hints: &mut [u32],
+        backward: &mut Backward,
         landmarks: &[(u32, P3)],
         options: &FitOptions,
     ) -> Result<Self> {
@@ -108,9 +107,9 @@ impl Matches {
             }
         }
         // target → model: every (sampled) target point to its closest model surface point
-        let backward = matches!(target, FitTarget::Points(_)) || options.symmetric;
-        if backward && !faces.is_empty() {
-            let cp = closest_on_surface(y, faces, rings, backward_points, backward_hints);
+        let match_back = matches!(target, FitTarget::Points(_)) || options.symmetric;
+        if match_back && !faces.is_empty() {
+            let cp = closest_on_surface(y, faces, rings, &backward.points, &mut backward.hints);
             let dist: Vec<f64> = cp.iter().map(|c| c.2).collect();
             let w = robust_weights(&dist, options);
             let total: f64 = w.iter().sum();
@@ -126,7 +125,7 @@ impl Matches {
                     obs.push(Observation {
                         vertices: f,
                         barycentric: cp[j].1,
-                        target: backward_points[j],
+                        target: backward.points[j],
                         weight: wj * scale,
                         normal: face_normal(y, f),
                         point_weight: super::POINT_WEIGHT,
@@ -184,16 +183,47 @@ fn face_normal(y: &[P3], f: [u32; 3]) -> P3 {
     }
 }
 
-/// The indices of at most `max` of `n` points, evenly strided (all of them when there are
-/// fewer).
-pub(super) fn subsample(n: usize, max: usize) -> Vec<usize> {
-    if n <= max {
-        return (0..n).collect();
+/// The target points matched to the model surface each iteration: at most
+/// `FitOptions::max_target_points` of them, evenly strided, with each one's nearest model
+/// vertex in the last iteration (a hint that bounds the next search: the model moves little
+/// between iterations).
+pub(super) struct Backward {
+    /// indices into the target's points
+    pub index: Vec<usize>,
+    pub points: Vec<P3>,
+    /// `u32::MAX`: none yet
+    pub hints: Vec<u32>,
+}
+
+impl Backward {
+    pub fn new(target_points: &[P3], max: usize) -> Self {
+        let n = target_points.len();
+        let index: Vec<usize> = if n <= max {
+            (0..n).collect()
+        } else {
+            let step = n as f64 / max as f64;
+            (0..max)
+                .map(|i| ((i as f64 * step) as usize).min(n - 1))
+                .collect()
+        };
+        let points = index.iter().map(|&i| target_points[i]).collect();
+        let hints = vec![u32::MAX; index.len()];
+        Self {
+            index,
+            points,
+            hints,
+        }
     }
-    let step = n as f64 / max as f64;
-    (0..max)
-        .map(|i| ((i as f64 * step) as usize).min(n - 1))
-        .collect()
+
+    /// Hints for all `n` target points: the matched points' last nearest vertices (the
+    /// others take their predecessor's answer).
+    pub fn hints_for_all(&self, n: usize) -> Vec<u32> {
+        let mut hints = vec![u32::MAX; n];
+        for (&i, &h) in self.index.iter().zip(&self.hints) {
+            hints[i] = h;
+        }
+        hints
+    }
 }
 
 /// Distances of the fitted `vertices` to a mesh target (empty for a point target: a part of

@@ -152,11 +152,7 @@ pub fn fit(
             row: i,
         });
     }
-    let backward_index = matches::subsample(target_points.len(), options.max_target_points);
-    let backward_points: Vec<P3> = backward_index.iter().map(|&i| target_points[i]).collect();
-    // each backward point's nearest model vertex in the last iteration: it bounds the next
-    // search (the model moves little between iterations)
-    let mut backward_hints = vec![u32::MAX; backward_points.len()];
+    let mut backward = matches::Backward::new(&target_points, options.max_target_points);
     let rings = surface::OneRings::new(v, faces);
     let mut t = init.clone();
     let mut beta = vec![0.0; k];
@@ -170,16 +166,7 @@ pub fn fit(
         iterations += 1;
         let x = phi.instance(&beta);
         let y: Vec<P3> = x.iter().map(|q| t.apply_point(*q)).collect();
-        let m = Matches::find(
-            &y,
-            faces,
-            &rings,
-            target,
-            &backward_points,
-            &mut backward_hints,
-            landmarks,
-            options,
-        )?;
+        let m = Matches::find(&y, faces, &rings, target, &mut backward, landmarks, options)?;
         if m.observations.len() < 4 {
             return Err(Error::TooFew {
                 name: "target",
@@ -215,10 +202,7 @@ pub fn fit(
     let correspondences = last_matches.map_or_else(Vec::new, |m| m.per_vertex_model_space(&t, v));
     let model_points = phi.instance(&beta);
     let vertices: Vec<P3> = model_points.iter().map(|q| t.apply_point(*q)).collect();
-    let mut hints = vec![u32::MAX; target_points.len()];
-    for (&i, &h) in backward_index.iter().zip(&backward_hints) {
-        hints[i] = h;
-    }
+    let mut hints = backward.hints_for_all(target_points.len());
     let (forward_distances, backward_distances) =
         matches::distances(&vertices, faces, &rings, target, &target_points, &mut hints);
     Ok(FitResult {

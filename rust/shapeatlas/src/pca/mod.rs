@@ -78,9 +78,12 @@ impl PcaModel {
         let (n, p) = data.shape();
         check_population(n, p)?;
         check_options(options)?;
-        check_finite_mat("shapes", data)?;
-
         let (mean, max_abs) = column_stats(data);
+        // a NaN makes its column's mean NaN and an infinity the largest magnitude infinite:
+        // only then is the data searched for the row to name
+        if !(max_abs.is_finite() && mean.iter().all(|m| m.is_finite())) {
+            check_finite_mat("shapes", data)?;
+        }
         let use_gram = match options.method {
             PcaMethod::Auto => p >= 4 * n,
             PcaMethod::Gram => true,
@@ -205,6 +208,10 @@ impl PcaModel {
     /// The orthonormal modes, `(p, K)`.
     pub fn basis(&self) -> MatRef<'_, f64> {
         MatRef::from_row_major_slice(&self.basis, self.mean.len(), self.n_modes)
+    }
+    /// The modes as the row-major `(p, K)` buffer they are stored in.
+    pub fn basis_row_major(&self) -> &[f64] {
+        &self.basis
     }
     /// The variance of each mode, `(K,)`, decreasing.
     pub fn variance(&self) -> &[f64] {
@@ -692,19 +699,23 @@ fn column_stats(data: MatRef<'_, f64>) -> (Vec<f64>, f64) {
         .map(|c| {
             let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(p));
             let mut m = vec![0.0; hi - lo];
-            let mut mx = 0.0f64;
+            // the largest magnitude per column, reduced at the end (vectorizes)
+            let mut mx = vec![0.0f64; hi - lo];
             for i in 0..n {
-                for (k, mj) in m.iter_mut().enumerate() {
-                    let v = match &rows {
-                        Some(r) => r[i][lo + k],
-                        None => data[(i, lo + k)],
-                    };
-                    *mj += v;
-                    mx = mx.max(v.abs());
+                let mut add = |k: usize, v: f64| {
+                    m[k] += v;
+                    mx[k] = mx[k].max(v.abs());
+                };
+                match &rows {
+                    Some(r) => r[i][lo..hi]
+                        .iter()
+                        .enumerate()
+                        .for_each(|(k, &v)| add(k, v)),
+                    None => (lo..hi).for_each(|j| add(j - lo, data[(i, j)])),
                 }
             }
             m.iter_mut().for_each(|v| *v /= n as f64);
-            (m, mx)
+            (m, mx.iter().fold(0.0f64, |a, &b| a.max(b)))
         })
         .collect();
     let max_abs = parts.iter().map(|(_, m)| *m).fold(0.0, f64::max);

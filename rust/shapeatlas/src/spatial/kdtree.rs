@@ -281,7 +281,7 @@ mod kd_tests {
         let mut pts: Vec<[f64; 3]> = (0..20_000)
             .map(|_| [rng.normal() * 5.0, rng.normal(), rng.normal() * 2.0])
             .collect();
-        pts.extend_from_slice(&pts[..500].to_vec());
+        pts.extend_from_within(..500);
         let t = KdTree::new(pts.clone());
         assert_eq!(t.points(), &pts[..]);
         let mut hint = 0;
