@@ -307,6 +307,173 @@ pub fn nonrigid_icp_to(
     options: &NonrigidOptions,
     callback: &mut dyn FnMut(&NonrigidProgress) -> bool,
 ) -> Result<NonrigidResult> {
+    check_inputs(template, target, landmarks, options)?;
+    let n = template.vertices().len();
+    let frame = Frame::of(template);
+    let d: Vec<[f64; 4]> = template
+        .vertices()
+        .iter()
+        .map(|v| {
+            let q = frame.local(*v);
+            [q[0], q[1], q[2], 1.0]
+        })
+        .collect();
+    let lm: Vec<(usize, P3)> = landmarks
+        .iter()
+        .map(|(v, p)| (*v as usize, frame.local(*p)))
+        .collect();
+    let mut lm_at: Vec<Option<P3>> = vec![None; n];
+    for (v, p) in &lm {
+        lm_at[*v] = Some(*p);
+    }
+    let bmask = match target {
+        NonrigidTarget::Mesh(m) if options.exclude_boundary => boundary_faces(m),
+        _ => Vec::new(),
+    };
+    let cos_thr = if options.normal_threshold >= 180.0 {
+        -2.0
+    } else {
+        options.normal_threshold.to_radians().cos()
+    };
+    let backward = options.symmetric.then(|| Backward {
+        target_normals: target.vertex_normals(),
+        template_boundary: template.topology().boundary_vertices(),
+        cos_thr,
+    });
+    let mut system = StiffnessSystem::new(template, options.gamma)?;
+
+    // X, (4n, 3): identity affine per vertex
+    let mut x = Mat::<f64>::zeros(4 * n, 3);
+    for i in 0..n {
+        for a in 0..3 {
+            x[(4 * i + a, a)] = 1.0;
+        }
+    }
+    affine_initialization(&mut x, &d, &lm, target, &bmask, &frame, options);
+    let mut iterations = 0;
+    let mut stopped = false;
+    let mut converged = false;
+    let mut last_progress: Option<NonrigidProgress> = None;
+    'levels: for (si, step) in options.steps.iter().enumerate() {
+        let alpha2 = step.stiffness * step.stiffness;
+        let beta2 = step.landmark_weight * step.landmark_weight;
+        let mut last_mean = f64::INFINITY;
+        for it in 0..step.max_iterations {
+            iterations += 1;
+            let cur = deform(&d, &x);
+            let cur_world: Vec<P3> = cur.iter().map(|p| frame.world(*p)).collect();
+            let normals = vertex_normals_of(&cur_world, template.faces());
+            let matches = target.matches(&cur_world, &bmask);
+            let weights = forward_weights(&matches, &normals, options.distance_threshold, cos_thr);
+            let n_w = weights.iter().filter(|&&w| w > 0.0).count();
+            let mean_distance = if n_w > 0 {
+                (0..n)
+                    .filter(|&i| weights[i] > 0.0)
+                    .map(|i| matches.distances[i])
+                    .sum::<f64>()
+                    / n_w as f64
+            } else {
+                f64::NAN
+            };
+            let (back_w, back_sum) = match &backward {
+                Some(b) => b.pulls(&cur_world, &normals, target, &frame, options),
+                None => (vec![0.0; n], vec![[0.0; 3]; n]),
+            };
+            let diagonal: Vec<f64> = (0..n)
+                .map(|j| weights[j] + back_w[j] + if lm_at[j].is_some() { beta2 } else { 0.0 })
+                .collect();
+            system
+                .factor(&d, &diagonal, alpha2)
+                .map_err(|e| Error::Numerical {
+                    what: "non-rigid ICP",
+                    detail: format!(
+                        "the system is singular ({e}): too few reliable matches ({n_w} of {n} \
+                     vertices); align the template first, or relax `distance_threshold` / \
+                     `normal_threshold`"
+                    ),
+                })?;
+            let mut rhs = Mat::<f64>::zeros(4 * n, 3);
+            for i in 0..n {
+                let u = frame.local(matches.points[i]);
+                for r in 0..4 {
+                    for col in 0..3 {
+                        let mut v = weights[i] * d[i][r] * u[col] + d[i][r] * back_sum[i][col];
+                        if let Some(l) = lm_at[i] {
+                            v += beta2 * d[i][r] * l[col];
+                        }
+                        rhs[(4 * i + r, col)] = v;
+                    }
+                }
+            }
+            system.llt.solve_in_place(rhs.as_mut());
+            if !rhs.col_iter().all(|c| c.iter().all(|v| v.is_finite())) {
+                return Err(Error::Numerical {
+                    what: "non-rigid ICP",
+                    detail: "non-finite solution".into(),
+                });
+            }
+            let new = deform(&d, &rhs);
+            // RMS displacement (a few vertices whose matches switch on and off move every
+            // iteration; the bulk of the template settles)
+            let shift = (new
+                .iter()
+                .zip(&cur)
+                .map(|(a, b)| crate::mesh::dot(crate::mesh::sub(*a, *b), crate::mesh::sub(*a, *b)))
+                .sum::<f64>()
+                / n as f64)
+                .sqrt();
+            x = rhs;
+            let progress = NonrigidProgress {
+                step: si,
+                iteration: it,
+                stiffness: step.stiffness,
+                mean_distance,
+                matched: n_w as f64 / n as f64,
+                shift,
+            };
+            last_progress = Some(progress);
+            converged = false;
+            if !callback(&progress) {
+                stopped = true;
+                break 'levels;
+            }
+            // the level has converged when the template stops moving or the fit stops improving
+            let settled = (last_mean - mean_distance).abs() <= 0.01 * mean_distance.abs();
+            last_mean = mean_distance;
+            if shift < options.tolerance || (it > 0 && settled) {
+                converged = true;
+                break;
+            }
+        }
+    }
+    let vertices: Vec<P3> = deform(&d, &x).into_iter().map(|p| frame.world(p)).collect();
+    let (mean_distance, matched) = match last_progress {
+        Some(p) => (p.mean_distance, p.matched),
+        // no level iterated (a schedule of zero-iteration levels): the distances of the
+        // template as it stands
+        None => {
+            let m = target.matches(&vertices, &bmask);
+            let d: f64 = m.distances.iter().sum::<f64>() / n.max(1) as f64;
+            (d, 1.0)
+        }
+    };
+    Ok(NonrigidResult {
+        vertices,
+        iterations,
+        stopped,
+        converged,
+        mean_distance,
+        matched,
+    })
+}
+
+/// The checks of [`nonrigid_icp_to`]'s arguments.
+fn check_inputs(
+    template: &TriMesh,
+    target: NonrigidTarget<'_>,
+    landmarks: &[(u32, P3)],
+    options: &NonrigidOptions,
+) -> Result<()> {
     if let NonrigidTarget::Points(tree, normals) = target {
         if tree.points().is_empty() || normals.len() != tree.points().len() {
             return Err(Error::InvalidArgument {
@@ -354,123 +521,89 @@ pub fn nonrigid_icp_to(
             got: "a non-finite coordinate".into(),
         });
     }
-    // normalization
-    let edges = template.topology().edges();
-    let h = edges
-        .iter()
-        .map(|e| {
-            crate::mesh::norm(crate::mesh::sub(
-                template.vertices()[e[0] as usize],
-                template.vertices()[e[1] as usize],
-            ))
-        })
-        .sum::<f64>()
-        / edges.len().max(1) as f64;
-    let h = if h > 0.0 { h } else { 1.0 };
-    let mut c = [0.0; 3];
-    for v in template.vertices() {
-        for d in 0..3 {
-            c[d] += v[d] / n as f64;
-        }
-    }
-    let norm_p = |p: P3| [(p[0] - c[0]) / h, (p[1] - c[1]) / h, (p[2] - c[2]) / h];
-    let world = |p: P3| [p[0] * h + c[0], p[1] * h + c[1], p[2] * h + c[2]];
-    let d: Vec<[f64; 4]> = template
-        .vertices()
-        .iter()
-        .map(|v| {
-            let q = norm_p(*v);
-            [q[0], q[1], q[2], 1.0]
-        })
-        .collect();
-    let lm: Vec<(usize, P3)> = landmarks
-        .iter()
-        .map(|(v, p)| (*v as usize, norm_p(*p)))
-        .collect();
-    let bmask = match target {
-        NonrigidTarget::Mesh(m) if options.exclude_boundary => boundary_faces(m),
-        _ => Vec::new(),
-    };
-    let template_boundary = template.topology().boundary_vertices();
-    let target_normals = if options.symmetric {
-        target.vertex_normals()
-    } else {
-        Vec::new()
-    };
-    let cos_thr = if options.normal_threshold >= 180.0 {
-        -2.0
-    } else {
-        options.normal_threshold.to_radians().cos()
-    };
+    Ok(())
+}
 
-    // sparsity pattern of the lower triangle: column 4j + a holds the diagonal block rows
-    // 4j + a ..= 4j + 3, then 4i + a for the neighbours i > j
-    let topo = template.topology();
-    let mut col_ptr = Vec::with_capacity(4 * n + 1);
-    let mut row_idx: Vec<usize> = Vec::new();
-    col_ptr.push(0usize);
-    for j in 0..n {
-        let mut nb: Vec<usize> = topo
-            .neighbours(j)
+/// The normalized frame of the solve: the template's centroid at the origin, its mean edge
+/// length as the unit (so the stiffness weights mean the same in millimetres or metres).
+struct Frame {
+    centre: P3,
+    unit: f64,
+}
+
+impl Frame {
+    fn of(template: &TriMesh) -> Self {
+        let edges = template.topology().edges();
+        let h = edges
             .iter()
-            .map(|&i| i as usize)
-            .filter(|&i| i > j)
-            .collect();
-        nb.sort_unstable();
-        for a in 0..4 {
-            for r in a..4 {
-                row_idx.push(4 * j + r);
-            }
-            for &i in &nb {
-                row_idx.push(4 * i + a);
-            }
-            col_ptr.push(row_idx.len());
-        }
-    }
-    let symbolic = SymbolicSparseColMat::<usize>::new_checked(
-        4 * n,
-        4 * n,
-        col_ptr.clone(),
-        None,
-        row_idx.clone(),
-    );
-    let mut llt = SparseLlt::new(symbolic.as_ref(), 3, Par::Seq)?;
-    let degree: Vec<f64> = (0..n).map(|j| topo.neighbours(j).len() as f64).collect();
-
-    // X, (4n, 3): identity affine per vertex
-    let mut x = Mat::<f64>::zeros(4 * n, 3);
-    for i in 0..n {
-        for a in 0..3 {
-            x[(4 * i + a, a)] = 1.0;
-        }
-    }
-    let deform = |x: &Mat<f64>| -> Vec<P3> {
-        (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let mut p = [0.0; 3];
-                for col in 0..3 {
-                    for r in 0..4 {
-                        p[col] += d[i][r] * x[(4 * i + r, col)];
-                    }
-                }
-                p
+            .map(|e| {
+                crate::mesh::norm(crate::mesh::sub(
+                    template.vertices()[e[0] as usize],
+                    template.vertices()[e[1] as usize],
+                ))
             })
-            .collect()
-    };
-    let g2 = [1.0, 1.0, 1.0, options.gamma * options.gamma];
-    let mut iterations = 0;
-    let mut stopped = false;
-    let mut converged = false;
-    let mut last_progress: Option<NonrigidProgress> = None;
-    // Affine initialization: the limit of infinite stiffness, one 4 × 4 system per
-    // iteration, run to convergence before the first level (cheap, and the first levels then
-    // start from the right pose and size).
+            .sum::<f64>()
+            / edges.len().max(1) as f64;
+        let n = template.vertices().len();
+        let mut c = [0.0; 3];
+        for v in template.vertices() {
+            for d in 0..3 {
+                c[d] += v[d] / n as f64;
+            }
+        }
+        Self {
+            centre: c,
+            unit: if h > 0.0 { h } else { 1.0 },
+        }
+    }
+
+    /// World → normalized.
+    fn local(&self, p: P3) -> P3 {
+        let (c, h) = (self.centre, self.unit);
+        [(p[0] - c[0]) / h, (p[1] - c[1]) / h, (p[2] - c[2]) / h]
+    }
+
+    /// Normalized → world.
+    fn world(&self, p: P3) -> P3 {
+        let (c, h) = (self.centre, self.unit);
+        [p[0] * h + c[0], p[1] * h + c[1], p[2] * h + c[2]]
+    }
+}
+
+/// The template vertices `[vᵢ 1] Xᵢ` (normalized frame) for the affine transforms `x (4n, 3)`.
+fn deform(d: &[[f64; 4]], x: &Mat<f64>) -> Vec<P3> {
+    (0..d.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut p = [0.0; 3];
+            for col in 0..3 {
+                for r in 0..4 {
+                    p[col] += d[i][r] * x[(4 * i + r, col)];
+                }
+            }
+            p
+        })
+        .collect()
+}
+
+/// Affine initialization: the limit of infinite stiffness, one 4 × 4 system per iteration, run
+/// to convergence before the first level (cheap, and the first levels then start from the
+/// right pose and size). Leaves `x` as it is when the system is singular.
+fn affine_initialization(
+    x: &mut Mat<f64>,
+    d: &[[f64; 4]],
+    lm: &[(usize, P3)],
+    target: NonrigidTarget<'_>,
+    bmask: &[u8],
+    frame: &Frame,
+    options: &NonrigidOptions,
+) {
+    let n = d.len();
     let mut last_affine = f64::INFINITY;
     for _ in 0..options.affine_iterations {
-        let cur = deform(&x);
-        let cur_world: Vec<P3> = cur.iter().map(|p| world(*p)).collect();
-        let matches = target.matches(&cur_world, &bmask);
+        let cur = deform(d, x);
+        let cur_world: Vec<P3> = cur.iter().map(|p| frame.world(*p)).collect();
+        let matches = target.matches(&cur_world, bmask);
         let mut ata = nalgebra::Matrix4::<f64>::zeros();
         let mut atb = nalgebra::Matrix4x3::<f64>::zeros();
         let mut sum_d = 0.0;
@@ -480,13 +613,13 @@ pub fn nonrigid_icp_to(
                 continue;
             }
             let di = nalgebra::Vector4::from(d[i]);
-            let u = norm_p(matches.points[i]);
+            let u = frame.local(matches.points[i]);
             ata += di * di.transpose();
             atb += di * nalgebra::RowVector3::new(u[0], u[1], u[2]);
             sum_d += matches.distances[i];
             count += 1;
         }
-        for (v, p) in &lm {
+        for (v, p) in lm {
             let dv = nalgebra::Vector4::from(d[*v]);
             let w = options.steps[0].landmark_weight.powi(2);
             ata += dv * dv.transpose() * w;
@@ -508,174 +641,159 @@ pub fn nonrigid_icp_to(
         }
         last_affine = mean;
     }
-    'levels: for (si, step) in options.steps.iter().enumerate() {
-        let alpha2 = step.stiffness * step.stiffness;
-        let beta2 = step.landmark_weight * step.landmark_weight;
-        let mut last_mean = f64::INFINITY;
-        for it in 0..step.max_iterations {
-            iterations += 1;
-            let cur = deform(&x);
-            let cur_world: Vec<P3> = cur.iter().map(|p| world(*p)).collect();
-            let normals = vertex_normals_of(&cur_world, template.faces());
-            let matches = target.matches(&cur_world, &bmask);
-            let weights: Vec<f64> = (0..n)
-                .map(|i| {
-                    let reliable = matches.distances[i] <= options.distance_threshold
-                        && crate::mesh::dot(matches.normals[i], normals[i]) >= cos_thr
-                        && !matches.on_boundary[i];
-                    if reliable {
-                        1.0
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            let n_w = weights.iter().filter(|&&w| w > 0.0).count();
-            let mean_distance = if n_w > 0 {
-                (0..n)
-                    .filter(|&i| weights[i] > 0.0)
-                    .map(|i| matches.distances[i])
-                    .sum::<f64>()
-                    / n_w as f64
+}
+
+/// The data weight of each template vertex's match: 1 when it is reliable (near enough, the
+/// normals agree, not on the target's boundary), else 0.
+fn forward_weights(matches: &Matches, normals: &[P3], max_distance: f64, cos_thr: f64) -> Vec<f64> {
+    (0..normals.len())
+        .map(|i| {
+            let reliable = matches.distances[i] <= max_distance
+                && crate::mesh::dot(matches.normals[i], normals[i]) >= cos_thr
+                && !matches.on_boundary[i];
+            if reliable {
+                1.0
             } else {
-                f64::NAN
-            };
-            // backward matches: each target vertex pulls its closest template vertex
-            let mut back_w = vec![0.0f64; n];
-            let mut back_sum = vec![[0.0f64; 3]; n];
-            if options.symmetric {
-                let tree = crate::spatial::KdTree::new(cur_world.clone());
-                let tv = target.vertices();
-                let scale = n as f64 / tv.len() as f64;
-                let nearest: Vec<Option<(usize, f64)>> = tv
-                    .par_iter()
-                    .with_min_len(256)
-                    .map(|t| tree.nearest(*t))
-                    .collect();
-                for (j, t) in tv.iter().enumerate() {
-                    let Some((v, d2)) = nearest[j] else { continue };
-                    if !(d2.sqrt() <= options.distance_threshold)
-                        || crate::mesh::dot(normals[v], target_normals[j]) < cos_thr
-                        || (options.exclude_boundary && template_boundary[v])
-                    {
-                        continue;
-                    }
-                    let u = norm_p(*t);
-                    back_w[v] += scale;
-                    for c in 0..3 {
-                        back_sum[v][c] += scale * u[c];
-                    }
-                }
+                0.0
             }
-            // numeric values, in pattern order
-            let mut values = Vec::with_capacity(row_idx.len());
-            let mut lm_at: Vec<Option<P3>> = vec![None; n];
-            for (v, p) in &lm {
-                lm_at[*v] = Some(*p);
+        })
+        .collect()
+}
+
+/// The symmetric term: each target vertex pulls its nearest template vertex.
+struct Backward {
+    target_normals: Vec<P3>,
+    template_boundary: Vec<bool>,
+    cos_thr: f64,
+}
+
+impl Backward {
+    /// `(weight (n,), weighted sum of the target points pulling (n, 3))` per template vertex
+    /// (normalized frame), with weights scaled so both directions count equally.
+    fn pulls(
+        &self,
+        cur_world: &[P3],
+        normals: &[P3],
+        target: NonrigidTarget<'_>,
+        frame: &Frame,
+        options: &NonrigidOptions,
+    ) -> (Vec<f64>, Vec<[f64; 3]>) {
+        let n = cur_world.len();
+        let mut back_w = vec![0.0f64; n];
+        let mut back_sum = vec![[0.0f64; 3]; n];
+        let tree = crate::spatial::KdTree::new(cur_world.to_vec());
+        let tree = &tree;
+        let tv = target.vertices();
+        let scale = n as f64 / tv.len() as f64;
+        // chunks of consecutive target vertices, each search bounded by the previous answer
+        // (a mesh's or a scan's vertices come in spatial order)
+        let nearest: Vec<Option<(usize, f64)>> = tv
+            .par_chunks(256)
+            .flat_map_iter(|chunk| {
+                let mut hint = usize::MAX;
+                chunk.iter().map(move |t| {
+                    let r = tree.nearest_from(*t, hint);
+                    hint = r.map_or(usize::MAX, |(v, _)| v);
+                    r
+                })
+            })
+            .collect();
+        for (j, t) in tv.iter().enumerate() {
+            let Some((v, d2)) = nearest[j] else { continue };
+            if !(d2.sqrt() <= options.distance_threshold)
+                || crate::mesh::dot(normals[v], self.target_normals[j]) < self.cos_thr
+                || (options.exclude_boundary && self.template_boundary[v])
+            {
+                continue;
             }
-            for j in 0..n {
-                let wj = weights[j] + back_w[j] + if lm_at[j].is_some() { beta2 } else { 0.0 };
-                let nb_count = topo
-                    .neighbours(j)
-                    .iter()
-                    .filter(|&&i| i as usize > j)
-                    .count();
-                for a in 0..4 {
-                    for r in a..4 {
-                        let mut v = wj * d[j][r] * d[j][a];
-                        if r == a {
-                            v += alpha2 * degree[j] * g2[a];
-                        }
-                        values.push(v);
-                    }
-                    for _ in 0..nb_count {
-                        values.push(-alpha2 * g2[a]);
-                    }
-                }
-            }
-            let h_mat = SparseColMat::<usize, f64>::new(symbolic.clone(), values);
-            llt.factor(h_mat.as_ref(), "non-rigid ICP")
-                .map_err(|e| Error::Numerical {
-                    what: "non-rigid ICP",
-                    detail: format!(
-                        "the system is singular ({e}): too few reliable matches ({n_w} of {n} \
-                     vertices); align the template first, or relax `distance_threshold` / \
-                     `normal_threshold`"
-                    ),
-                })?;
-            let mut rhs = Mat::<f64>::zeros(4 * n, 3);
-            for i in 0..n {
-                let u = norm_p(matches.points[i]);
-                for r in 0..4 {
-                    for col in 0..3 {
-                        let mut v = weights[i] * d[i][r] * u[col] + d[i][r] * back_sum[i][col];
-                        if let Some(l) = lm_at[i] {
-                            v += beta2 * d[i][r] * l[col];
-                        }
-                        rhs[(4 * i + r, col)] = v;
-                    }
-                }
-            }
-            llt.solve_in_place(rhs.as_mut());
-            if !rhs.col_iter().all(|c| c.iter().all(|v| v.is_finite())) {
-                return Err(Error::Numerical {
-                    what: "non-rigid ICP",
-                    detail: "non-finite solution".into(),
-                });
-            }
-            let new = deform(&rhs);
-            // RMS displacement (a few vertices whose matches switch on and off move every
-            // iteration; the bulk of the template settles)
-            let shift = (new
-                .iter()
-                .zip(&cur)
-                .map(|(a, b)| crate::mesh::dot(crate::mesh::sub(*a, *b), crate::mesh::sub(*a, *b)))
-                .sum::<f64>()
-                / n as f64)
-                .sqrt();
-            x = rhs;
-            let progress = NonrigidProgress {
-                step: si,
-                iteration: it,
-                stiffness: step.stiffness,
-                mean_distance,
-                matched: n_w as f64 / n as f64,
-                shift,
-            };
-            last_progress = Some(progress);
-            converged = false;
-            if !callback(&progress) {
-                stopped = true;
-                break 'levels;
-            }
-            // the level has converged when the template stops moving or the fit stops improving
-            let settled = (last_mean - mean_distance).abs() <= 0.01 * mean_distance.abs();
-            last_mean = mean_distance;
-            if shift < options.tolerance || (it > 0 && settled) {
-                converged = true;
-                break;
+            let u = frame.local(*t);
+            back_w[v] += scale;
+            for c in 0..3 {
+                back_sum[v][c] += scale * u[c];
             }
         }
+        (back_w, back_sum)
     }
-    let vertices: Vec<P3> = deform(&x).into_iter().map(world).collect();
-    let (mean_distance, matched) = match last_progress {
-        Some(p) => (p.mean_distance, p.matched),
-        // no level iterated (a schedule of zero-iteration levels): the distances of the
-        // template as it stands
-        None => {
-            let m = target.matches(&vertices, &bmask);
-            let d: f64 = m.distances.iter().sum::<f64>() / n.max(1) as f64;
-            (d, 1.0)
+}
+
+/// The normal equations' sparse matrix: the stiffness term (fixed pattern: a 4 × 4 block per
+/// vertex and per edge) plus the data terms on the diagonal blocks, with its symbolic Cholesky
+/// factorization computed once and refactored numerically each iteration.
+struct StiffnessSystem {
+    symbolic: SymbolicSparseColMat<usize>,
+    /// neighbours `i > j` of each vertex `j`, and each vertex's degree
+    upper: Vec<usize>,
+    degree: Vec<f64>,
+    g2: [f64; 4],
+    nnz: usize,
+    llt: SparseLlt,
+}
+
+impl StiffnessSystem {
+    fn new(template: &TriMesh, gamma: f64) -> Result<Self> {
+        let n = template.vertices().len();
+        // sparsity pattern of the lower triangle: column 4j + a holds the diagonal block rows
+        // 4j + a ..= 4j + 3, then 4i + a for the neighbours i > j
+        let topo = template.topology();
+        let mut col_ptr = Vec::with_capacity(4 * n + 1);
+        let mut row_idx: Vec<usize> = Vec::new();
+        let mut upper = Vec::with_capacity(n);
+        col_ptr.push(0usize);
+        for j in 0..n {
+            let mut nb: Vec<usize> = topo
+                .neighbours(j)
+                .iter()
+                .map(|&i| i as usize)
+                .filter(|&i| i > j)
+                .collect();
+            nb.sort_unstable();
+            upper.push(nb.len());
+            for a in 0..4 {
+                for r in a..4 {
+                    row_idx.push(4 * j + r);
+                }
+                for &i in &nb {
+                    row_idx.push(4 * i + a);
+                }
+                col_ptr.push(row_idx.len());
+            }
         }
-    };
-    Ok(NonrigidResult {
-        vertices,
-        iterations,
-        stopped,
-        converged,
-        mean_distance,
-        matched,
-    })
+        let nnz = row_idx.len();
+        let symbolic =
+            SymbolicSparseColMat::<usize>::new_checked(4 * n, 4 * n, col_ptr, None, row_idx);
+        let llt = SparseLlt::new(symbolic.as_ref(), 3, Par::Seq)?;
+        Ok(Self {
+            symbolic,
+            upper,
+            degree: (0..n).map(|j| topo.neighbours(j).len() as f64).collect(),
+            g2: [1.0, 1.0, 1.0, gamma * gamma],
+            nnz,
+            llt,
+        })
+    }
+
+    /// Factors the matrix for the data weights `diagonal (n,)` of each vertex's
+    /// `[vᵢ 1]ᵀ [vᵢ 1]` block and the stiffness `alpha2 = α²`.
+    fn factor(&mut self, d: &[[f64; 4]], diagonal: &[f64], alpha2: f64) -> Result<()> {
+        // numeric values, in pattern order
+        let mut values = Vec::with_capacity(self.nnz);
+        for (j, &wj) in diagonal.iter().enumerate() {
+            for a in 0..4 {
+                for r in a..4 {
+                    let mut v = wj * d[j][r] * d[j][a];
+                    if r == a {
+                        v += alpha2 * self.degree[j] * self.g2[a];
+                    }
+                    values.push(v);
+                }
+                for _ in 0..self.upper[j] {
+                    values.push(-alpha2 * self.g2[a]);
+                }
+            }
+        }
+        let h_mat = SparseColMat::<usize, f64>::new(self.symbolic.clone(), values);
+        self.llt.factor(h_mat.as_ref(), "non-rigid ICP")
+    }
 }
 
 #[cfg(test)]
