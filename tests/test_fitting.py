@@ -219,3 +219,29 @@ def test_cli_fit_writes_mesh_report_and_png(tmp_path, capsys):
     # a bad argument is an error message naming it, exit code 2
     assert main(["fit", str(model_path), str(scan), "-o", str(out), "--n-modes", "0"]) == 2
     assert "n_modes" in capsys.readouterr().err
+
+
+def test_posterior_is_computed_on_access_and_survives_pickling():
+    """``FitResult.posterior`` is the model conditioned on the fit's final correspondences,
+    computed on first access; a pickled result (Dask) gives the same posterior."""
+    import pickle
+
+    pop = sa.synth.femur_population(10, seed=5)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    truth = pop.meshes[0].copy().apply_translation([1.0, -0.5, 0.2])
+    points = np.asarray(truth.vertices)[::3]
+    res = sa.fit(model, points)
+    assert "posterior" not in res.__dict__  # not computed yet
+    cv = res.extra["correspondence_vertices"]
+    expected = model.posterior(
+        res.extra["correspondence_points"], cv, noise_variance=1.0 / res.transform.scale**2
+    )
+    again = pickle.loads(pickle.dumps(res))
+    np.testing.assert_allclose(res.posterior.mean, expected.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.posterior.variance, expected.variance, rtol=1e-12)
+    assert res.posterior is res.posterior  # computed once
+    np.testing.assert_allclose(again.posterior.mean, expected.mean, rtol=0, atol=1e-12)
+    # the posterior is tighter than the prior where the fit observed the shape
+    assert res.posterior.vertex_std()[cv].mean() < model.vertex_std()[cv].mean()
+    # a point target has no model -> target distances (part of a surface says nothing there)
+    assert set(res.distance) == {"target_to_model"}

@@ -49,9 +49,10 @@ class FitResult:
     model_vertices : (V, 3) float64
         The model-only fit in the target's space (before ``refine``).
     distance : dict
-        ``mean``, ``rms``, ``hausdorff`` of the fitted surface to the data: ``"model_to_target"``
-        (every fitted vertex; for points, to the nearest point), ``"target_to_model"`` (every
-        target point to the fitted surface), and ``"symmetric"`` (their mean) for a surface.
+        ``mean``, ``rms``, ``hausdorff`` of the fitted surface to the data: ``"target_to_model"``
+        (every target point to the fitted surface) and, for a surface target,
+        ``"model_to_target"`` (every fitted vertex) and ``"symmetric"`` (their mean); points on
+        part of a surface say nothing about the model's distance elsewhere.
     posterior : ShapeModel
         (A property, computed on first access.) The model (in model space) conditioned on
         the final correspondences.
