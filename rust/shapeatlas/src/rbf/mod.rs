@@ -167,88 +167,10 @@ impl Rbf {
         target: MatRef<'_, f64>,
         options: &RbfOptions,
     ) -> Result<Self> {
-        let (n, dim) = source.shape();
-        if dim == 0 {
-            return Err(Error::Shape {
-                name: "source",
-                expected: "(n, D) with D >= 1".into(),
-                got: shape_str(&[n, dim]),
-            });
-        }
-        if n == 0 {
-            return Err(Error::TooFew {
-                name: "source",
-                min: 1,
-                what: "points",
-                got: 0,
-            });
-        }
-        if target.nrows() != n || target.ncols() == 0 {
-            return Err(Error::Shape {
-                name: "target",
-                expected: format!("({n}, k) with k >= 1"),
-                got: shape_str(&[target.nrows(), target.ncols()]),
-            });
-        }
-        check_finite_mat("source", source)?;
-        check_finite_mat("target", target)?;
+        let epsilon = check_fit_arguments(source, target, options)?;
+        let dim = source.ncols();
         let kernel = options.kernel;
-        let epsilon = match options.epsilon {
-            None if kernel.is_scale_invariant() => 1.0,
-            None => {
-                return Err(Error::InvalidArgument {
-                    name: "epsilon",
-                    expected: format!(
-                        "a positive number for the '{}' kernel ({})",
-                        kernel.name(),
-                        if kernel.is_compact() {
-                            "its support radius"
-                        } else {
-                            "its shape parameter"
-                        }
-                    ),
-                    got: "None".into(),
-                })
-            }
-            Some(e) if e.is_finite() && e > 0.0 => e,
-            Some(e) => {
-                return Err(Error::InvalidArgument {
-                    name: "epsilon",
-                    expected: "a positive finite number".into(),
-                    got: format!("{e}"),
-                })
-            }
-        };
-        if options.degree < -1 {
-            return Err(Error::InvalidArgument {
-                name: "degree",
-                expected: "an integer >= -1".into(),
-                got: options.degree.to_string(),
-            });
-        }
         let sm = &options.smoothing;
-        if !(sm.is_empty() || sm.len() == 1 || sm.len() == n) {
-            return Err(Error::Shape {
-                name: "smoothing",
-                expected: format!("a scalar or ({n},)"),
-                got: shape_str(&[sm.len()]),
-            });
-        }
-        if let Some(i) = sm.iter().position(|s| !(s.is_finite() && *s >= 0.0)) {
-            return Err(Error::InvalidArgument {
-                name: "smoothing",
-                expected: "finite non-negative values".into(),
-                got: format!("{} at index {i}", sm[i]),
-            });
-        }
-        if kernel.is_compact() && dim > 3 {
-            return Err(Error::InvalidArgument {
-                name: "kernel",
-                expected: "a dimension of at most 3 for 'wendland' (positive definite up to 3D)"
-                    .into(),
-                got: format!("points in {dim} dimensions"),
-            });
-        }
         let coord_scale = if kernel.is_compact() {
             1.0 / epsilon
         } else {
@@ -258,83 +180,22 @@ impl Rbf {
         let tgt = to_row_major(target);
         let out_dim = target.ncols();
         let poly = PolynomialBasis::new(&src, dim, options.degree);
-        let q = poly.len();
-
-        let (center_indices, centers, coefficients, poly_coef) = match &options.centers {
-            Centers::All => {
-                if n < q {
-                    return Err(Error::TooFew {
-                        name: "source",
-                        min: q,
-                        what: "points (one per monomial of the polynomial part)",
-                        got: n,
-                    });
-                }
-                let smooth = |i: usize| match sm.len() {
-                    0 => 0.0,
-                    1 => sm[0],
-                    _ => sm[i],
-                };
-                if let Some((a, b, n_dup)) =
-                    find_duplicate_rows(&src, dim, |a, b| smooth(a) + smooth(b) > 0.0)
-                {
-                    return Err(Error::DuplicatePoints {
-                        name: "source",
-                        first: a,
-                        second: b,
-                        rank: n + q - n_dup,
-                        expected: n + q,
-                    });
-                }
-                check_polynomial_rank(&src, dim, &poly, n, options.degree)?;
-                let smoothing: Vec<f64> = (0..n).map(smooth).collect();
-                let (w, a) = if kernel.is_compact() {
-                    sparse::solve_compact(&src, &tgt, dim, out_dim, coord_scale, &smoothing, &poly)?
-                } else {
-                    dispatch_kernel!(
-                        kernel,
-                        dense_solve::<_>(&src, &tgt, dim, out_dim, coord_scale, &smoothing, &poly)
-                    )?
-                };
-                (None, src.clone(), w, a)
-            }
-            Centers::Indices(_) | Centers::Count(_) => {
-                let idx = match &options.centers {
-                    Centers::Indices(v) => v.clone(),
-                    Centers::Count(m) => {
-                        if *m == 0 || *m > n {
-                            return Err(Error::InvalidArgument {
-                                name: "centers",
-                                expected: format!("a number of centres in [1, {n}]"),
-                                got: m.to_string(),
-                            });
-                        }
-                        crate::spatial::farthest_point_sampling(&src, dim, *m)?
-                    }
-                    Centers::All => unreachable!(),
-                };
-                if sm.len() > 1 {
-                    return Err(Error::Shape {
-                        name: "smoothing",
-                        expected: "a scalar when `centers` is given".into(),
-                        got: shape_str(&[sm.len()]),
-                    });
-                }
-                let (w, a, c) = lstsq::solve_subset(
-                    kernel,
-                    &src,
-                    &tgt,
-                    dim,
-                    out_dim,
-                    coord_scale,
-                    sm.first().copied().unwrap_or(0.0),
-                    &poly,
-                    &idx,
-                    options.degree,
-                    options.chunk_rows,
-                )?;
-                (Some(idx), c, w, a)
-            }
+        let problem = Problem {
+            src: &src,
+            tgt: &tgt,
+            dim,
+            out_dim,
+            coord_scale,
+            poly: &poly,
+        };
+        let Solution {
+            center_indices,
+            centers,
+            coefficients,
+            poly_coef,
+        } = match &options.centers {
+            Centers::All => problem.solve_interpolation(options)?,
+            Centers::Indices(_) | Centers::Count(_) => problem.solve_least_squares(options)?,
         };
         let evaluator = build_evaluator(kernel, &centers, &coefficients, dim, out_dim, coord_scale);
         let fitted = Self {
@@ -610,6 +471,235 @@ pub fn copy_row_major_into(values: &[f64], mut out: MatMut<'_, f64>) {
         for j in 0..k {
             out[(i, j)] = values[i * k + j];
         }
+    }
+}
+
+/// The checks of [`Rbf::fit`]'s arguments; returns the kernel's `ε` (1 for a scale-invariant
+/// kernel given none).
+fn check_fit_arguments(
+    source: MatRef<'_, f64>,
+    target: MatRef<'_, f64>,
+    options: &RbfOptions,
+) -> Result<f64> {
+    let (n, dim) = source.shape();
+    if dim == 0 {
+        return Err(Error::Shape {
+            name: "source",
+            expected: "(n, D) with D >= 1".into(),
+            got: shape_str(&[n, dim]),
+        });
+    }
+    if n == 0 {
+        return Err(Error::TooFew {
+            name: "source",
+            min: 1,
+            what: "points",
+            got: 0,
+        });
+    }
+    if target.nrows() != n || target.ncols() == 0 {
+        return Err(Error::Shape {
+            name: "target",
+            expected: format!("({n}, k) with k >= 1"),
+            got: shape_str(&[target.nrows(), target.ncols()]),
+        });
+    }
+    check_finite_mat("source", source)?;
+    check_finite_mat("target", target)?;
+    let kernel = options.kernel;
+    let epsilon = match options.epsilon {
+        None if kernel.is_scale_invariant() => 1.0,
+        None => {
+            return Err(Error::InvalidArgument {
+                name: "epsilon",
+                expected: format!(
+                    "a positive number for the '{}' kernel ({})",
+                    kernel.name(),
+                    if kernel.is_compact() {
+                        "its support radius"
+                    } else {
+                        "its shape parameter"
+                    }
+                ),
+                got: "None".into(),
+            })
+        }
+        Some(e) if e.is_finite() && e > 0.0 => e,
+        Some(e) => {
+            return Err(Error::InvalidArgument {
+                name: "epsilon",
+                expected: "a positive finite number".into(),
+                got: format!("{e}"),
+            })
+        }
+    };
+    if options.degree < -1 {
+        return Err(Error::InvalidArgument {
+            name: "degree",
+            expected: "an integer >= -1".into(),
+            got: options.degree.to_string(),
+        });
+    }
+    let sm = &options.smoothing;
+    if !(sm.is_empty() || sm.len() == 1 || sm.len() == n) {
+        return Err(Error::Shape {
+            name: "smoothing",
+            expected: format!("a scalar or ({n},)"),
+            got: shape_str(&[sm.len()]),
+        });
+    }
+    if let Some(i) = sm.iter().position(|s| !(s.is_finite() && *s >= 0.0)) {
+        return Err(Error::InvalidArgument {
+            name: "smoothing",
+            expected: "finite non-negative values".into(),
+            got: format!("{} at index {i}", sm[i]),
+        });
+    }
+    if kernel.is_compact() && dim > 3 {
+        return Err(Error::InvalidArgument {
+            name: "kernel",
+            expected: "a dimension of at most 3 for 'wendland' (positive definite up to 3D)".into(),
+            got: format!("points in {dim} dimensions"),
+        });
+    }
+    Ok(epsilon)
+}
+
+/// The centres and coefficients of a fit.
+struct Solution {
+    /// the source points used as centres (`None`: all of them)
+    center_indices: Option<Vec<usize>>,
+    /// `(m, dim)` row-major
+    centers: Vec<f64>,
+    /// `(m, out_dim)` row-major
+    coefficients: Vec<f64>,
+    /// `(q, out_dim)` row-major
+    poly_coef: Vec<f64>,
+}
+
+/// The data of a fit, in the solvers' layout.
+struct Problem<'a> {
+    /// `(n, dim)` and `(n, out_dim)` row-major
+    src: &'a [f64],
+    tgt: &'a [f64],
+    dim: usize,
+    out_dim: usize,
+    coord_scale: f64,
+    poly: &'a PolynomialBasis,
+}
+
+impl Problem<'_> {
+    /// Every source point a centre: the (smoothed) interpolation system, dense or, for a
+    /// compact kernel, sparse.
+    fn solve_interpolation(&self, options: &RbfOptions) -> Result<Solution> {
+        let Self {
+            src,
+            tgt,
+            dim,
+            out_dim,
+            coord_scale,
+            poly,
+        } = *self;
+        let n = src.len() / dim;
+        let q = poly.len();
+        let kernel = options.kernel;
+        let sm = &options.smoothing;
+        if n < q {
+            return Err(Error::TooFew {
+                name: "source",
+                min: q,
+                what: "points (one per monomial of the polynomial part)",
+                got: n,
+            });
+        }
+        let smooth = |i: usize| match sm.len() {
+            0 => 0.0,
+            1 => sm[0],
+            _ => sm[i],
+        };
+        if let Some((a, b, n_dup)) =
+            find_duplicate_rows(src, dim, |a, b| smooth(a) + smooth(b) > 0.0)
+        {
+            return Err(Error::DuplicatePoints {
+                name: "source",
+                first: a,
+                second: b,
+                rank: n + q - n_dup,
+                expected: n + q,
+            });
+        }
+        check_polynomial_rank(src, dim, poly, n, options.degree)?;
+        let smoothing: Vec<f64> = (0..n).map(smooth).collect();
+        let (w, a) = if kernel.is_compact() {
+            sparse::solve_compact(src, tgt, dim, out_dim, coord_scale, &smoothing, poly)?
+        } else {
+            dispatch_kernel!(
+                kernel,
+                dense_solve::<_>(src, tgt, dim, out_dim, coord_scale, &smoothing, poly)
+            )?
+        };
+        Ok(Solution {
+            center_indices: None,
+            centers: src.to_vec(),
+            coefficients: w,
+            poly_coef: a,
+        })
+    }
+
+    /// A subset of the points as centres (given, or by farthest-point sampling): least
+    /// squares over all points.
+    fn solve_least_squares(&self, options: &RbfOptions) -> Result<Solution> {
+        let Self {
+            src,
+            tgt,
+            dim,
+            out_dim,
+            coord_scale,
+            poly,
+        } = *self;
+        let n = src.len() / dim;
+        let kernel = options.kernel;
+        let sm = &options.smoothing;
+        let idx = match &options.centers {
+            Centers::Indices(v) => v.clone(),
+            Centers::Count(m) => {
+                if *m == 0 || *m > n {
+                    return Err(Error::InvalidArgument {
+                        name: "centers",
+                        expected: format!("a number of centres in [1, {n}]"),
+                        got: m.to_string(),
+                    });
+                }
+                crate::spatial::farthest_point_sampling(src, dim, *m)?
+            }
+            Centers::All => unreachable!(),
+        };
+        if sm.len() > 1 {
+            return Err(Error::Shape {
+                name: "smoothing",
+                expected: "a scalar when `centers` is given".into(),
+                got: shape_str(&[sm.len()]),
+            });
+        }
+        let (w, a, c) = lstsq::solve_subset(
+            kernel,
+            src,
+            tgt,
+            dim,
+            out_dim,
+            coord_scale,
+            sm.first().copied().unwrap_or(0.0),
+            poly,
+            &idx,
+            options.degree,
+            options.chunk_rows,
+        )?;
+        Ok(Solution {
+            center_indices: Some(idx),
+            centers: c,
+            coefficients: w,
+            poly_coef: a,
+        })
     }
 }
 
