@@ -184,21 +184,7 @@ pub fn icp(
     init: Option<&Similarity>,
     options: &IcpOptions,
 ) -> Result<IcpResult> {
-    let src = crate::mesh::query_points("source_points", source)?;
-    // Morton order: neighbouring queries walk the same tree nodes (the fit does not depend on
-    // the order of the points)
-    let src: Vec<P3> = crate::mesh::morton_order(&src)
-        .into_iter()
-        .map(|i| src[i as usize])
-        .collect();
-    if src.len() < 3 {
-        return Err(Error::TooFew {
-            name: "source_points",
-            min: 3,
-            what: "points",
-            got: src.len(),
-        });
-    }
+    let src = source_points(source)?;
     check_options(options)?;
     if let Some(t) = init {
         check_init(t)?;
@@ -228,23 +214,7 @@ pub fn icp(
         }
         t => t,
     };
-    // the source's RMS radius: the scale of "exact" for the convergence test
-    let mut centre = [0.0; 3];
-    for p in &src {
-        for d in 0..3 {
-            centre[d] += p[d] / src.len() as f64;
-        }
-    }
-    let size = (src
-        .iter()
-        .map(|p| {
-            let r = crate::mesh::sub(*p, centre);
-            dot(r, r)
-        })
-        .sum::<f64>()
-        / src.len() as f64)
-        .sqrt()
-        .max(f64::MIN_POSITIVE);
+    let size = rms_radius(&src);
     let mut t = init.cloned().unwrap_or_else(|| Similarity::identity(3));
     let mut last_rms = f64::INFINITY;
     let mut rms = f64::INFINITY;
@@ -254,34 +224,7 @@ pub fn icp(
     while iterations < options.max_iterations {
         iterations += 1;
         let moved: Vec<P3> = src.iter().map(|p| t.apply_point(*p)).collect();
-        // correspondences: (source index, target point, target normal, distance²)
-        let mut pairs: Vec<(usize, P3, P3, f64)> = moved
-            .par_iter()
-            .enumerate()
-            .with_min_len(256)
-            .filter_map(|(i, p)| {
-                let (q, n, d2) = match target {
-                    IcpTarget::Mesh(m) => {
-                        let (q, d, f, _) = m.closest_point(*p);
-                        (q, m.face_normals()[f as usize], d * d)
-                    }
-                    IcpTarget::Points(tree, normals) => {
-                        let (j, d2) = tree.nearest(*p)?;
-                        (tree.points()[j], normals.map_or([0.0; 3], |n| n[j]), d2)
-                    }
-                };
-                (d2 <= options.max_distance * options.max_distance).then_some((i, q, n, d2))
-            })
-            .collect();
-        if let Some(frac) = options.trim {
-            let keep = ((pairs.len() as f64 * frac).ceil() as usize)
-                .max(3)
-                .min(pairs.len());
-            if keep < pairs.len() {
-                pairs.select_nth_unstable_by(keep - 1, |a, b| a.3.total_cmp(&b.3));
-                pairs.truncate(keep);
-            }
-        }
+        let pairs = correspondences(&moved, target, options);
         if pairs.len() < 3 {
             return Err(Error::TooFew {
                 name: "source_points",
@@ -304,19 +247,7 @@ pub fn icp(
             let delta = point_to_plane_step(&moved, &pairs, options.scaling)?;
             delta.compose(&t)
         } else {
-            let s: Vec<f64> = pairs.iter().flat_map(|p| src[p.0]).collect();
-            let q: Vec<f64> = pairs.iter().flat_map(|p| p.1).collect();
-            let n = pairs.len();
-            fit_similarity(
-                MatRef::from_row_major_slice(&s, n, 3),
-                MatRef::from_row_major_slice(&q, n, 3),
-                None,
-                &ProcrustesOptions {
-                    scaling: options.scaling,
-                    reflection: false,
-                },
-            )?
-            .0
+            point_to_point_step(&src, &pairs, options.scaling)?
         };
     }
     Ok(IcpResult {
@@ -328,13 +259,100 @@ pub fn icp(
     })
 }
 
+/// A correspondence: (source index, target point, target normal (zero if none), distance²).
+type Pair = (usize, P3, P3, f64);
+
+/// The source points `(n, 3)` in Morton order (neighbouring queries then walk the same tree
+/// nodes; the fit does not depend on the order of the points), at least 3 of them.
+fn source_points(source: MatRef<'_, f64>) -> Result<Vec<P3>> {
+    let src = crate::mesh::query_points("source_points", source)?;
+    let src: Vec<P3> = crate::mesh::morton_order(&src)
+        .into_iter()
+        .map(|i| src[i as usize])
+        .collect();
+    if src.len() < 3 {
+        return Err(Error::TooFew {
+            name: "source_points",
+            min: 3,
+            what: "points",
+            got: src.len(),
+        });
+    }
+    Ok(src)
+}
+
+/// The points' RMS distance to their centroid: the scale of "exact" for the convergence test.
+fn rms_radius(src: &[P3]) -> f64 {
+    let mut centre = [0.0; 3];
+    for p in src {
+        for d in 0..3 {
+            centre[d] += p[d] / src.len() as f64;
+        }
+    }
+    (src.iter()
+        .map(|p| {
+            let r = crate::mesh::sub(*p, centre);
+            dot(r, r)
+        })
+        .sum::<f64>()
+        / src.len() as f64)
+        .sqrt()
+        .max(f64::MIN_POSITIVE)
+}
+
+/// The closest target point of each moved source point within `max_distance`, the
+/// `trim` fraction of the closest kept.
+fn correspondences(moved: &[P3], target: IcpTarget<'_>, options: &IcpOptions) -> Vec<Pair> {
+    let mut pairs: Vec<Pair> = moved
+        .par_iter()
+        .enumerate()
+        .with_min_len(256)
+        .filter_map(|(i, p)| {
+            let (q, n, d2) = match target {
+                IcpTarget::Mesh(m) => {
+                    let (q, d, f, _) = m.closest_point(*p);
+                    (q, m.face_normals()[f as usize], d * d)
+                }
+                IcpTarget::Points(tree, normals) => {
+                    let (j, d2) = tree.nearest(*p)?;
+                    (tree.points()[j], normals.map_or([0.0; 3], |n| n[j]), d2)
+                }
+            };
+            (d2 <= options.max_distance * options.max_distance).then_some((i, q, n, d2))
+        })
+        .collect();
+    if let Some(frac) = options.trim {
+        let keep = ((pairs.len() as f64 * frac).ceil() as usize)
+            .max(3)
+            .min(pairs.len());
+        if keep < pairs.len() {
+            pairs.select_nth_unstable_by(keep - 1, |a, b| a.3.total_cmp(&b.3));
+            pairs.truncate(keep);
+        }
+    }
+    pairs
+}
+
+/// The closed-form (Umeyama) similarity of the matched source points onto their targets.
+fn point_to_point_step(src: &[P3], pairs: &[Pair], scaling: bool) -> Result<Similarity> {
+    let s: Vec<f64> = pairs.iter().flat_map(|p| src[p.0]).collect();
+    let q: Vec<f64> = pairs.iter().flat_map(|p| p.1).collect();
+    let n = pairs.len();
+    Ok(fit_similarity(
+        MatRef::from_row_major_slice(&s, n, 3),
+        MatRef::from_row_major_slice(&q, n, 3),
+        None,
+        &ProcrustesOptions {
+            scaling,
+            reflection: false,
+        },
+    )?
+    .0)
+}
+
 /// One linearized point-to-plane step from the moved points: the small similarity
 /// `(ω, t, s)` minimizing `Σ ((1 + s) p + ω × p + t − q) · n)²`.
-fn point_to_plane_step(
-    moved: &[P3],
-    pairs: &[(usize, P3, P3, f64)],
-    scaling: bool,
-) -> Result<Similarity> {
+fn point_to_plane_step(moved: &[P3], pairs: &[Pair], scaling: bool) -> Result<Similarity> {
     let k = if scaling { 7 } else { 6 };
     // centre for conditioning
     let mut c = [0.0; 3];
