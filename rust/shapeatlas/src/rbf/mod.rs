@@ -649,16 +649,7 @@ impl Problem<'_> {
     /// A subset of the points as centres (given, or by farthest-point sampling): least
     /// squares over all points.
     fn solve_least_squares(&self, options: &RbfOptions) -> Result<Solution> {
-        let Self {
-            src,
-            tgt,
-            dim,
-            out_dim,
-            coord_scale,
-            poly,
-        } = *self;
-        let n = src.len() / dim;
-        let kernel = options.kernel;
+        let n = self.src.len() / self.dim;
         let sm = &options.smoothing;
         let idx = match &options.centers {
             Centers::Indices(v) => v.clone(),
@@ -670,9 +661,9 @@ impl Problem<'_> {
                         got: m.to_string(),
                     });
                 }
-                crate::spatial::farthest_point_sampling(src, dim, *m)?
+                crate::spatial::farthest_point_sampling(self.src, self.dim, *m)?
             }
-            Centers::All => unreachable!(),
+            Centers::All => (0..n).collect(),
         };
         if sm.len() > 1 {
             return Err(Error::Shape {
@@ -682,14 +673,14 @@ impl Problem<'_> {
             });
         }
         let (w, a, c) = lstsq::solve_subset(
-            kernel,
-            src,
-            tgt,
-            dim,
-            out_dim,
-            coord_scale,
+            options.kernel,
+            self.src,
+            self.tgt,
+            self.dim,
+            self.out_dim,
+            self.coord_scale,
             sm.first().copied().unwrap_or(0.0),
-            poly,
+            self.poly,
             &idx,
             options.degree,
             options.chunk_rows,
