@@ -233,10 +233,10 @@ impl NonrigidTarget<'_> {
             }
             Self::Points(tree, normals) => {
                 let pts = tree.points();
-                let near: Vec<(usize, f64)> = query
-                    .par_iter()
-                    .with_min_len(256)
-                    .map(|q| tree.nearest(*q).unwrap_or((0, f64::INFINITY)))
+                let near: Vec<(usize, f64)> = tree
+                    .nearest_each(query)
+                    .into_iter()
+                    .map(|r| r.unwrap_or((0, f64::INFINITY)))
                     .collect();
                 Matches {
                     points: near.iter().map(|&(j, _)| pts[j]).collect(),
@@ -681,23 +681,9 @@ impl Backward {
         let n = cur_world.len();
         let mut back_w = vec![0.0f64; n];
         let mut back_sum = vec![[0.0f64; 3]; n];
-        let tree = crate::spatial::KdTree::new(cur_world.to_vec());
-        let tree = &tree;
         let tv = target.vertices();
         let scale = n as f64 / tv.len() as f64;
-        // chunks of consecutive target vertices, each search bounded by the previous answer
-        // (a mesh's or a scan's vertices come in spatial order)
-        let nearest: Vec<Option<(usize, f64)>> = tv
-            .par_chunks(256)
-            .flat_map_iter(|chunk| {
-                let mut hint = usize::MAX;
-                chunk.iter().map(move |t| {
-                    let r = tree.nearest_from(*t, hint);
-                    hint = r.map_or(usize::MAX, |(v, _)| v);
-                    r
-                })
-            })
-            .collect();
+        let nearest = crate::spatial::KdTree::new(cur_world.to_vec()).nearest_each(tv);
         for (j, t) in tv.iter().enumerate() {
             let Some((v, d2)) = nearest[j] else { continue };
             if !(d2.sqrt() <= options.distance_threshold)

@@ -190,6 +190,24 @@ impl KdTree {
         Some(best)
     }
 
+    /// [`KdTree::nearest`] of every query, in parallel over chunks of consecutive queries,
+    /// each search bounded by the previous query's answer (queries in spatial order, such as
+    /// a mesh's or a scan's vertices, then search little). `None` for an empty tree.
+    pub fn nearest_each(&self, queries: &[[f64; 3]]) -> Vec<Option<(usize, f64)>> {
+        use rayon::prelude::*;
+        queries
+            .par_chunks(256)
+            .flat_map_iter(|chunk| {
+                let mut hint = usize::MAX;
+                chunk.iter().map(move |q| {
+                    let r = self.nearest_from(*q, hint);
+                    hint = r.map_or(usize::MAX, |(v, _)| v);
+                    r
+                })
+            })
+            .collect()
+    }
+
     /// The `k` nearest points of `q`, closest first, as `(index, squared distance)`.
     pub fn k_nearest(&self, q: [f64; 3], k: usize) -> Vec<(usize, f64)> {
         let mut best: Vec<(usize, f64)> = Vec::with_capacity(k + 1);
@@ -300,5 +318,13 @@ mod kd_tests {
             }
             hint = j;
         }
+        let qs: Vec<[f64; 3]> = (0..1000)
+            .map(|_| [rng.normal() * 5.0, rng.normal(), rng.normal() * 2.0])
+            .collect();
+        let each = t.nearest_each(&qs);
+        for (q, r) in qs.iter().zip(&each) {
+            assert_eq!(r.unwrap().1, t.nearest(*q).unwrap().1);
+        }
+        assert!(KdTree::new(vec![]).nearest_each(&qs)[0].is_none());
     }
 }
