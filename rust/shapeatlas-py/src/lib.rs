@@ -12,6 +12,13 @@
 
 use pyo3::prelude::*;
 
+/// The extension's allocator. The numeric work allocates and frees buffers of a few MB on
+/// every iteration (Jacobians, closest points, k-d trees) from several threads; glibc's
+/// allocator returns them to the kernel and takes page faults to get them back (10–20 % of a
+/// shape-model fit), mimalloc keeps them for reuse.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 mod appearance;
 mod body;
 mod conv;

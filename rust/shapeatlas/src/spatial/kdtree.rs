@@ -158,36 +158,52 @@ impl KdTree {
         if self.nodes.is_empty() {
             return None;
         }
+        // depth first, nearer child first; a farther child is kept only while the slab
+        // between it and the query is nearer than the best so far
         let mut stack = [(0u32, 0.0f64); STACK];
-        let mut top = 1;
-        while top > 0 {
-            top -= 1;
-            let (id, dmin) = stack[top];
-            if dmin >= best.1 && best.0 != usize::MAX {
-                continue;
-            }
-            let n = self.nodes[id as usize];
-            if n.axis == 3 {
-                let (s, e) = (n.start as usize, n.end as usize);
-                for (j, p) in self.sorted[s..e].iter().enumerate() {
-                    let d = d2(p, &q);
-                    if d < best.1 || best.0 == usize::MAX {
-                        best = (self.order[s + j] as usize, d);
-                    }
+        let mut top = 0;
+        let (mut id, mut dmin) = (0u32, 0.0f64);
+        loop {
+            let n = &self.nodes[id as usize];
+            if n.axis != 3 {
+                let diff = q[n.axis as usize] - n.split;
+                let (near, far) = if diff < 0.0 {
+                    (n.left, n.right)
+                } else {
+                    (n.right, n.left)
+                };
+                let slab = dmin.max(diff * diff);
+                if slab < best.1 {
+                    stack[top] = (far, slab);
+                    top += 1;
                 }
+                id = near;
                 continue;
             }
-            let diff = q[n.axis as usize] - n.split;
-            let (near, far) = if diff < 0.0 {
-                (n.left, n.right)
-            } else {
-                (n.right, n.left)
-            };
-            stack[top] = (far, dmin.max(diff * diff));
-            stack[top + 1] = (near, dmin);
-            top += 2;
+            let (s, e) = (n.start as usize, n.end as usize);
+            for (j, p) in self.sorted[s..e].iter().enumerate() {
+                let d = d2(p, &q);
+                if d < best.1 {
+                    best = (self.order[s + j] as usize, d);
+                }
+            }
+            // the next subtree that may hold a nearer point
+            loop {
+                if top == 0 {
+                    // no finite distance (coordinates near f64::MAX): the first point
+                    return Some(if best.0 == usize::MAX {
+                        (0, d2(&self.points[0], &q))
+                    } else {
+                        best
+                    });
+                }
+                top -= 1;
+                (id, dmin) = stack[top];
+                if dmin < best.1 {
+                    break;
+                }
+            }
         }
-        Some(best)
     }
 
     /// [`KdTree::nearest`] of every query, in parallel over chunks of consecutive queries,
