@@ -132,11 +132,17 @@ def main() -> None:
         if i == folds[0]:
             pts = np.ascontiguousarray(target.vertices)
             t0 = sa.SimilarityTransform(np.eye(3), 1.0, pts.mean(axis=0) - atlas.mean.mean(axis=0))
-            t_ours, _ = best_of(lambda a=atlas, p=pts, t0=t0: sa.fit(a, p, init=t0), 5)
             ours = sa.fit(atlas, pts, init=t0)
-            t_theirs, theirs_v = best_of(
-                lambda a=atlas, p=pts, t0=t0, n=ours.iterations: numpy_fit(a, p, t0, n), 3
-            )
+            # both sides in alternating rounds, best of each (this VM's speed drifts by tens
+            # of per cent over seconds: alternating gives both the same conditions)
+            t_ours = t_theirs = float("inf")
+            for _ in range(6):
+                t, _ = best_of(lambda a=atlas, p=pts, t0=t0: sa.fit(a, p, init=t0), 3)
+                t_ours = min(t_ours, t)
+                t, theirs_v = best_of(
+                    lambda a=atlas, p=pts, t0=t0, n=ours.iterations: numpy_fit(a, p, t0, n), 1
+                )
+                t_theirs = min(t_theirs, t)
             report(
                 f"fit, 5,000-vertex atlas to a {len(pts):,}-point target ({ours.iterations} "
                 "iterations)",

@@ -245,3 +245,30 @@ def test_posterior_is_computed_on_access_and_survives_pickling():
     assert res.posterior.vertex_std()[cv].mean() < model.vertex_std()[cv].mean()
     # a point target has no model -> target distances (part of a surface says nothing there)
     assert set(res.distance) == {"target_to_model"}
+
+
+def test_distances_are_computed_on_access_from_the_result_as_returned():
+    """``FitResult.distance`` is computed on first access, with exact closest points (as
+    trimesh's ``closest_point`` gives them); changing the returned arrays afterwards does not
+    change it, and a pickled result gives the same."""
+    import pickle
+
+    import trimesh
+
+    pop = sa.synth.femur_population(10, seed=5)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    truth = pop.meshes[0].copy().apply_translation([1.0, -0.5, 0.2])
+    res = sa.fit(model, truth)
+    assert "distance" not in res.__dict__
+    again = pickle.loads(pickle.dumps(res))
+    fitted = trimesh.Trimesh(res.vertices.copy(), res.faces, process=False)
+    res.vertices[:] += 100.0  # the statistics are of the result as it was returned
+    d = res.distance
+    assert set(d) == {"model_to_target", "target_to_model", "symmetric"}
+    assert again.distance == d
+    # oracle: trimesh's exact closest points, both ways
+    _, back, _ = trimesh.proximity.closest_point(fitted, np.asarray(truth.vertices))
+    _, fwd, _ = trimesh.proximity.closest_point(truth, np.asarray(fitted.vertices))
+    assert d["target_to_model"]["mean"] == pytest.approx(back.mean(), rel=1e-6)
+    assert d["model_to_target"]["hausdorff"] == pytest.approx(fwd.max(), rel=1e-6)
+    assert d["symmetric"]["mean"] == pytest.approx(0.5 * (back.mean() + fwd.mean()), rel=1e-6)

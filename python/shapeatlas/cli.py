@@ -431,7 +431,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         "partial": bool(args.partial),
         "refine": "rbf" if args.partial else args.refine,
         "distance_mm": res.distance,
-        "model_only_distance_mm": res.extra.get("model_distance"),
+        "model_only_distance_mm": res.extra.get("model_distance", res.distance),
         "beta": res.beta.tolist(),
         "transform": res.transform.matrix.tolist(),
         "iterations": res.iterations,

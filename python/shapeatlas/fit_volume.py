@@ -246,7 +246,6 @@ def fit_to_volume(
         transform=pose,
         beta=beta,
         model_vertices=model_vertices,
-        distance=dist,
         history=np.asarray(history),
         iterations=len(history),
         converged=bool(converged),
@@ -258,5 +257,6 @@ def fit_to_volume(
             "starts": len(offsets),
         },
         model=model,
+        _distance=dist,
         _posterior=post,
     )

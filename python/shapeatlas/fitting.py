@@ -31,6 +31,9 @@ from .procrustes import SimilarityTransform, procrustes
 
 __all__ = ["fit", "complete", "FitResult"]
 
+#: ``{direction: {"mean" | "rms" | "hausdorff": value}}``
+Distances = dict[str, dict[str, float]]
+
 
 @dataclass(frozen=True)
 class FitResult:
@@ -49,8 +52,9 @@ class FitResult:
     model_vertices : (V, 3) float64
         The model-only fit in the target's space (before ``refine``).
     distance : dict
-        ``mean``, ``rms``, ``hausdorff`` of the fitted surface to the data: ``"target_to_model"``
-        (every target point to the fitted surface) and, for a surface target,
+        (A property, computed on first access: a few ms for 20,000 target points.) ``mean``,
+        ``rms``, ``hausdorff`` of the fitted surface to the data: ``"target_to_model"`` (every
+        target point to the fitted surface, exact closest points) and, for a surface target,
         ``"model_to_target"`` (every fitted vertex) and ``"symmetric"`` (their mean); points on
         part of a surface say nothing about the model's distance elsewhere.
     posterior : ShapeModel
@@ -77,7 +81,6 @@ class FitResult:
     transform: SimilarityTransform
     beta: NDArray[np.float64]
     model_vertices: NDArray[np.float64]
-    distance: dict[str, dict[str, float]]
     history: NDArray[np.float64]
     iterations: int
     converged: bool
@@ -86,6 +89,16 @@ class FitResult:
     model: ShapeModel | None = field(default=None, repr=False)
     #: the posterior, or a function of no arguments that computes it
     _posterior: ShapeModel | Callable[[], ShapeModel] | None = field(default=None, repr=False)
+    #: the distance statistics, or a function of no arguments that computes them
+    _distance: Distances | Callable[[], Distances] | None = field(default=None, repr=False)
+
+    @cached_property
+    def distance(self) -> Distances:
+        """Distance statistics of the result to the data (computed on first access)."""
+        d = self._distance
+        if d is None:
+            raise AttributeError("this FitResult was made without distances")
+        return d if isinstance(d, dict) else d()
 
     @cached_property
     def posterior(self) -> ShapeModel:
@@ -411,29 +424,35 @@ def fit(
 
         assert isinstance(tgt, Mesh)
         vertices = nonrigid_icp(Mesh(model_vertices, model.faces), tgt, align=False).vertices
-    model_distance = _distance_stats(
-        np.asarray(r["forward_distances"]) if isinstance(tgt, Mesh) else None,
-        np.asarray(r["backward_distances"]),
-    )
+    extra: dict[str, Any] = {}
+    if refine is not None:
+        # the model-only fit's distances, next to the refined surface's
+        extra["model_distance"] = _distances(model_vertices, model.faces, tgt)
     return FitResult(
         vertices=vertices,
         faces=np.asarray(model.faces, dtype=np.int64),
         transform=transform,
         beta=np.asarray(r["beta"]),
         model_vertices=model_vertices,
-        distance=model_distance if refine is None else _distances(vertices, model.faces, tgt),
         history=np.asarray(r["history"]),
         iterations=int(r["iterations"]),
         converged=bool(r["converged"]),
         refine=refine,
         extra={
-            "model_distance": model_distance,
+            **extra,
             "correspondence_vertices": cv,
             "correspondence_points": np.asarray(r["correspondence_points"]),
             "search": search,
         },
         model=model,
         _posterior=post,
+        # copies: the arrays the statistics are computed from must not change before
+        _distance=partial(
+            _distances,
+            vertices.copy(),
+            model.faces,
+            tgt if isinstance(tgt, Mesh) else tgt.copy(),
+        ),
     )
 
 

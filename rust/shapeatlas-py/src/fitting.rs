@@ -13,8 +13,8 @@ use crate::conv::p3s_to_py;
 /// Fits `model` (3D points, surface `faces (F, 3)`) to a mesh or to points; the options are
 /// the core's `FitOptions` fields, by keyword, with the core's defaults. Returns a dict with
 /// `rotation`, `scale`, `translation`, `beta`, `model_points`, `vertices`, `history`,
-/// `iterations`, `converged`, `forward_distances`, `backward_distances`,
-/// `correspondence_vertices`, `correspondence_points`.
+/// `iterations`, `converged`, `correspondence_vertices`, `correspondence_points` (the
+/// distances of the result are the package's, computed when first read).
 #[pyfunction]
 #[pyo3(signature = (model, faces, *, target_mesh=None, target_points=None, init_rotation=None, init_scale=1.0, init_translation=None, landmark_vertices=None, landmark_points=None, n_modes=None, pose="similarity", regularization=None, trim=None, huber=None, max_distance=None, symmetric=None, landmark_weight=None, max_target_points=None, max_iterations=None, tolerance=None))]
 #[allow(clippy::too_many_arguments)]
@@ -131,8 +131,6 @@ fn fit<'py>(
     out.set_item("history", vec1_to_py(py, res.history))?;
     out.set_item("iterations", res.iterations)?;
     out.set_item("converged", res.converged)?;
-    out.set_item("forward_distances", vec1_to_py(py, res.forward_distances))?;
-    out.set_item("backward_distances", vec1_to_py(py, res.backward_distances))?;
     let (cv, cp): (Vec<u64>, Vec<[f64; 3]>) = res
         .correspondences
         .iter()

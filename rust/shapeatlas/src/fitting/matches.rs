@@ -188,8 +188,6 @@ fn face_normal(y: &[P3], f: [u32; 3]) -> P3 {
 /// vertex in the last iteration (a hint that bounds the next search: the model moves little
 /// between iterations).
 pub(super) struct Backward {
-    /// indices into the target's points
-    pub index: Vec<usize>,
     pub points: Vec<P3>,
     /// `u32::MAX`: none yet
     pub hints: Vec<u32>,
@@ -198,56 +196,15 @@ pub(super) struct Backward {
 impl Backward {
     pub fn new(target_points: &[P3], max: usize) -> Self {
         let n = target_points.len();
-        let index: Vec<usize> = if n <= max {
-            (0..n).collect()
+        let points: Vec<P3> = if n <= max {
+            target_points.to_vec()
         } else {
             let step = n as f64 / max as f64;
             (0..max)
-                .map(|i| ((i as f64 * step) as usize).min(n - 1))
+                .map(|i| target_points[((i as f64 * step) as usize).min(n - 1)])
                 .collect()
         };
-        let points = index.iter().map(|&i| target_points[i]).collect();
-        let hints = vec![u32::MAX; index.len()];
-        Self {
-            index,
-            points,
-            hints,
-        }
+        let hints = vec![u32::MAX; points.len()];
+        Self { points, hints }
     }
-
-    /// Hints for all `n` target points: the matched points' last nearest vertices (the
-    /// others take their predecessor's answer).
-    pub fn hints_for_all(&self, n: usize) -> Vec<u32> {
-        let mut hints = vec![u32::MAX; n];
-        for (&i, &h) in self.index.iter().zip(&self.hints) {
-            hints[i] = h;
-        }
-        hints
-    }
-}
-
-/// Distances of the fitted `vertices` to a mesh target (empty for a point target: a part of
-/// the surface says nothing about the model's distance elsewhere), and of every target point
-/// to the fitted surface (`hints`: as for [`closest_on_surface`]).
-pub(super) fn distances(
-    vertices: &[P3],
-    faces: &[[u32; 3]],
-    rings: &OneRings,
-    target: FitTarget<'_>,
-    target_points: &[P3],
-    hints: &mut [u32],
-) -> (Vec<f64>, Vec<f64>) {
-    let forward = match target {
-        FitTarget::Mesh(m) => m.closest_points_of(vertices).distances,
-        FitTarget::Points(_) => Vec::new(),
-    };
-    let backward = if faces.is_empty() {
-        Vec::new()
-    } else {
-        closest_on_surface(vertices, faces, rings, target_points, hints)
-            .into_iter()
-            .map(|c| c.2)
-            .collect()
-    };
-    (forward, backward)
 }

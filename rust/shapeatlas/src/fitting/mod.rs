@@ -65,10 +65,6 @@ pub struct FitResult {
     pub iterations: usize,
     /// Whether the objective's relative change fell below the tolerance.
     pub converged: bool,
-    /// Distance of every fitted vertex to a mesh target (`(V,)`; empty for a point target).
-    pub forward_distances: Vec<f64>,
-    /// Distance of every target point (a mesh's vertices) to the fitted surface.
-    pub backward_distances: Vec<f64>,
     /// The final correspondences in model space, one per matched vertex (targets averaged):
     /// `(vertex, point)`, for the posterior of the fit.
     pub correspondences: Vec<(usize, P3)>,
@@ -202,9 +198,6 @@ pub fn fit(
     let correspondences = last_matches.map_or_else(Vec::new, |m| m.per_vertex_model_space(&t, v));
     let model_points = phi.instance(&beta);
     let vertices: Vec<P3> = model_points.iter().map(|q| t.apply_point(*q)).collect();
-    let mut hints = backward.hints_for_all(target_points.len());
-    let (forward_distances, backward_distances) =
-        matches::distances(&vertices, faces, &rings, target, &target_points, &mut hints);
     Ok(FitResult {
         transform: t,
         beta,
@@ -213,8 +206,6 @@ pub fn fit(
         history,
         iterations,
         converged,
-        forward_distances,
-        backward_distances,
         correspondences,
     })
 }

@@ -79,7 +79,8 @@ fn recovers_shape_and_pose_of_an_exact_instance() {
     assert!(err < 0.05, "max vertex error {err}");
     // (the scale trades off against the size modes: only the surface is identifiable)
     assert!(r.history.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-9)));
-    let mean_fwd = r.forward_distances.iter().sum::<f64>() / r.forward_distances.len() as f64;
+    let fwd = target.closest_points_of(&r.vertices).distances;
+    let mean_fwd = fwd.iter().sum::<f64>() / fwd.len() as f64;
     assert!(mean_fwd < 0.01, "{mean_fwd}");
 }
 
@@ -128,7 +129,13 @@ fn completes_a_half_observed_shape() {
         },
     )
     .unwrap();
-    let back = free.backward_distances.iter().sum::<f64>() / half.len() as f64;
+    let fitted = TriMesh::from_vec(free.vertices.clone(), faces.clone()).unwrap();
+    let back = fitted
+        .closest_points_of(&half)
+        .distances
+        .iter()
+        .sum::<f64>()
+        / half.len() as f64;
     assert!(back < 0.1, "mean distance of the observed points {back}");
 }
 
