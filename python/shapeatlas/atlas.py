@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from ._checks import as_points, check_positive_int, is_mesh_like
 from ._core import ShapeatlasError
-from .mesh import Mesh, as_mesh
+from .mesh import Mesh, MeshLike, as_mesh
 from .model import ShapeModel
 from .procrustes import generalized_procrustes, procrustes
 
@@ -108,8 +108,8 @@ def _match_landmark_names(
 
 
 def register_template(
-    template: Any,
-    target: Any,
+    template: MeshLike | str | os.PathLike[str],
+    target: MeshLike | str | os.PathLike[str],
     template_landmarks: Any = None,
     target_landmarks: Any = None,
     *,
@@ -361,7 +361,7 @@ def _check_sizes(
 
 def build_atlas(
     meshes: Sequence[Any],
-    template: Any,
+    template: MeshLike | str | os.PathLike[str],
     template_landmarks: Any = None,
     landmarks: Sequence[Any] | None = None,
     iterations: int = 2,

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from . import _core
 from ._checks import as_array, as_cells, as_points, check_positive_int, check_real, contiguous
 from ._core import ShapeatlasError
-from .mesh import Mesh, as_mesh
+from .mesh import Mesh, MeshLike, as_mesh
 from .model import ShapeModel
 from .procrustes import SimilarityTransform, generalized_procrustes, procrustes
 from .rbf import ThinPlateSpline
@@ -89,7 +89,7 @@ def _check_tets(tets: Any, n_nodes: int) -> NDArray[np.uint32]:
     return as_cells(tets, "tets", width=4, upper=n_nodes)
 
 
-def tetrahedralize(mesh: Any, spacing: float | None = None) -> TetMesh:
+def tetrahedralize(mesh: MeshLike, spacing: float | None = None) -> TetMesh:
     """Fill a closed surface with tetrahedra.
 
     Spread-out surface vertices (farthest-point sampling, about ``spacing / 1.5`` apart) and

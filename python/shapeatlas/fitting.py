@@ -20,12 +20,12 @@ from functools import cached_property, partial
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import _core
 from ._checks import as_points, check_positive_int, check_real, is_mesh_like
 from ._core import ShapeatlasError
-from .mesh import Mesh, as_mesh
+from .mesh import Mesh, MeshLike, as_mesh
 from .model import ShapeModel
 from .procrustes import SimilarityTransform, procrustes
 
@@ -239,7 +239,7 @@ def _initial_pose(
 
 def fit(
     model: ShapeModel,
-    target: Any,
+    target: MeshLike | ArrayLike,
     *,
     landmarks: Any = None,
     init: SimilarityTransform | None = None,

@@ -23,12 +23,15 @@ import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ._core import ShapeatlasError
+
+if TYPE_CHECKING:
+    from .mesh import MeshLike
 
 __all__ = [
     "read_mesh",
@@ -139,7 +142,7 @@ def read_mesh(path: Any) -> Any:
     return mesh
 
 
-def write_mesh(path: Any, mesh: Any) -> None:
+def write_mesh(path: Any, mesh: MeshLike) -> None:
     """Write a mesh (``Mesh``, ``trimesh.Trimesh`` or ``(vertices, faces)``) atomically, the
     format from the suffix (trimesh's writers; VTK/VTU through meshio)."""
     import trimesh

@@ -8,16 +8,16 @@ a ``Mesh`` once when you query the same surface repeatedly.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import _core
 from ._checks import as_array, as_points, contiguous, is_mesh_like
 from ._core import ShapeatlasError
 
-__all__ = ["Mesh", "as_mesh", "ClosestPoints", "WINDING_THRESHOLD"]
+__all__ = ["Mesh", "MeshLike", "HasVerticesFaces", "as_mesh", "ClosestPoints", "WINDING_THRESHOLD"]
 
 #: A point of a mesh with holes is inside when its generalized winding number is at least this.
 WINDING_THRESHOLD = 0.5
@@ -79,7 +79,7 @@ class Mesh:
         return (type(self), (self._vertices, self._faces))
 
     @classmethod
-    def from_trimesh(cls, mesh: Any) -> Mesh:
+    def from_trimesh(cls, mesh: HasVerticesFaces) -> Mesh:
         """A ``Mesh`` with the vertices and faces of a ``trimesh.Trimesh``."""
         if not is_mesh_like(mesh):
             raise TypeError(
@@ -248,12 +248,32 @@ class Mesh:
         return m
 
 
-def as_mesh(mesh: Any, name: str = "mesh") -> Mesh:
-    """A :class:`Mesh` from a ``Mesh``, a ``trimesh.Trimesh`` or a ``(vertices, faces)`` pair."""
+@runtime_checkable
+class HasVerticesFaces(Protocol):
+    """Anything with ``vertices (V, 3)`` and ``faces (F, 3)`` arrays, e.g. a
+    ``trimesh.Trimesh``."""
+
+    @property
+    def vertices(self) -> Any: ...
+
+    @property
+    def faces(self) -> Any: ...
+
+
+#: What every function that takes a mesh accepts: a :class:`Mesh`, anything with ``vertices``
+#: and ``faces`` (:class:`HasVerticesFaces`, e.g. a ``trimesh.Trimesh``), or a
+#: ``(vertices (V, 3), faces (F, 3))`` pair; :func:`as_mesh` converts them.
+MeshLike: TypeAlias = Mesh | HasVerticesFaces | tuple[ArrayLike, ArrayLike]
+
+
+def as_mesh(mesh: object, name: str = "mesh") -> Mesh:
+    """A :class:`Mesh` from a :data:`MeshLike` (a ``Mesh``, a ``trimesh.Trimesh`` or a
+    ``(vertices, faces)`` pair); a ``TypeError`` naming ``name`` for anything else."""
     if isinstance(mesh, Mesh):
         return mesh
     if is_mesh_like(mesh):
-        return Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        m: Any = mesh
+        return Mesh(np.asarray(m.vertices), np.asarray(m.faces))
     if isinstance(mesh, tuple) and len(mesh) == 2:
         return Mesh(as_array(mesh[0], f"{name}[0]"), mesh[1])
     raise TypeError(

@@ -7,12 +7,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import _core
 from ._checks import as_array, as_points, check_positive_int, check_real, is_mesh_like
 from ._core import ShapeatlasError
-from .mesh import Mesh, as_mesh
+from .mesh import Mesh, MeshLike, as_mesh
 from .procrustes import SimilarityTransform, procrustes
 from .spatial import estimate_normals
 
@@ -92,7 +92,7 @@ def _opt_float(x: Any) -> float | None:
 
 def icp(
     source_points: Any,
-    target: Any,
+    target: MeshLike | ArrayLike,
     init: SimilarityTransform | None = None,
     scaling: bool = False,
     point_to_plane: bool = False,
@@ -200,8 +200,8 @@ def _landmark_vertices(template: Mesh, landmarks: Any) -> NDArray[np.uint32]:
 
 
 def nonrigid_icp(
-    template: Any,
-    target: Any,
+    template: MeshLike,
+    target: MeshLike | ArrayLike,
     template_landmarks: Any = None,
     target_landmarks: Any = None,
     stiffness: Sequence[tuple[float, float, int]] = DEFAULT_STIFFNESS,

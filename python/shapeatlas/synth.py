@@ -18,12 +18,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ._core import ShapeatlasError
+
+if TYPE_CHECKING:
+    from .mesh import MeshLike
 
 __all__ = [
     "femur_scans",
@@ -456,7 +459,7 @@ def femur_scans(
 
 
 def ct_phantom(
-    mesh: Any,
+    mesh: MeshLike,
     *,
     spacing: float = 0.5,
     margin: float = 20.0,

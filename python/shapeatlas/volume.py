@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from . import _core
 from ._checks import as_array, as_points, check_positive_int
 from ._core import ShapeatlasError
-from .mesh import Mesh, as_mesh
+from .mesh import Mesh, MeshLike, as_mesh
 
 
 def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -251,7 +251,7 @@ def _grid_of(like: Volume | None, shape: Any, spacing: Any, origin: Any, directi
 
 
 def voxelize(
-    mesh: Any,
+    mesh: MeshLike,
     like: Volume | None = None,
     *,
     shape: Any = None,
@@ -285,7 +285,7 @@ def voxelize(
 
 
 def signed_distance_volume(
-    mesh: Any,
+    mesh: MeshLike,
     like: Volume | None = None,
     *,
     shape: Any = None,
@@ -313,7 +313,7 @@ class InsideSample(NamedTuple):
     """``(counts, bin_edges)`` as ``numpy.histogram`` gives them."""
 
 
-def sample_inside(volume: Volume, mesh: Any, bins: Any = 64) -> InsideSample:
+def sample_inside(volume: Volume, mesh: MeshLike, bins: Any = 64) -> InsideSample:
     """The values of ``volume`` at the voxels inside ``mesh`` (exact voxelization), with mean,
     standard deviation and histogram."""
     if not isinstance(volume, Volume):
@@ -331,7 +331,7 @@ def sample_inside(volume: Volume, mesh: Any, bins: Any = 64) -> InsideSample:
 
 def sample_profiles(
     volume: Volume,
-    mesh: Any,
+    mesh: MeshLike,
     length: float,
     n: int,
     order: int = 1,

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from . import _core
 from ._checks import as_array, as_points, check_positive_int, check_real
 from ._core import ShapeatlasError
-from .mesh import as_mesh
+from .mesh import MeshLike, as_mesh
 from .volume import Volume
 
 __all__ = [
@@ -505,7 +505,7 @@ class Silhouette(Sequence[Contour]):
         return f"Silhouette({len(self)} contours, {len(self.points)} points)"
 
 
-def silhouette(mesh: Any, view: View, outer_only: bool = False) -> Silhouette:
+def silhouette(mesh: MeshLike, view: View, outer_only: bool = False) -> Silhouette:
     """The projected silhouette of ``mesh`` in ``view``.
 
     Contour edges are the mesh edges between a face that faces the source and one that faces
@@ -522,7 +522,7 @@ def silhouette(mesh: Any, view: View, outer_only: bool = False) -> Silhouette:
     return Silhouette(_core.silhouette(m._core, view._core, bool(outer_only)))
 
 
-def project_mask(mesh: Any, view: View) -> NDArray[np.bool_]:
+def project_mask(mesh: MeshLike, view: View) -> NDArray[np.bool_]:
     """``(height, width)`` mask of the pixels whose centres fall inside a projected triangle."""
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")

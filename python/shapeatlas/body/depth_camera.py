@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from .. import _core
 from .._checks import as_array, check_positive_int, check_real
 from .._core import ShapeatlasError
-from ..mesh import Mesh, as_mesh
+from ..mesh import Mesh, MeshLike, as_mesh
 
 __all__ = ["DepthCamera", "merge_scans", "scan_mesh"]
 
@@ -181,7 +181,7 @@ class DepthCamera:
             self._centre,
         )
 
-    def _render(self, mesh: Any) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+    def _render(self, mesh: MeshLike) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
         depth, face = _core.render_depth(as_mesh(mesh)._core, *self._camera())
         if not np.isfinite(depth).any():
             raise ShapeatlasError(
@@ -190,7 +190,7 @@ class DepthCamera:
             )
         return depth, face
 
-    def render_faces(self, mesh: Any) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
+    def render_faces(self, mesh: MeshLike) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
         """The depth image ``(height, width)`` float32 (depth along the optical axis, in the
         mesh's units; NaN where nothing is hit) and the face seen at each pixel (int64, -1:
         none).
@@ -206,7 +206,7 @@ class DepthCamera:
         faces[face == np.iinfo(np.uint32).max] = -1
         return depth, faces
 
-    def render(self, mesh: Any) -> NDArray[np.float32]:
+    def render(self, mesh: MeshLike) -> NDArray[np.float32]:
         """The depth image ``(height, width)`` float32 of ``mesh`` (NaN: nothing hit)."""
         return self._render(mesh)[0]
 
@@ -271,7 +271,7 @@ class DepthCamera:
 
     def scan(
         self,
-        mesh: Any,
+        mesh: MeshLike,
         *,
         units: float = 1.0,
         axial: tuple[float, float] = (0.0012, 0.0019),

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from .._checks import as_points, check_real
 from .._core import ShapeatlasError
-from ..mesh import Mesh, as_mesh, is_mesh_like
+from ..mesh import Mesh, MeshLike, as_mesh, is_mesh_like
 from ..procrustes import procrustes
 from ..registration import DEFAULT_STIFFNESS, nonrigid_icp
 from ..spatial import estimate_normals
@@ -193,7 +193,7 @@ def _markers(
 
 
 def fit(
-    template: Any,
+    template: MeshLike,
     scan: Any,
     template_skeleton: Skeleton,
     scan_skeleton: Skeleton,

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from .. import _core
 from .._checks import as_array, check_real
 from .._core import ShapeatlasError
-from ..mesh import Mesh, as_mesh
+from ..mesh import Mesh, MeshLike, as_mesh
 from ..procrustes import procrustes, rotation_from_vector
 
 __all__ = [
@@ -58,7 +58,7 @@ def _check_smpl(vertices: NDArray[np.float64], name: str) -> None:
         )
 
 
-def smpl_landmarks(mesh: Any) -> dict[str, NDArray[np.float64]]:
+def smpl_landmarks(mesh: MeshLike) -> dict[str, NDArray[np.float64]]:
     """Named anatomical landmarks (nose, chin, sternal notch, navel, nipples, patellae, heels,
     …; 20 in all) of a mesh with the SMPL topology: one vertex each, ``name → (3,)``."""
     v = np.asarray(as_mesh(mesh).vertices)
@@ -192,7 +192,7 @@ class Skeleton:
     # ---------------------------------------------------------------- construction
 
     @classmethod
-    def smpl(cls, mesh: Any) -> Skeleton:
+    def smpl(cls, mesh: MeshLike) -> Skeleton:
         """The 20-joint Kinect-v1-like skeleton of a mesh with the SMPL template topology
         (``hip_center, spine, shoulder_center, head`` and ``shoulder, elbow, wrist, hand, hip,
         knee, ankle, foot`` ``_left``/``_right``), each joint the centroid of its ring.
@@ -213,7 +213,7 @@ class Skeleton:
         joints = np.stack([v[r].mean(axis=0) for r in rings])
         return cls(joints, np.asarray(parents), tuple(names), tuple(rings))
 
-    def at(self, mesh: Any) -> Skeleton:
+    def at(self, mesh: MeshLike) -> Skeleton:
         """This skeleton's joints on another mesh of the same topology (the ring centroids).
 
         Raises
@@ -290,7 +290,7 @@ class Skeleton:
 
     # ---------------------------------------------------------------- skinning
 
-    def radii(self, mesh: Any) -> NDArray[np.float64]:
+    def radii(self, mesh: MeshLike) -> NDArray[np.float64]:
         """(J,) the limb radius at each joint: its distance to the nearest point of ``mesh``
         (a joint lies inside its limb), or for a skeleton with rings, the mean distance of its
         ring's vertices when that is larger."""
@@ -308,7 +308,7 @@ class Skeleton:
             d = np.maximum(d, ring)
         return np.maximum(d, 1e-3 * float(np.ptp(m.vertices, axis=0).max()))
 
-    def weights(self, mesh: Any, smoothing: int = 10) -> NDArray[np.float64]:
+    def weights(self, mesh: MeshLike, smoothing: int = 10) -> NDArray[np.float64]:
         """(V, B) linear-blend-skinning weights of ``mesh`` for :attr:`bones` (rows sum to 1).
 
         Each vertex starts on its nearest bone in units of the limb radius there (the radii of
@@ -383,7 +383,7 @@ class Skeleton:
 
     def pose(
         self,
-        mesh: Any,
+        mesh: MeshLike,
         rotations: Mapping[str, Any] | Any,
         *,
         weights: Any = None,
@@ -488,7 +488,7 @@ class Skeleton:
             out[b, :, 3] = dst[i] - a_bone @ src[i] + a_bone @ shift
         return out
 
-    def deform(self, mesh: Any, target: Skeleton, *, weights: Any = None) -> Mesh:
+    def deform(self, mesh: MeshLike, target: Skeleton, *, weights: Any = None) -> Mesh:
         """``mesh`` carried onto ``target`` by the blend of :meth:`bone_transforms` (skeletal
         subspace deformation): the skeleton-driven initial deformation of seed 001."""
         m = as_mesh(mesh)
