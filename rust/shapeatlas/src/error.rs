@@ -116,8 +116,11 @@ pub(crate) fn checked_count(name: &'static str, a: usize, b: usize) -> Result<us
     })
 }
 
-/// Checks that `count` values of `bytes_each` bytes can be allocated (probing the
-/// allocator), for buffers allocated by other crates (faer matrices).
+/// Checks that `count` values of `bytes_each` bytes can be allocated, for buffers allocated
+/// by other crates (faer matrices) too: no more than the machine's memory plus swap, and
+/// accepted by the allocator. (An allocator that only reserves address space, as glibc with
+/// overcommit or mimalloc do, accepts terabytes, and the process is killed when it writes
+/// them.)
 pub(crate) fn check_alloc(name: &'static str, count: usize, bytes_each: usize) -> Result<()> {
     let err = || Error::TooLarge {
         name,
@@ -125,12 +128,31 @@ pub(crate) fn check_alloc(name: &'static str, count: usize, bytes_each: usize) -
         bytes_each,
     };
     let bytes = count.checked_mul(bytes_each).ok_or_else(err)?;
-    if bytes > isize::MAX as usize {
+    if bytes > isize::MAX as usize || memory_limit().is_some_and(|m| bytes > m) {
         return Err(err());
     }
     let mut probe: Vec<u8> = Vec::new();
     probe.try_reserve_exact(bytes).map_err(|_| err())?;
     Ok(())
+}
+
+/// The machine's memory plus swap in bytes (Linux: `/proc/meminfo`, read once; `None`
+/// elsewhere).
+fn memory_limit() -> Option<usize> {
+    static LIMIT: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
+    *LIMIT.get_or_init(|| {
+        let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+        let kib = |key: &str| -> Option<usize> {
+            info.lines()
+                .find(|l| l.starts_with(key))?
+                .split_whitespace()
+                .nth(1)?
+                .parse()
+                .ok()
+        };
+        let total = kib("MemTotal:")?.checked_add(kib("SwapTotal:").unwrap_or(0))?;
+        total.checked_mul(1024)
+    })
 }
 
 /// Checks that every value of a row-major `(rows, cols)` buffer is finite.
@@ -182,5 +204,26 @@ pub(crate) fn shape_str(dims: &[usize]) -> String {
                 .collect::<Vec<_>>()
                 .join(", ")
         ),
+    }
+}
+
+#[cfg(test)]
+mod alloc_tests {
+    use super::*;
+
+    #[test]
+    fn allocations_beyond_the_machine_are_refused_not_reserved() {
+        // 1 PiB: address space the allocator may reserve, memory no machine here has
+        let e = check_alloc("width", 1 << 47, 8).unwrap_err();
+        assert!(e.to_string().contains("fits in memory"), "{e}");
+        assert!(matches!(
+            try_vec("width", 1 << 50, 0u8),
+            Err(Error::TooLarge { name: "width", .. })
+        ));
+        assert!(check_alloc("width", 1 << 20, 8).is_ok());
+        assert_eq!(try_vec("width", 3, 1.5f32).unwrap(), vec![1.5; 3]);
+        if cfg!(target_os = "linux") {
+            assert!(memory_limit().is_some_and(|m| m > 1 << 20));
+        }
     }
 }
