@@ -359,3 +359,218 @@ def test_nonrigid_without_landmarks_smpl(data_dir):
     # the same vertex index moves towards the same body part of the other template
     corr = np.linalg.norm(verts - woman.vertices, axis=1)
     assert np.median(corr) < 0.6 * corr_before
+
+
+# ---------------------------------------------------------------- registration (bad input)
+trimesh = pytest.importorskip("trimesh")
+
+
+A = sa.Mesh.from_trimesh(trimesh.creation.icosphere(2))
+B = sa.Mesh.from_trimesh(trimesh.creation.icosphere(2, radius=1.2))
+LM = A.vertices[[0, 5, 9, 20]]
+
+
+@pytest.mark.parametrize(
+    ("template_landmarks", "target_landmarks", "match"),
+    [
+        (
+            LM,
+            LM[:3],
+            r"Expected `target_landmarks` to have shape \(4, 3\) \(one per template landmark\), got \(3, 3\)",
+        ),
+        (
+            [0, 5, 9, 20],
+            LM[:3],
+            r"Expected `target_landmarks` to have shape \(4, 3\) \(one per template landmark\), got \(3, 3\)",
+        ),
+        (LM, None, r"Expected both `template_landmarks` and `target_landmarks`, or neither"),
+        (None, LM, r"Expected both `template_landmarks` and `target_landmarks`, or neither"),
+        (
+            LM[:, :2],
+            LM[:, :2],
+            r"Expected `template_landmarks` to have shape \(n, 3\), got \(4, 2\)",
+        ),
+        (LM, LM[:, :2], r"Expected `target_landmarks` to have shape \(n, 3\), got \(4, 2\)"),
+        (
+            [0, 5, 9, 100000],
+            LM,
+            r"Expected `template_landmarks` to hold vertex indices in \[0, 162\), got 100000",
+        ),
+        (
+            [0, 5, -1, 3],
+            LM,
+            r"Expected `template_landmarks` to hold vertex indices in \[0, 162\), got -1",
+        ),
+        (
+            LM,
+            np.where(np.eye(4, 3) > 0, np.nan, LM),
+            r"`target_landmarks` to contain only finite values",
+        ),
+    ],
+    ids=[
+        "count",
+        "count-indices",
+        "template-only",
+        "target-only",
+        "2d",
+        "2d-target",
+        "index-range",
+        "negative-index",
+        "nan",
+    ],
+)
+def test_nonrigid_landmark_errors(template_landmarks, target_landmarks, match):
+    with pytest.raises(ValueError, match=match):
+        sa.nonrigid_icp(A, B, template_landmarks, target_landmarks)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (
+            {"stiffness": [(1.0, 2.0)]},
+            r"Expected `stiffness` to be a sequence of \(stiffness, landmark weight, max iterations\), got shape \(1, 2\)",
+        ),
+        ({"stiffness": []}, r"Expected `stiffness` to be a sequence"),
+        ({"stiffness": [(-1.0, 0.0, 3)]}, r"Expected `stiffness` to hold non-negative values"),
+        ({"distance_threshold": 0.0}, r"Expected `distance_threshold` to be positive, got 0"),
+        ({"distance_threshold": -2.0}, r"Expected `distance_threshold` to be positive"),
+    ],
+    ids=[
+        "stiffness-shape",
+        "stiffness-empty",
+        "stiffness-negative",
+        "threshold-zero",
+        "threshold-negative",
+    ],
+)
+def test_nonrigid_option_errors(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sa.nonrigid_icp(A, B, **kwargs)
+
+
+def test_nonrigid_mesh_errors():
+    with pytest.raises(TypeError, match=r"Expected `template` to be a shapeatlas.Mesh"):
+        sa.nonrigid_icp(np.zeros((3, 3)), B)
+    with pytest.raises(TypeError, match=r"Expected `target` to be a shapeatlas.Mesh"):
+        sa.nonrigid_icp(A, "target.ply")
+    # an array is a point cloud: its points must be 3D and finite
+    with pytest.raises(ValueError, match=r"`target`"):
+        sa.nonrigid_icp(A, np.zeros((5, 2)))
+    with pytest.raises(ValueError, match=r"`target`"):
+        sa.nonrigid_icp(A, np.full((5, 3), np.nan))
+    with pytest.raises(ValueError, match=r"`vertices` to contain only finite values"):
+        sa.nonrigid_icp(
+            A,
+            trimesh.Trimesh(np.where(B.vertices > 1.1, np.nan, B.vertices), B.faces, process=False),
+        )
+
+
+def test_nonrigid_triangle_soup_template():
+    soup = trimesh.Trimesh(
+        A.vertices[A.faces].reshape(-1, 3),
+        np.arange(3 * len(A.faces)).reshape(-1, 3),
+        process=False,
+    )
+    with pytest.raises(ValueError, match=r"`template` to be a connected surface.*merge_vertices"):
+        sa.nonrigid_icp(soup, B)
+
+
+def test_nonrigid_callback_exception_propagates():
+    class Stop(Exception):
+        pass
+
+    def callback(info):
+        raise Stop(info["step"])
+
+    with pytest.raises(Stop):
+        sa.nonrigid_icp(A, B, callback=callback)
+
+
+@pytest.mark.parametrize(
+    ("args", "kwargs", "exc", "match"),
+    [
+        (
+            (np.zeros((10, 2)), B),
+            {},
+            ValueError,
+            r"Expected `source_points` to have shape \(n, 3\), got \(10, 2\)",
+        ),
+        (
+            (np.zeros((10, 3)), np.zeros((10, 2))),
+            {},
+            ValueError,
+            r"Expected `target` to have shape \(n, 3\), got \(10, 2\)",
+        ),
+        (
+            (np.full((5, 3), np.nan), B),
+            {},
+            ValueError,
+            r"`source_points` to contain only finite values",
+        ),
+        (
+            (A.vertices[:2], B),
+            {},
+            ValueError,
+            r"Expected `source_points` to have at least 3 points, got 2",
+        ),
+        (
+            (A.vertices, B),
+            {"trim": 0.0},
+            ValueError,
+            r"Expected `trim` to be a fraction in \(0, 1\], got 0",
+        ),
+        (
+            (A.vertices, B),
+            {"trim": 1.5},
+            ValueError,
+            r"Expected `trim` to be a fraction in \(0, 1\], got 1.5",
+        ),
+        (
+            (A.vertices, B),
+            {"max_iterations": 0},
+            ValueError,
+            r"Expected `max_iterations` to be an integer >= 1, got 0",
+        ),
+        (
+            (A.vertices, B),
+            {"init": np.eye(4)},
+            TypeError,
+            r"Expected `init` to be a 3D shapeatlas.SimilarityTransform",
+        ),
+        (
+            (A.vertices, B.vertices),
+            {"point_to_plane": True, "target_normals": np.zeros((3, 3))},
+            ValueError,
+            r"Expected `target_normals` to have shape \(162, 3\), got \(3, 3\)",
+        ),
+        (
+            (A.vertices, B),
+            {"max_distance": 1e-9},
+            ValueError,
+            r"`source_points` to have at least 3 matches within `max_distance`, got 0",
+        ),
+    ],
+    ids=[
+        "source-2d",
+        "target-2d",
+        "source-nan",
+        "two-points",
+        "trim-0",
+        "trim-1.5",
+        "iterations-0",
+        "init-matrix",
+        "normals-shape",
+        "no-matches",
+    ],
+)
+def test_icp_errors(args, kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        sa.icp(*args, **kwargs)
+
+
+def test_icp_negative_max_distance():
+    """A negative ``max_distance`` is rejected with a message naming it (it must not behave
+    like no limit at all)."""
+    with pytest.raises(ValueError, match=r"`max_distance`"):
+        sa.icp(A.vertices + 0.05, B, max_distance=-1.0)

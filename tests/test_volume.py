@@ -451,3 +451,143 @@ def test_sample_profiles_signed_distance_sphere():
     long, off_long = sa.sample_profiles(vol, mesh, 20.0, 5, fill=-99.0)
     np.testing.assert_allclose(off_long, [-10, -5, 0, 5, 10])
     assert (long[:, -1] == -99.0).any() and (long[:, 2] != -99.0).all()
+
+
+# ---------------------------------------------------------------- Volume (bad input)
+ICO = trimesh.creation.icosphere(1)
+V = np.asarray(ICO.vertices)
+F = np.asarray(ICO.faces)
+MESH = sa.Mesh(V, F)
+VOL = sa.Volume(np.arange(120.0).reshape(4, 5, 6))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "match"),
+    [
+        (
+            {"spacing": (1, 0, 1)},
+            ValueError,
+            r"Expected `spacing` to be positive \(three finite values > 0\), got \[1.0, 0.0, 1.0\]",
+        ),
+        ({"spacing": -1.0}, ValueError, r"Expected `spacing` to be positive"),
+        ({"spacing": (1, np.nan, 1)}, ValueError, r"`spacing` to contain only finite values"),
+        ({"spacing": (1, 1)}, ValueError, r"Expected `spacing` to have shape \(3,\), got \(2,\)"),
+        ({"origin": (1, 1)}, ValueError, r"Expected `origin` to have shape \(3,\), got \(2,\)"),
+        ({"origin": (0, 0, np.inf)}, ValueError, r"`origin` to contain only finite values"),
+        (
+            {"direction": [[1, 0, 0], [0, 1, 0], [1, 1, 0]]},
+            ValueError,
+            r"Expected `direction` to be an invertible 3×3 matrix, got .* \(determinant 0\)",
+        ),
+        ({"direction": np.zeros((3, 3))}, ValueError, r"`direction` to be an invertible"),
+        (
+            {"direction": np.eye(2)},
+            ValueError,
+            r"Expected `direction` to have shape \(3, 3\), got \(2, 2\)",
+        ),
+    ],
+    ids=[
+        "zero-spacing",
+        "negative-spacing",
+        "nan-spacing",
+        "spacing-2",
+        "origin-2",
+        "inf-origin",
+        "singular",
+        "zero-direction",
+        "direction-2x2",
+    ],
+)
+def test_bad_volume_geometry(kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        sa.Volume(np.zeros((4, 5, 6)), **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("data", "exc", "match"),
+    [
+        (
+            np.zeros((4, 5)),
+            ValueError,
+            r"Expected `data` to have shape \(nx, ny, nz\), got \(4, 5\)",
+        ),
+        (
+            np.zeros((4, 5, 6, 2)),
+            ValueError,
+            r"Expected `data` to have shape \(nx, ny, nz\), got \(4, 5, 6, 2\)",
+        ),
+        (
+            np.zeros((0, 5, 6)),
+            ValueError,
+            r"Expected `data` to have no empty axis, got \(0, 5, 6\)",
+        ),
+        (np.full((2, 2, 2), "a"), TypeError, r"Expected `data` to be real numbers, got dtype <U1"),
+    ],
+    ids=["2d", "4d", "empty", "strings"],
+)
+def test_bad_volume_data(data, exc, match):
+    with pytest.raises(exc, match=match):
+        sa.Volume(data)
+
+
+def test_bad_affine():
+    with pytest.raises(ValueError, match=r"Expected `affine` to have shape \(4, 4\), got \(3, 4\)"):
+        sa.Volume.from_affine(np.zeros((2, 2, 2)), np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"Expected `affine` to have non-zero columns"):
+        sa.Volume.from_affine(np.zeros((2, 2, 2)), np.diag([1.0, 0.0, 1.0, 1.0]))
+    with pytest.raises(
+        ValueError, match=r"Expected `data` to have shape \(4, 5, 6\), got \(4, 5, 7\)"
+    ):
+        VOL.with_data(np.zeros((4, 5, 7)))
+
+
+@pytest.mark.parametrize("order", [2, 3, -1])
+def test_sample_order(order):
+    with pytest.raises(
+        ValueError, match=rf"Expected `order` to be 0 \(nearest\) or 1 \(trilinear\), got {order}"
+    ):
+        VOL.sample(np.zeros((1, 3)), order=order)
+
+
+def test_volume_point_shapes():
+    with pytest.raises(ValueError, match=r"Expected `points` to have shape \(n, 3\), got \(2, 2\)"):
+        VOL.sample(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"Expected `points` to have shape \(n, 3\), got \(2, 2\)"):
+        VOL.world_to_index(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"Expected `index` to have shape \(n, 3\), got \(2, 4\)"):
+        VOL.index_to_world(np.zeros((2, 4)))
+    with pytest.raises(ValueError, match=r"`points` to contain only finite values"):
+        VOL.sample(np.array([[np.nan, 0.0, 0.0]]))
+
+
+def test_bad_grid_arguments():
+    with pytest.raises(ValueError, match=r"Expected either `like` or `shape`"):
+        sa.voxelize(MESH)
+    with pytest.raises(ValueError, match=r"Expected `shape` to have 3 sizes, got 2"):
+        sa.voxelize(MESH, shape=(4, 4))
+    with pytest.raises(ValueError, match=r"Expected `shape` to be an integer >= 1, got 0"):
+        sa.voxelize(MESH, shape=(4, 0, 4))
+    with pytest.raises(TypeError, match=r"Expected `like` to be a shapeatlas.Volume, got ndarray"):
+        sa.voxelize(MESH, like=np.zeros((3, 3, 3)))
+    with pytest.raises(ValueError, match=r"Expected `spacing` to be positive"):
+        sa.voxelize(MESH, shape=(4, 4, 4), spacing=0.0)
+    with pytest.raises(ValueError, match=r"`direction` to be an invertible"):
+        sa.signed_distance_volume(MESH, shape=(4, 4, 4), direction=np.zeros((3, 3)))
+    with pytest.raises(
+        TypeError, match=r"Expected `volume` to be a shapeatlas.Volume, got ndarray"
+    ):
+        sa.sample_inside(np.zeros((3, 3, 3)), MESH)
+    with pytest.raises(TypeError, match=r"Expected `volume` to be a shapeatlas.Volume"):
+        sa.sample_profiles(np.zeros((3, 3, 3)), MESH, 1.0, 3)
+    with pytest.raises(ValueError, match=r"Expected `n` to be an integer >= 2, got 1"):
+        sa.sample_profiles(VOL, MESH, 2.0, 1)
+    for length in (0.0, -1.0, np.nan, np.inf):
+        with pytest.raises(ValueError, match=r"Expected `length` to be a positive number"):
+            sa.sample_profiles(VOL, MESH, length, 5)
+    for level in (1000.0, 0.0, np.nan):
+        with pytest.raises(
+            ValueError, match=r"Expected `level` strictly between the volume's minimum and maximum"
+        ):
+            sa.mesh_from_volume(VOL, level)
+    with pytest.raises(TypeError, match=r"Expected `volume` to be a shapeatlas.Volume"):
+        sa.mesh_from_volume(np.zeros((3, 3, 3)), 0.5)
