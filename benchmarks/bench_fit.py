@@ -5,9 +5,12 @@ For each of the 10 vertebrae: the atlas of the other 9 (``build_atlas``), fitted
 left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
 - full surface, model only and with ``refine="rbf"``;
 - half the surface (one side of a plane through the centroid, across each principal axis),
-  completed with ``complete`` from a rigid start on the 10 landmarks; the error over the whole
-  true shape, and the calibration of the result's uncertainty (fraction of vertices within
-  2 × ``FitResult.vertex_std`` of the true surface);
+  and separately the vertebral body alone (the anterior 40 % of the vertebra along the
+  patient's antero-posterior axis, LPS y: the body, in front of the canal), completed with
+  ``complete`` from a rigid start on the 10 landmarks; the error over the whole true shape,
+  the error of the part not observed on its own (mean distance of the unobserved true points
+  to the completed surface), and the calibration of the result's uncertainty (fraction of
+  vertices within 2 × ``FitResult.vertex_std`` of the true surface);
 - the 10 landmarks alone (posterior mean).
 Errors are mean symmetric surface distances (mm), by our BVH on both sides.
 
@@ -40,6 +43,21 @@ def surface_distance(vertices, faces, target: sa.Mesh) -> float:
     a = target.closest_points(vertices).distance.mean()
     b = sa.Mesh(vertices, faces).closest_points(target.vertices).distance.mean()
     return 0.5 * (a + b)
+
+
+#: the vertebral body: the anterior fraction of the vertebra along LPS y (antero-posterior)
+BODY = 0.40
+
+
+def vertebral_body(points: np.ndarray) -> np.ndarray:
+    """(N,) bool: the points of the vertebral body (the anterior 40 % along LPS y)."""
+    y = points[:, 1]
+    return y < y.min() + BODY * np.ptp(y)
+
+
+def unobserved_error(vertices, faces, unobserved) -> float:
+    """Mean distance of the true points that were not observed to the completed surface."""
+    return float(sa.Mesh(vertices, faces).closest_points(unobserved).distance.mean())
 
 
 def numpy_fit(model: sa.ShapeModel, target_points, init: sa.SimilarityTransform, iterations: int):
@@ -111,22 +129,31 @@ def main() -> None:
         v = target.vertices
         c = v.mean(axis=0)
         _, _, vt = np.linalg.svd(v - c, full_matrices=False)
-        halves, calib = [], []
+        halves, unseen, calib = [], [], []
         for axis in range(3):
-            half = v[(v - c) @ vt[axis] > 0]
-            r = sa.complete(atlas, half, init=init)
+            seen = (v - c) @ vt[axis] > 0
+            r = sa.complete(atlas, v[seen], init=init)
             halves.append(surface_distance(r.vertices, atlas.faces, target))
+            unseen.append(unobserved_error(r.vertices, atlas.faces, v[~seen]))
             d = target.closest_points(r.vertices).distance
             calib.append(float(np.mean(d < 2 * r.vertex_std)))
+        seen = vertebral_body(v)
+        r = sa.complete(atlas, v[seen], init=init)
+        body = surface_distance(r.vertices, atlas.faces, target)
+        body_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
         lv = atlas.landmark_vertices
         to_model = sa.procrustes(landmarks, atlas.mean[lv], scaling=False)
         post = atlas.posterior(to_model.apply(landmarks), lv, noise_variance=4.0)
         lm_err = surface_distance(to_model.inverse().apply(post.mean), atlas.faces, target)
-        rows.append((SUBJECTS[i], full, rbf, *halves, float(np.mean(calib)), lm_err, t_fit))
+        rows.append(
+            (SUBJECTS[i], full, rbf, *halves, float(np.mean(calib)), lm_err, t_fit)
+            + (*unseen, body, body_unseen)
+        )
         print(
-            f"fold {SUBJECTS[i]}: full {full:.3f} mm, rbf {rbf:.3f}, half {np.round(halves, 3)}, "
-            f"calibration {np.mean(calib):.2f}, landmarks {lm_err:.3f}, fit {t_fit:.3f} s "
-            f"({res.iterations} iterations)",
+            f"fold {SUBJECTS[i]}: full {full:.3f} mm, rbf {rbf:.3f}, half {np.round(halves, 3)} "
+            f"(unobserved part {np.round(unseen, 3)}), body alone {body:.3f} (unobserved part "
+            f"{body_unseen:.3f}), calibration {np.mean(calib):.2f}, landmarks {lm_err:.3f}, fit "
+            f"{t_fit:.3f} s ({res.iterations} iterations)",
             flush=True,
         )
         if i == folds[0]:
@@ -160,6 +187,11 @@ def main() -> None:
         f"mean over {len(rows)} folds: full {a[:, 0].mean():.3f} mm, rbf {a[:, 1].mean():.3f}, "
         f"half {a[:, 2:5].mean(axis=0).round(3)} (worst {a[:, 2:5].max():.3f}), calibration "
         f"{a[:, 5].mean():.2f}, landmarks {a[:, 6].mean():.3f}, fit {a[:, 7].mean():.3f} s"
+    )
+    print(
+        f"  unobserved parts of the halves {a[:, 8:11].mean(axis=0).round(3)}; body alone "
+        f"{a[:, 11].mean():.3f} (worst {a[:, 11].max():.3f}), its unobserved part "
+        f"{a[:, 12].mean():.3f}"
     )
 
 

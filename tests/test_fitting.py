@@ -52,6 +52,37 @@ def test_full_surface_model_only_and_refined(fold):
     )
 
 
+def test_vertebral_body_alone_completion(fold):
+    """The vertebral body alone observed (the anterior 40 % of the vertebra along LPS y, in
+    front of the canal): the whole shape within 2 mm on this fold (1.49 mm; the issue's
+    < 1.5 mm is not met over the folds, see BENCHMARKS.md), the unobserved arch within 3 mm
+    (2.63), the body followed within 0.3 mm; far from the data the completion is the model's
+    prediction, untouched by the local correction, and near it the correction applies."""
+    from scipy.spatial import cKDTree
+
+    from shapeatlas.fitting import BLEND_WIDTH
+
+    atlas, target, landmarks = fold
+    v = target.vertices
+    y = v[:, 1]
+    seen = y < y.min() + 0.4 * np.ptp(y)
+    init = sa.procrustes(atlas.mean[atlas.landmark_vertices], landmarks, scaling=False)
+    res = sa.complete(atlas, v[seen], init=init)
+    whole = _symmetric_distance(res.vertices, atlas.faces, target)
+    assert whole < 2.0, whole
+    fitted = trimesh.Trimesh(res.vertices, atlas.faces, process=False)
+    unobserved = trimesh.proximity.closest_point(fitted, v[~seen])[1].mean()
+    assert unobserved < 3.0, unobserved
+    assert res.distance["target_to_model"]["mean"] < 0.3
+    d = cKDTree(v[seen]).query(res.model_vertices)[0]
+    width = BLEND_WIDTH * np.linalg.norm(np.ptp(res.model_vertices, axis=0))
+    far, near = d >= width, d < 0.1 * width
+    assert far.sum() > 500 and near.sum() > 500, (far.sum(), near.sum())
+    np.testing.assert_allclose(res.vertices[far], res.model_vertices[far], rtol=0, atol=1e-9)
+    moved = np.linalg.norm(res.vertices - res.model_vertices, axis=1)
+    assert moved[near].mean() > 0.1, moved[near].mean()
+
+
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_half_surface_completion(fold, axis):
     """Half the bone observed (one side of a plane through its centroid, across each

@@ -465,8 +465,18 @@ def _refine_rbf(
 ) -> NDArray[np.float64]:
     """A smooth local warp of the fitted surface onto the data: for a surface, every vertex
     to its closest target point; for points, the model surface point closest to each target
-    point to that point (the warp extrapolates the correction smoothly beyond the data). A
-    least-squares thin-plate spline on up to ``centers`` well-spread centres, a few rounds."""
+    point to that point. A least-squares thin-plate spline on up to ``centers`` well-spread
+    centres, a few rounds.
+
+    For points (part of a surface), the correction fades with the distance ``d`` of each
+    vertex to the nearest target point, from all of it at the data to none at
+    :data:`BLEND_WIDTH` × the shape's bounding-box diagonal (weight ``1 − s³(10 − 15s + 6s²)``,
+    ``s = d / width``): near the data the surface follows it, far from it the model's
+    prediction stands. (A thin-plate spline alone extrapolates its affine part and grows
+    away from the data: on the VerSe vertebral body alone it moved the unobserved arch by
+    millimetres, 3.3 → 2.6 mm off on fold 010.)"""
+    from scipy.spatial import cKDTree
+
     from .rbf import RbfWarp
 
     v = vertices
@@ -479,7 +489,18 @@ def _refine_rbf(
         n = min(centers, len(src))
         warp = RbfWarp(src, dst, kernel="thin_plate_spline", centers=n, smoothing=1e-3)
         v = warp(v)
+    if not isinstance(target, Mesh):
+        width = BLEND_WIDTH * float(np.linalg.norm(np.ptp(vertices, axis=0)))
+        s = np.clip(cKDTree(target).query(vertices, workers=-1)[0] / max(width, 1e-300), 0, 1)
+        w = 1.0 - s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+        v = vertices + w[:, None] * (v - vertices)
     return np.ascontiguousarray(v)
+
+
+#: The distance (a fraction of the shape's bounding-box diagonal) over which the local
+#: correction of a completion fades from the data to the model's prediction (chosen on two
+#: VerSe folds among 0.05–0.4: halves and the vertebral body alone).
+BLEND_WIDTH = 0.2
 
 
 def complete(
