@@ -329,59 +329,10 @@ pub fn reconstruct_from_contours(
     init: &Similarity,
     options: &ReconstructOptions,
 ) -> Result<XrayFit> {
-    options.check()?;
-    Similarity::new(init.rotation.clone(), init.scale, init.translation.clone())?;
-    if init.dim() != 3 {
-        return Err(Error::InvalidArgument {
-            name: "init",
-            expected: "a 3D similarity".into(),
-            got: format!("a {}D one", init.dim()),
-        });
-    }
-    let p = model.dim();
-    if !p.is_multiple_of(3) {
-        return Err(Error::InvalidArgument {
-            name: "model",
-            expected: "a model of 3D points".into(),
-            got: format!("shape vectors of length {p}"),
-        });
-    }
-    let nv = p / 3;
-    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= nv)) {
-        return Err(Error::InvalidArgument {
-            name: "faces",
-            expected: format!("vertex indices in [0, {nv})"),
-            got: format!("{f:?}"),
-        });
-    }
-    if images.is_empty() {
-        return Err(Error::TooFew {
-            name: "images",
-            min: 1,
-            what: "images",
-            got: 0,
-        });
-    }
-    let gradients_at = |sigma: f64| -> Result<Vec<ImageGradient>> {
-        images
-            .iter()
-            .enumerate()
-            .map(|(i, im)| {
-                let (w, h) = (im.view.width(), im.view.height());
-                if im.pixels.len() != w * h {
-                    return Err(Error::InvalidArgument {
-                        name: "images",
-                        expected: format!("image {i} of its view's size ({h}, {w})"),
-                        got: format!("{} pixels", im.pixels.len()),
-                    });
-                }
-                ImageGradient::new(im.pixels, w, h, sigma)
-            })
-            .collect()
-    };
-    let gradients = gradients_at(options.sigma)?;
+    let nv = check_arguments(model, faces, images, init, options)?;
+    let gradients = image_gradients(images, options.sigma)?;
     let coarse = if options.pose_iterations > 0 && options.pose != Pose::Fixed {
-        gradients_at(2.0 * options.sigma.max(1.0))?
+        image_gradients(images, 2.0 * options.sigma.max(1.0))?
     } else {
         Vec::new()
     };
@@ -441,6 +392,75 @@ pub fn reconstruct_from_contours(
         nv,
     };
     let fits: Vec<Result<XrayFit>> = starts.par_iter().map(|t0| ctx.fit_from(t0)).collect();
+    best_fit(fits)
+}
+
+/// The checks of [`reconstruct_from_contours`]'s arguments; the model's number of vertices.
+fn check_arguments(
+    model: &PcaModel,
+    faces: &[[u32; 3]],
+    images: &[XrayImage<'_>],
+    init: &Similarity,
+    options: &ReconstructOptions,
+) -> Result<usize> {
+    options.check()?;
+    Similarity::new(init.rotation.clone(), init.scale, init.translation.clone())?;
+    if init.dim() != 3 {
+        return Err(Error::InvalidArgument {
+            name: "init",
+            expected: "a 3D similarity".into(),
+            got: format!("a {}D one", init.dim()),
+        });
+    }
+    let p = model.dim();
+    if !p.is_multiple_of(3) {
+        return Err(Error::InvalidArgument {
+            name: "model",
+            expected: "a model of 3D points".into(),
+            got: format!("shape vectors of length {p}"),
+        });
+    }
+    let nv = p / 3;
+    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= nv)) {
+        return Err(Error::InvalidArgument {
+            name: "faces",
+            expected: format!("vertex indices in [0, {nv})"),
+            got: format!("{f:?}"),
+        });
+    }
+    if images.is_empty() {
+        return Err(Error::TooFew {
+            name: "images",
+            min: 1,
+            what: "images",
+            got: 0,
+        });
+    }
+    Ok(nv)
+}
+
+/// The smoothed gradient (scale `sigma` px) of every image, checked against its view's size.
+fn image_gradients(images: &[XrayImage<'_>], sigma: f64) -> Result<Vec<ImageGradient>> {
+    images
+        .iter()
+        .enumerate()
+        .map(|(i, im)| {
+            let (w, h) = (im.view.width(), im.view.height());
+            if im.pixels.len() != w * h {
+                return Err(Error::InvalidArgument {
+                    name: "images",
+                    expected: format!("image {i} of its view's size ({h}, {w})"),
+                    got: format!("{} pixels", im.pixels.len()),
+                });
+            }
+            ImageGradient::new(im.pixels, w, h, sigma)
+        })
+        .collect()
+}
+
+/// The fit of a multi-start whose contours end closest to their rays, with every start's
+/// score (`None`: that start failed); every start failed: the first start's error.
+fn best_fit(fits: Vec<Result<XrayFit>>) -> Result<XrayFit> {
     let scores: Vec<Option<f64>> = fits
         .iter()
         .map(|f| f.as_ref().ok().and_then(|f| f.history.last().copied()))
@@ -515,11 +535,9 @@ impl Context<'_> {
             faces,
             images,
             gradients,
-            coarse,
-            coarse_options,
-            edges,
             options,
             nv,
+            ..
         } = *self;
         let k = phi.k;
         let mut t = init.clone();
@@ -534,16 +552,7 @@ impl Context<'_> {
         while iterations < options.max_iterations {
             iterations += 1;
             let shape = iterations > options.pose_iterations || options.pose == Pose::Fixed;
-            let extracted = if shape {
-                extract_all(&y, faces, images, gradients, options)?
-            } else {
-                let nodes = extract_all(&y, faces, images, coarse, coarse_options)?;
-                nodes
-                    .into_iter()
-                    .zip(edges)
-                    .map(|(e, ed)| nearest_edges(e, ed, 2.0 * options.extract.search))
-                    .collect()
-            };
+            let extracted = self.extract(&y, shape)?;
             if iterations == 1 {
                 if let Some(i) = extracted.iter().position(|e| e.is_empty()) {
                     return Err(Error::InvalidArgument {
@@ -553,29 +562,7 @@ impl Context<'_> {
                     });
                 }
             }
-            let mut obs = Vec::new();
-            let mut conf = Vec::new();
-            let mut dsum = 0.0;
-            for (im, e) in images.iter().zip(&extracted) {
-                for i in 0..e.len() {
-                    if e.confidence[i] < options.min_confidence {
-                        continue;
-                    }
-                    let v = e.vertices[i];
-                    let (target, normal) =
-                        ray_target(im.view, e.points[i], e.normals[i], y[v as usize]);
-                    dsum += distance(target, y[v as usize]);
-                    conf.push(e.confidence[i]);
-                    obs.push(Observation {
-                        vertices: [v, v, v],
-                        barycentric: [1.0, 0.0, 0.0],
-                        target,
-                        weight: 1.0,
-                        normal,
-                        point_weight: RAY_POINT_WEIGHT,
-                    });
-                }
-            }
+            let (mut obs, conf) = self.observations(&y, &extracted);
             if obs.len() < 6 {
                 return Err(Error::TooFew {
                     name: "images",
@@ -585,22 +572,13 @@ impl Context<'_> {
                     got: obs.len(),
                 });
             }
+            let dsum: f64 = obs
+                .iter()
+                .map(|o| distance(o.target, y[o.vertices[0] as usize]))
+                .sum();
             history.push(dsum / obs.len() as f64);
             if shape {
-                // robust weights: the extraction's confidence, times Huber weights beyond twice
-                // the median distance (a node that latched onto another structure's edge)
-                let mut d: Vec<f64> = obs
-                    .iter()
-                    .map(|o| distance(o.target, y[o.vertices[0] as usize]))
-                    .collect();
-                let mid = d.len() / 2;
-                let delta = (2.0 * *d.select_nth_unstable_by(mid, f64::total_cmp).1).max(1e-6);
-                for (o, c) in obs.iter_mut().zip(&conf) {
-                    let r = distance(o.target, y[o.vertices[0] as usize]);
-                    o.weight = c * if r > delta { delta / r } else { 1.0 };
-                }
-            }
-            if shape {
+                robust_weights(&mut obs, &conf, &y);
                 // a damped step once the residual stops decreasing (the silhouette's vertices
                 // switch as the surface moves, and the full step can cycle between two states)
                 let n = history.len();
@@ -648,22 +626,7 @@ impl Context<'_> {
             }
         }
         let contours = extract_all(&y, faces, images, gradients, options)?;
-        let mut residuals_px = Vec::with_capacity(images.len());
-        let mut residuals_mm = Vec::with_capacity(images.len());
-        for (im, e) in images.iter().zip(&contours) {
-            let (px, mm): (Vec<f64>, Vec<f64>) = (0..e.len())
-                .map(|i| {
-                    let yv = y[e.vertices[i] as usize];
-                    let (q, _) = im.view.project_point(yv);
-                    let dp =
-                        ((q[0] - e.points[i][0]).powi(2) + (q[1] - e.points[i][1]).powi(2)).sqrt();
-                    let (target, _) = ray_target(im.view, e.points[i], e.normals[i], yv);
-                    (dp, distance(target, yv))
-                })
-                .unzip();
-            residuals_px.push(px);
-            residuals_mm.push(mm);
-        }
+        let (residuals_px, residuals_mm) = residuals(images, &contours, &y);
         Ok(XrayFit {
             transform: t,
             beta,
@@ -679,6 +642,94 @@ impl Context<'_> {
             start_scores: Vec::new(),
         })
     }
+
+    /// The contours of the silhouette of the surface `y` in every image: searched along the
+    /// normals (the `shape` stage), or (the coarse pose stage) matched to the nearest outer
+    /// edge in any direction, on the coarser gradients.
+    fn extract(&self, y: &[P3], shape: bool) -> Result<Vec<ExtractedContour>> {
+        if shape {
+            return extract_all(y, self.faces, self.images, self.gradients, self.options);
+        }
+        let nodes = extract_all(y, self.faces, self.images, self.coarse, self.coarse_options)?;
+        Ok(nodes
+            .into_iter()
+            .zip(self.edges)
+            .map(|(e, ed)| nearest_edges(e, ed, 2.0 * self.options.extract.search))
+            .collect())
+    }
+
+    /// The confident contour points of every image as observations of their silhouette
+    /// vertices (each pulled to its image point's ray, along the contour's normal), and
+    /// their confidences.
+    fn observations(
+        &self,
+        y: &[P3],
+        extracted: &[ExtractedContour],
+    ) -> (Vec<Observation>, Vec<f64>) {
+        let mut obs = Vec::new();
+        let mut conf = Vec::new();
+        for (im, e) in self.images.iter().zip(extracted) {
+            for i in 0..e.len() {
+                if e.confidence[i] < self.options.min_confidence {
+                    continue;
+                }
+                let v = e.vertices[i];
+                let (target, normal) =
+                    ray_target(im.view, e.points[i], e.normals[i], y[v as usize]);
+                conf.push(e.confidence[i]);
+                obs.push(Observation {
+                    vertices: [v, v, v],
+                    barycentric: [1.0, 0.0, 0.0],
+                    target,
+                    weight: 1.0,
+                    normal,
+                    point_weight: RAY_POINT_WEIGHT,
+                });
+            }
+        }
+        (obs, conf)
+    }
+}
+
+/// Robust weights of the observations of the vertices `y`: the extraction's confidence `conf`,
+/// times Huber weights beyond twice the median distance (a node that latched onto another
+/// structure's edge).
+fn robust_weights(obs: &mut [Observation], conf: &[f64], y: &[P3]) {
+    let mut d: Vec<f64> = obs
+        .iter()
+        .map(|o| distance(o.target, y[o.vertices[0] as usize]))
+        .collect();
+    let mid = d.len() / 2;
+    let delta = (2.0 * *d.select_nth_unstable_by(mid, f64::total_cmp).1).max(1e-6);
+    for (o, c) in obs.iter_mut().zip(conf) {
+        let r = distance(o.target, y[o.vertices[0] as usize]);
+        o.weight = c * if r > delta { delta / r } else { 1.0 };
+    }
+}
+
+/// Per image, the distance of each contour point to its silhouette vertex's projection (px)
+/// and of the vertex to the point's ray (world units).
+fn residuals(
+    images: &[XrayImage<'_>],
+    contours: &[ExtractedContour],
+    y: &[P3],
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    images
+        .iter()
+        .zip(contours)
+        .map(|(im, e)| {
+            (0..e.len())
+                .map(|i| {
+                    let yv = y[e.vertices[i] as usize];
+                    let (q, _) = im.view.project_point(yv);
+                    let dp =
+                        ((q[0] - e.points[i][0]).powi(2) + (q[1] - e.points[i][1]).powi(2)).sqrt();
+                    let (target, _) = ray_target(im.view, e.points[i], e.normals[i], yv);
+                    (dp, distance(target, yv))
+                })
+                .unzip()
+        })
+        .unzip()
 }
 
 #[cfg(test)]
