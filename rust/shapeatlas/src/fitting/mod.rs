@@ -90,22 +90,7 @@ pub fn fit(
     options.check()?;
     // a finite 3D similarity with a positive scale and an orthogonal rotation
     Similarity::new(init.rotation.clone(), init.scale, init.translation.clone())?;
-    let p = model.dim();
-    if !p.is_multiple_of(3) {
-        return Err(Error::InvalidArgument {
-            name: "model",
-            expected: "a model of 3D points".into(),
-            got: format!("shape vectors of length {p}"),
-        });
-    }
-    let v = p / 3;
-    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
-        return Err(Error::InvalidArgument {
-            name: "faces",
-            expected: format!("vertex indices in [0, {v})"),
-            got: format!("{f:?}"),
-        });
-    }
+    let v = check_surface_model(model, faces)?;
     if let Some((i, _)) = landmarks.iter().find(|(i, _)| *i as usize >= v) {
         return Err(Error::InvalidArgument {
             name: "landmarks",
@@ -212,6 +197,28 @@ pub fn fit(
 
 /// Iterations that start with the closed-form (point-to-point) pose; later ones refine
 /// pose and shape together with the point-to-plane term.
+/// Checks that `model` is a model of 3D points and `faces` index its vertices; the number of
+/// vertices.
+pub(crate) fn check_surface_model(model: &PcaModel, faces: &[[u32; 3]]) -> Result<usize> {
+    let p = model.dim();
+    if !p.is_multiple_of(3) {
+        return Err(Error::InvalidArgument {
+            name: "model",
+            expected: "a model of 3D points".into(),
+            got: format!("shape vectors of length {p}"),
+        });
+    }
+    let v = p / 3;
+    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
+        return Err(Error::InvalidArgument {
+            name: "faces",
+            expected: format!("vertex indices in [0, {v})"),
+            got: format!("{f:?}"),
+        });
+    }
+    Ok(v)
+}
+
 const CLOSED_FORM_POSE_ITERATIONS: usize = 3;
 
 /// Weight of the point-to-point term next to the point-to-plane one (it keeps sliding along

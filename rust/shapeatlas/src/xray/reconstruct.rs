@@ -21,7 +21,7 @@ use super::{
     extract_contour_oriented, silhouette, ExtractOptions, ExtractedContour, ImageGradient, View,
 };
 use crate::error::{Error, Result};
-use crate::fitting::{fit_pose, Observation, Phi, Pose};
+use crate::fitting::{check_surface_model, fit_pose, Observation, Phi, Pose};
 use crate::mesh::{TriMesh, P3};
 use crate::pca::PcaModel;
 use crate::procrustes::Similarity;
@@ -412,22 +412,7 @@ fn check_arguments(
             got: format!("a {}D one", init.dim()),
         });
     }
-    let p = model.dim();
-    if !p.is_multiple_of(3) {
-        return Err(Error::InvalidArgument {
-            name: "model",
-            expected: "a model of 3D points".into(),
-            got: format!("shape vectors of length {p}"),
-        });
-    }
-    let nv = p / 3;
-    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= nv)) {
-        return Err(Error::InvalidArgument {
-            name: "faces",
-            expected: format!("vertex indices in [0, {nv})"),
-            got: format!("{f:?}"),
-        });
-    }
+    let nv = check_surface_model(model, faces)?;
     if images.is_empty() {
         return Err(Error::TooFew {
             name: "images",
