@@ -649,6 +649,16 @@ def _check_gpa(out: Any, a: dict[str, Any]) -> None:
     assert isinstance(iters, int) and isinstance(conv, bool)
 
 
+def _check_surface_distances(out: Any, a: dict[str, Any]) -> None:
+    d = _arr(out, (_shape_of(a, "points")[0],), "distances")
+    assert np.isfinite(d).all() and (d >= 0).all(), d
+    # never less than the exact distance (brute force over every face's closest point)
+    if len(d):
+        m = sa.Mesh(np.asarray(a["vertices"], dtype=float), np.asarray(a["faces"]))
+        exact = m.closest_points(np.asarray(a["points"], dtype=float)).distance
+        assert (d >= exact - 1e-12).all(), (d, exact)
+
+
 def _check_fps(out: Any, a: dict[str, Any]) -> None:
     n = _shape_of(a, "points")[0]
     _arr(out, (a["k"],), "indices", np.uint64)
@@ -2367,6 +2377,24 @@ SPECS: dict[str, Spec] = {
     ),
     "icp": Spec(_base_icp, _check_icp, _recipes_icp()),
     "fit": Spec(_base_fit, _check_fit, _recipes_fit(), _fit_fp),
+    "surface_distances": Spec(
+        lambda: {
+            "vertices": np.ascontiguousarray(_sphere_vertices(1.0)),
+            "faces": np.ascontiguousarray(sa.Mesh(OCTA_V, OCTA_F).subdivide(1).faces, np.uint32),
+            "points": _rng().normal(size=(30, 3)),
+        },
+        _check_surface_distances,
+        {
+            **_points_recipes("vertices"),
+            **_points_recipes("points", empty=OK),
+            "faces_out_of_range": Recipe(_mod("faces", lambda a: a + 100000), RAISE),
+            "faces_4_columns": Recipe(
+                _mod("faces", lambda a: np.ascontiguousarray(np.c_[a, a[:, :1]])), RAISE
+            ),
+            "faces_int64": Recipe(_mod("faces", lambda a: a.astype(np.int64)), RAISE),
+            "faces_empty": Recipe(_val("faces", np.zeros((0, 3), np.uint32)), RAISE),
+        },
+    ),
     "nonrigid_icp": Spec(_base_nonrigid, _check_nonrigid, _recipes_nonrigid()),
     "nonrigid_default_schedule": Spec(dict, _check_schedule, _extra_arg()),
     "kernels": Spec(dict, _check_kernels, _extra_arg()),

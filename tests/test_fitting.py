@@ -279,9 +279,10 @@ def test_posterior_is_computed_on_access_and_survives_pickling():
 
 
 def test_distances_are_computed_on_access_from_the_result_as_returned():
-    """``FitResult.distance`` is computed on first access, with exact closest points (as
-    trimesh's ``closest_point`` gives them); changing the returned arrays afterwards does not
-    change it, and a pickled result gives the same."""
+    """``FitResult.distance`` is computed on first access (the closest points on the faces
+    around each target point's nearest fitted vertex, which here equal trimesh's exact
+    ``closest_point``); changing the returned arrays afterwards does not change it, and a
+    pickled result gives the same."""
     import pickle
 
     import trimesh

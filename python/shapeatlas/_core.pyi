@@ -29,6 +29,7 @@ __all__ = [
     "farthest_point_sampling",
     "estimate_normals",
     "fit",
+    "surface_distances",
     "gpa",
     "gradient_correlation",
     "icp",
@@ -336,6 +337,9 @@ class ViewCore:
     def project(self, points: _F64) -> tuple[_F64, _F64]: ...
     def ray_directions(self, pixels: _F64) -> _F64: ...
 
+def surface_distances(
+    vertices: NDArray[np.float64], faces: NDArray[np.uint32], points: NDArray[np.float64]
+) -> NDArray[np.float64]: ...
 def fit(
     model: PcaModel,
     faces: NDArray[np.uint32],

@@ -52,9 +52,10 @@ class FitResult:
     model_vertices : (V, 3) float64
         The model-only fit in the target's space (before ``refine``).
     distance : dict
-        (A property, computed on first access: a few ms for 20,000 target points.) ``mean``,
+        (A property, computed on first access: ~5 ms for 20,000 target points.) ``mean``,
         ``rms``, ``hausdorff`` of the fitted surface to the data: ``"target_to_model"`` (every
-        target point to the fitted surface, exact closest points) and, for a surface target,
+        target point to the fitted surface: the closest point on the faces around its nearest
+        fitted vertex, the fit's own matching) and, for a surface target,
         ``"model_to_target"`` (every fitted vertex) and ``"symmetric"`` (their mean); points on
         part of a surface say nothing about the model's distance elsewhere.
     posterior : ShapeModel
@@ -138,13 +139,17 @@ def _stats(d: NDArray[np.float64]) -> dict[str, float]:
 def _distances(
     vertices: NDArray[np.float64], faces: NDArray[np.int64], target: Any
 ) -> dict[str, dict[str, float]]:
-    """Distance statistics of a fitted surface to a mesh or points target."""
-    surface = Mesh(vertices, faces)
+    """Distance statistics of a fitted surface to a mesh or points target: the fitted
+    vertices to the target's surface (its BVH), and the target's points to the fitted surface
+    (the faces around each point's nearest fitted vertex, as the fit matches them:
+    ``_core.surface_distances``)."""
+    f = np.ascontiguousarray(faces, dtype=np.uint32)
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
     if isinstance(target, Mesh):
-        fwd = target.closest_points(vertices).distance
-        bwd = surface.closest_points(target.vertices).distance
+        fwd = target.closest_points(v).distance
+        bwd = _core.surface_distances(v, f, np.ascontiguousarray(target.vertices))
         return _distance_stats(fwd, bwd)
-    return {"target_to_model": _stats(surface.closest_points(target).distance)}
+    return {"target_to_model": _stats(_core.surface_distances(v, f, target))}
 
 
 def _distance_stats(

@@ -141,7 +141,34 @@ fn fit<'py>(
     Ok(out)
 }
 
+/// `(N,)` distance of each of `points (N, 3)` to the surface `(vertices (V, 3), faces (F, 3))`
+/// (`shapeatlas::fitting::surface_distances`: the faces around each point's nearest vertex).
+#[pyfunction]
+fn surface_distances<'py>(
+    py: Python<'py>,
+    vertices: PyReadonlyArray2<'py, f64>,
+    faces: PyReadonlyArray2<'py, u32>,
+    points: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
+    if faces.shape()[1] != 3 {
+        return Err(err(format!(
+            "Expected `faces` to have shape (F, 3), got ({}, {})",
+            faces.shape()[0],
+            faces.shape()[1]
+        )));
+    }
+    let f: Vec<[u32; 3]> = slice2(&faces, "faces")?
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let v = crate::conv::points::<3>(&vertices, "vertices")?;
+    let p = crate::conv::points::<3>(&points, "points")?;
+    let d = detached(py, || shapeatlas::fitting::surface_distances(&v, &f, &p))?;
+    Ok(vec1_to_py(py, d))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fit, m)?)?;
+    m.add_function(wrap_pyfunction!(surface_distances, m)?)?;
     Ok(())
 }

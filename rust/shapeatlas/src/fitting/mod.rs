@@ -197,6 +197,47 @@ pub fn fit(
 
 /// Iterations that start with the closed-form (point-to-point) pose; later ones refine
 /// pose and shape together with the point-to-plane term.
+/// Distance of each of `points (N, 3)` to the surface `(vertices (V, 3), faces (F, 3))`: the
+/// closest point on the faces around the point's nearest vertex (a k-d tree of the vertices,
+/// each search bounded by the previous point's answer: points in scan or mesh order search
+/// little). As in the fit's matching, this is the exact closest point whenever that lies on a
+/// face of the nearest vertex (well-shaped meshes), and never less than it otherwise.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for face indices out of range or no faces;
+/// [`Error::NonFinite`] for a non-finite vertex or point.
+pub fn surface_distances(vertices: &[P3], faces: &[[u32; 3]], points: &[P3]) -> Result<Vec<f64>> {
+    let v = vertices.len();
+    if faces.is_empty() {
+        return Err(Error::TooFew {
+            name: "faces",
+            min: 1,
+            what: "faces",
+            got: 0,
+        });
+    }
+    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
+        return Err(Error::InvalidArgument {
+            name: "faces",
+            expected: format!("vertex indices in [0, {v})"),
+            got: format!("{f:?}"),
+        });
+    }
+    for (name, pts) in [("vertices", vertices), ("points", points)] {
+        if let Some(row) = pts.iter().position(|q| !q.iter().all(|c| c.is_finite())) {
+            return Err(Error::NonFinite { name, row });
+        }
+    }
+    let rings = surface::OneRings::new(v, faces);
+    let mut hints = vec![u32::MAX; points.len()];
+    Ok(
+        surface::closest_on_surface(vertices, faces, &rings, points, &mut hints)
+            .into_iter()
+            .map(|c| c.2)
+            .collect(),
+    )
+}
+
 /// Checks that `model` is a model of 3D points and `faces` index its vertices; the number of
 /// vertices.
 pub(crate) fn check_surface_model(model: &PcaModel, faces: &[[u32; 3]]) -> Result<usize> {
