@@ -59,6 +59,7 @@ pub mod procrustes;
 pub mod random;
 pub mod rbf;
 pub mod registration;
+pub(crate) mod simd;
 pub(crate) mod sparse_llt;
 pub mod spatial;
 pub(crate) mod vec3;

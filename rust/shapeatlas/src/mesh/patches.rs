@@ -3,9 +3,10 @@
 //! instead of one per face (Sander et al. 2000's normal-cone culling).
 
 use super::{dot, norm, sub, TriMesh, NO_FACE, P3};
+use std::ops::Range;
 
-/// Faces per patch (at most 64: a patch's facings are the bits of one `u64`).
-const PATCH: usize = 64;
+/// Faces per patch (64 was faster than 16, 32 and 128 on the VerSe vertebrae).
+pub(crate) const PATCH: usize = 64;
 const _: () = assert!(PATCH <= 64);
 
 /// Which way the faces of a patch face a given point.
@@ -19,16 +20,17 @@ pub(crate) enum PatchFacing {
     Mixed,
 }
 
-/// An edge as the silhouette tests it: the positions (in patch order, see
-/// [`FacePatches::facing_bits`]) of its two faces (`u32::MAX`: none) and its two vertices.
-pub(crate) type EdgeRecord = [u32; 4];
-
 #[derive(Debug, Clone)]
 pub(crate) struct FacePatches {
     /// number of faces
     n_faces: usize,
-    /// face planes in patch order: patch `p` holds positions `64 p .. 64 (p + 1)`
-    planes: Vec<[f64; 4]>,
+    /// face planes `n · x = d` in patch order, one column per coefficient: patch `p` holds
+    /// positions `64 p .. 64 (p + 1)`; the last patch is padded with planes that no point
+    /// faces (`n = 0`, `d = +∞`)
+    nx: Vec<f64>,
+    ny: Vec<f64>,
+    nz: Vec<f64>,
+    d: Vec<f64>,
     /// per patch: centre, unit cone axis, cone half-angle, min and max of `n·c − d` over its faces
     centre: Vec<P3>,
     axis: Vec<P3>,
@@ -36,11 +38,17 @@ pub(crate) struct FacePatches {
     cone: Vec<[f64; 2]>,
     e_range: Vec<[f64; 2]>,
     /// per patch, the edges assigned to it (those whose first face is in it): internal edges
-    /// (both faces in the patch) `edges[ptr[p]..split[p]]`, then the others up to `ptr[p + 1]`
+    /// (both faces in the patch) `ptr[p]..split[p]`, then the others up to `ptr[p + 1]`
     /// grouped by the patch of their other face (`groups[gptr[p]..gptr[p + 1]]`: `(patch, end)`)
     ptr: Vec<u32>,
     split: Vec<u32>,
-    edges: Vec<EdgeRecord>,
+    /// per edge, in that order: the positions (in patch order, see [`FacePatches::facing`])
+    /// of its two faces; a missing face (a boundary edge) is the sentinel position
+    /// [`padded_len`](FacePatches::padded_len), and both faces of a non-manifold edge are
+    /// (so that one facing comparison finds boundary edges and never a non-manifold one)
+    edge_faces: Vec<[u32; 2]>,
+    /// per edge, in that order: its two vertices
+    edge_verts: Vec<[u32; 2]>,
     gptr: Vec<u32>,
     groups: Vec<(u32, u32)>,
 }
@@ -139,21 +147,21 @@ impl FacePatches {
             }
         }
         let all_edges = mesh.topology().edges();
-        let record = |e: u32| -> EdgeRecord {
+        let sentinel = (n_p * PATCH) as u32;
+        let record = |e: u32| -> ([u32; 2], [u32; 2]) {
             let fp = pairs[e as usize];
             let pos = |f: u32| {
-                if f == NO_FACE {
-                    u32::MAX
+                if f == NO_FACE || fp[0] == NO_FACE {
+                    sentinel
                 } else {
                     face_pos[f as usize]
                 }
             };
-            let [v0, v1] = all_edges[e as usize];
-            [pos(fp[0]), pos(fp[1]), v0, v1]
+            ([pos(fp[0]), pos(fp[1])], all_edges[e as usize])
         };
         let mut ptr = Vec::with_capacity(n_p + 1);
         let mut split = Vec::with_capacity(n_p);
-        let mut edges = Vec::with_capacity(pairs.len());
+        let mut edges: Vec<([u32; 2], [u32; 2])> = Vec::with_capacity(pairs.len());
         let mut gptr = Vec::with_capacity(n_p + 1);
         let mut groups = Vec::new();
         ptr.push(0u32);
@@ -172,16 +180,29 @@ impl FacePatches {
             ptr.push(edges.len() as u32);
             gptr.push(groups.len() as u32);
         }
+        let padded = n_p * PATCH;
+        let column = |k: usize, pad: f64| -> Vec<f64> {
+            let mut c: Vec<f64> = order.iter().map(|&f| planes[f as usize][k]).collect();
+            c.resize(padded, pad);
+            c
+        };
+        debug_assert!(edges
+            .iter()
+            .all(|e| e.0[0] <= sentinel && e.0[1] <= sentinel));
         Self {
             n_faces: faces.len(),
-            planes: order.iter().map(|&f| planes[f as usize]).collect(),
+            nx: column(0, 0.0),
+            ny: column(1, 0.0),
+            nz: column(2, 0.0),
+            d: column(3, f64::INFINITY),
             centre,
             axis,
             cone,
             e_range,
             ptr,
             split,
-            edges,
+            edge_faces: edges.iter().map(|e| e.0).collect(),
+            edge_verts: edges.iter().map(|e| e.1).collect(),
             gptr,
             groups,
         }
@@ -229,44 +250,195 @@ impl FacePatches {
         }
     }
 
-    /// The bits of [`facing_bits`](Self::facing_bits) that stand for faces of patch `p`.
+    /// Number of faces in patch `p`.
     #[inline]
-    pub(crate) fn full_mask(&self, p: usize) -> u64 {
-        let len = ((p + 1) * PATCH).min(self.n_faces) - p * PATCH;
-        if len >= 64 {
-            u64::MAX
-        } else {
-            (1u64 << len) - 1
-        }
+    pub(crate) fn patch_len(&self, p: usize) -> usize {
+        ((p + 1) * PATCH).min(self.n_faces) - p * PATCH
     }
 
-    /// Bit `i` set when face `64 p + i` (in patch order) faces the point `s`.
-    #[inline]
-    pub(crate) fn facing_bits(&self, p: usize, s: P3) -> u64 {
-        let end = ((p + 1) * PATCH).min(self.n_faces);
-        let mut bits = 0u64;
-        for (i, pl) in self.planes[p * PATCH..end].iter().enumerate() {
-            let front = pl[0] * s[0] + pl[1] * s[1] + pl[2] * s[2] > pl[3];
-            bits |= (front as u64) << i;
+    /// Length of the facing array of [`facing`](Self::facing): whole patches. Also the
+    /// position that stands for "no face" in [`edge_faces`](Self::edge_faces).
+    pub(crate) fn padded_len(&self) -> usize {
+        self.nx.len()
+    }
+
+    /// The facing of the faces of the patches `first .. first + status.len()` towards `s`, in
+    /// patch order: `out[i] = 1` when the face at position `64 first + i` faces the point,
+    /// else 0. `status` (one per patch, from [`classify`](Self::classify)) says which patches
+    /// are decided as a whole; the others are tested face by face and turned `Front`/`Back`
+    /// when all their faces agree after all.
+    ///
+    /// # Panics
+    /// If the patches are out of range or `out.len() != 64 status.len()`.
+    pub(crate) fn facing(&self, s: P3, first: usize, status: &mut [PatchFacing], out: &mut [u8]) {
+        assert!(first + status.len() <= self.len());
+        assert_eq!(out.len(), PATCH * status.len());
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above)
+            unsafe { facing_avx2(self, s, first, status, out) };
+            return;
         }
-        bits
+        facing_generic(self, s, first, status, out);
+    }
+
+    /// All the edges of patch `p` (internal, then grouped), a range of
+    /// [`edge_faces`](Self::edge_faces).
+    #[inline]
+    pub(crate) fn patch_range(&self, p: usize) -> Range<usize> {
+        self.ptr[p] as usize..self.ptr[p + 1] as usize
     }
 
     /// The internal edges of patch `p`, and its other edges grouped by the patch of their
-    /// other face (`u32::MAX` for boundary and non-manifold edges).
+    /// other face (`u32::MAX` for boundary and non-manifold edges), as ranges of
+    /// [`edge_faces`](Self::edge_faces) and [`edge_verts`](Self::edge_verts).
     #[inline]
     pub(crate) fn patch_edges(
         &self,
         p: usize,
-    ) -> (&[EdgeRecord], impl Iterator<Item = (u32, &[EdgeRecord])>) {
+    ) -> (Range<usize>, impl Iterator<Item = (u32, Range<usize>)> + '_) {
         let (a, m) = (self.ptr[p] as usize, self.split[p] as usize);
         let gs = &self.groups[self.gptr[p] as usize..self.gptr[p + 1] as usize];
         let mut start = m;
         let it = gs.iter().map(move |&(q, end)| {
-            let r = &self.edges[start..end as usize];
+            let r = start..end as usize;
             start = end as usize;
             (q, r)
         });
-        (&self.edges[a..m], it)
+        (a..m, it)
     }
+
+    /// Per edge (in the order of [`patch_edges`](Self::patch_edges)): the positions of its
+    /// two faces in patch order; [`padded_len`](Self::padded_len) stands for no face (both
+    /// for a non-manifold edge).
+    #[inline]
+    pub(crate) fn edge_faces(&self) -> &[[u32; 2]] {
+        &self.edge_faces
+    }
+
+    /// Appends to `out` the edges of `range` (of [`edge_faces`](Self::edge_faces)) whose two
+    /// faces differ in `facing` — the output of [`facing`](Self::facing) followed by the
+    /// sentinel's byte (a value that is neither 0 nor 1) and [`FACING_SLACK`] bytes.
+    ///
+    /// # Panics
+    /// If `facing.len() != self.padded_len() + 1 + FACING_SLACK`.
+    pub(crate) fn differing(&self, facing: &[u8], range: Range<usize>, out: &mut Vec<u32>) {
+        assert_eq!(facing.len(), self.padded_len() + 1 + FACING_SLACK);
+        let ef = &self.edge_faces[range.clone()];
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx512_available() && facing.len() < i32::MAX as usize {
+            // SAFETY: the CPU has AVX-512F; every position in `edge_faces` is at most the
+            // sentinel `padded_len()` (by construction), so each 4-byte gather stays inside
+            // `facing`.
+            unsafe { differing_avx512(ef, facing, range.start as u32, out) };
+            return;
+        }
+        for (k, &[a, b]) in ef.iter().enumerate() {
+            if facing[a as usize] != facing[b as usize] {
+                out.push((range.start + k) as u32);
+            }
+        }
+    }
+
+    /// Per edge (in the order of [`patch_edges`](Self::patch_edges)): its two vertices.
+    #[inline]
+    pub(crate) fn edge_verts(&self) -> &[[u32; 2]] {
+        &self.edge_verts
+    }
+}
+
+/// Bytes of slack [`FacePatches::differing`] needs after the sentinel of the facing array (its vector path
+/// reads 4 bytes per face position).
+pub(crate) const FACING_SLACK: usize = 3;
+
+/// [`FacePatches::differing`], 16 edges at a time: both faces' bytes gathered as 32-bit words, compared in
+/// their low byte, the indices of the differing edges compress-stored.
+///
+/// # Safety
+/// The CPU has AVX-512F; every position in `ef` is below `facing.len() - 3`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn differing_avx512(ef: &[[u32; 2]], facing: &[u8], start: u32, out: &mut Vec<u32>) {
+    use std::arch::x86_64::*;
+    let n = ef.len();
+    out.reserve(n);
+    let flat = ef.as_flattened();
+    let even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+    let odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
+    let iota = _mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
+    let low = _mm512_set1_epi32(0xff);
+    let base = facing.as_ptr();
+    let mut len = out.len();
+    let mut k = 0;
+    while k + 16 <= n {
+        // SAFETY: `flat[2k .. 2k + 32]` is in bounds; the gathers stay inside `facing` (the
+        // caller's guarantee); `out` has room for `n` more.
+        unsafe {
+            let lo = _mm512_loadu_si512(flat.as_ptr().add(2 * k).cast());
+            let hi = _mm512_loadu_si512(flat.as_ptr().add(2 * k + 16).cast());
+            let a = _mm512_permutex2var_epi32(lo, even, hi);
+            let b = _mm512_permutex2var_epi32(lo, odd, hi);
+            let fa = _mm512_i32gather_epi32::<1>(a, base.cast());
+            let fb = _mm512_i32gather_epi32::<1>(b, base.cast());
+            let x = _mm512_and_si512(_mm512_xor_si512(fa, fb), low);
+            let m = _mm512_test_epi32_mask(x, x);
+            let ids = _mm512_add_epi32(_mm512_set1_epi32((start + k as u32) as i32), iota);
+            _mm512_mask_compressstoreu_epi32(out.as_mut_ptr().add(len).cast(), m, ids);
+            len += m.count_ones() as usize;
+        }
+        k += 16;
+    }
+    // SAFETY: the first `len` entries were written above (or before).
+    unsafe { out.set_len(len) };
+    for (j, &[a, b]) in ef[k..].iter().enumerate() {
+        if facing[a as usize] != facing[b as usize] {
+            out.push(start + (k + j) as u32);
+        }
+    }
+}
+
+#[inline(always)]
+fn facing_generic(
+    fp: &FacePatches,
+    s: P3,
+    first: usize,
+    status: &mut [PatchFacing],
+    out: &mut [u8],
+) {
+    for (k, (st, o)) in status
+        .iter_mut()
+        .zip(out.chunks_exact_mut(PATCH))
+        .enumerate()
+    {
+        let p = first + k;
+        match *st {
+            PatchFacing::Front => o.fill(1),
+            PatchFacing::Back => o.fill(0),
+            PatchFacing::Mixed => {
+                let r = p * PATCH..(p + 1) * PATCH;
+                let (nx, ny, nz, d) = (
+                    &fp.nx[r.clone()],
+                    &fp.ny[r.clone()],
+                    &fp.nz[r.clone()],
+                    &fp.d[r],
+                );
+                for i in 0..PATCH {
+                    o[i] = (nx[i] * s[0] + ny[i] * s[1] + nz[i] * s[2] > d[i]) as u8;
+                }
+                let n = fp.patch_len(p);
+                let front = o[..n].iter().map(|&x| x as usize).sum::<usize>();
+                if front == 0 {
+                    *st = PatchFacing::Back;
+                } else if front == n {
+                    *st = PatchFacing::Front;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn facing_avx2(fp: &FacePatches, s: P3, first: usize, status: &mut [PatchFacing], out: &mut [u8]) {
+    facing_generic(fp, s, first, status, out)
 }

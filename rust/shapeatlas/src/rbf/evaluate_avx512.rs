@@ -15,18 +15,12 @@
 use super::evaluate::L;
 use super::kernel::{RadialFn, VecFamily};
 use std::arch::x86_64::*;
-use std::sync::OnceLock;
 
 const _: () = assert!(L == 8, "one block row is one 512-bit register");
 
 /// Whether the CPU has AVX-512F and FMA (and `SHAPEATLAS_NO_AVX512` is not set).
 pub(crate) fn available() -> bool {
-    static AVAILABLE: OnceLock<bool> = OnceLock::new();
-    *AVAILABLE.get_or_init(|| {
-        std::is_x86_feature_detected!("avx512f")
-            && std::is_x86_feature_detected!("fma")
-            && std::env::var_os("SHAPEATLAS_NO_AVX512").is_none()
-    })
+    crate::simd::avx512_available()
 }
 
 /// `1/(2c)` for the 16 table points `c` of [`half_ln8`]: `c = 1` for the two intervals that

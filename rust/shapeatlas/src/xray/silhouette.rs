@@ -4,10 +4,11 @@
 //! templates with 2D–3D correspondence).
 
 use super::View;
-use crate::mesh::patches::{EdgeRecord, PatchFacing};
+use crate::mesh::patches::{PatchFacing, FACING_SLACK};
 use crate::mesh::{TriMesh, P3};
 use faer::MatRef;
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// One chained contour.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,59 +66,53 @@ pub fn silhouette_packed(
     // patches of different facing are tested face by face.
     let patches = mesh.face_patches();
     let mut status: Vec<PatchFacing> = (0..patches.len()).map(|p| patches.classify(p, s)).collect();
-    // each face's facing as one bit, in patch order: whole words for uniform patches, a
-    // plane test per face (once) for the others — which turn out uniform after all when the
-    // cone test was only conservative
-    let bits: Vec<u64> = (0..patches.len())
-        .map(|p| match status[p] {
-            PatchFacing::Front => u64::MAX,
-            PatchFacing::Back => 0,
-            PatchFacing::Mixed => {
-                let b = patches.facing_bits(p, s);
-                let full = patches.full_mask(p);
-                if b == 0 {
-                    status[p] = PatchFacing::Back;
-                    0
-                } else if b == full {
-                    status[p] = PatchFacing::Front;
-                    u64::MAX
-                } else {
-                    b
-                }
-            }
-        })
-        .collect();
-    let facing = |pos: u32| (bits[(pos >> 6) as usize] >> (pos & 63)) & 1 == 1;
-    let in_front = |v: u32| view.project_point(verts[v as usize]).1 > 0.0;
-    let test = |r: &EdgeRecord| -> Option<([u32; 2], bool)> {
-        let [fa, fb, v0, v1] = *r;
-        if fa == u32::MAX {
-            return None; // non-manifold
-        }
-        let boundary = if fb == u32::MAX {
-            true
-        } else if facing(fa) != facing(fb) {
-            false
-        } else {
-            return None;
-        };
-        (in_front(v0) && in_front(v1)).then_some(([v0, v1], boundary))
+    // each face's facing as a byte, in patch order: filled for uniform patches, a plane test
+    // per face (once) for the others — which turn out uniform after all when the cone test
+    // was only conservative
+    // one more byte for "no face" (see `FacePatches::edge_faces`), equal to no facing
+    let sentinel = patches.padded_len();
+    let mut facing = vec![0u8; sentinel + 1 + FACING_SLACK];
+    facing[sentinel] = 2;
+    // (one thread: for two, rayon's hand-over cost more than the half it saved on a
+    // 38k-face vertebra)
+    patches.facing(s, 0, &mut status, &mut facing[..sentinel]);
+    // the edges to test: every edge of a mixed patch, the edges between patches of different
+    // facing, the boundary edges (merged into runs, patches being contiguous)
+    let mut runs: Vec<Range<usize>> = Vec::new();
+    let mut add = |r: Range<usize>| match runs.last_mut() {
+        Some(last) if last.end == r.start => last.end = r.end,
+        _ if r.is_empty() => {}
+        _ => runs.push(r),
     };
-    let mut edges: Vec<([u32; 2], bool)> = Vec::new();
     for p in 0..patches.len() {
-        let (internal, groups) = patches.patch_edges(p);
-        let mixed = status[p] == PatchFacing::Mixed;
-        if mixed {
-            edges.extend(internal.iter().filter_map(test));
-        }
-        for (q, es) in groups {
-            // between two patches facing the same uniform way there is no contour edge
-            let same = !mixed && q != u32::MAX && status[q as usize] == status[p];
-            if !same {
-                edges.extend(es.iter().filter_map(test));
+        if status[p] == PatchFacing::Mixed {
+            add(patches.patch_range(p));
+        } else {
+            for (q, es) in patches.patch_edges(p).1 {
+                if q == u32::MAX || status[q as usize] != status[p] {
+                    add(es);
+                }
             }
         }
     }
+    // the candidates: faces of different facing (or a boundary edge, against the sentinel)
+    let ef = patches.edge_faces();
+    let ev = patches.edge_verts();
+    let mut candidates: Vec<u32> = Vec::new();
+    for r in runs {
+        patches.differing(&facing, r, &mut candidates);
+    }
+    // edges with an end behind the source are left out (the depth row of `P`)
+    let w = view.matrix()[2];
+    let in_front = |v: u32| {
+        let x = verts[v as usize];
+        w[0] * x[0] + w[1] * x[1] + w[2] * x[2] + w[3] > 0.0
+    };
+    let mut edges: Vec<([u32; 2], bool)> = candidates
+        .iter()
+        .map(|&k| (ev[k as usize], ef[k as usize][1] as usize == sentinel))
+        .filter(|(e, _)| in_front(e[0]) && in_front(e[1]))
+        .collect();
     if outer_only && !edges.is_empty() {
         let keep: Vec<bool> = edges
             .par_iter()
@@ -133,48 +128,33 @@ pub fn silhouette_packed(
     let mut chains = chain(&edges);
     let px = |v: u32| view.project_point(verts[v as usize]).0;
     if outer_only {
-        chains = close_gaps(chains, &px);
+        chains = Chains::from_vec(close_gaps(chains.into_vec(), &px));
     }
-    // packed: every contour's points in flat arrays, with offsets
-    let n_points: usize = chains.iter().map(|c| c.0.len()).sum();
-    let n_segments: usize = chains.iter().map(|c| c.2.len()).sum();
-    let mut out = PackedSilhouette {
-        offsets: Vec::with_capacity(chains.len() + 1),
-        segment_offsets: Vec::with_capacity(chains.len() + 1),
-        vertices: Vec::with_capacity(n_points),
-        points: Vec::with_capacity(n_points),
-        points3d: Vec::with_capacity(n_points),
-        mesh_edges: Vec::with_capacity(n_points),
-        closed: Vec::with_capacity(chains.len()),
-        on_boundary: Vec::with_capacity(n_segments),
-        gap: Vec::with_capacity(n_segments),
-    };
-    out.offsets.push(0);
-    out.segment_offsets.push(0);
-    for (vs, closed, kinds) in chains {
+    // packed: the chains' flat arrays, and each point's pixel, position and next edge
+    let mut mesh_edges = Vec::with_capacity(chains.vs.len());
+    for i in 0..chains.len() {
+        let vs = &chains.vs[chains.vs_off[i]..chains.vs_off[i + 1]];
         let m = vs.len();
-        out.mesh_edges.extend((0..m).map(|i| {
-            if i + 1 < m {
-                [vs[i], vs[i + 1]]
-            } else if closed {
-                [vs[i], vs[0]]
-            } else if m >= 2 {
-                [vs[m - 2], vs[m - 1]]
-            } else {
-                [vs[0], vs[0]]
-            }
-        }));
-        out.points.extend(vs.iter().map(|&v| px(v)));
-        out.points3d.extend(vs.iter().map(|&v| verts[v as usize]));
-        out.vertices.extend_from_slice(&vs);
-        out.closed.push(closed);
-        out.on_boundary
-            .extend(kinds.iter().map(|k| *k == Seg::Boundary));
-        out.gap.extend(kinds.iter().map(|k| *k == Seg::Gap));
-        out.offsets.push(out.vertices.len());
-        out.segment_offsets.push(out.on_boundary.len());
+        mesh_edges.extend(vs.windows(2).map(|w| [w[0], w[1]]));
+        mesh_edges.push(if chains.closed[i] {
+            [vs[m - 1], vs[0]]
+        } else if m >= 2 {
+            [vs[m - 2], vs[m - 1]]
+        } else {
+            [vs[0], vs[0]]
+        });
     }
-    Ok(out)
+    Ok(PackedSilhouette {
+        points: chains.vs.iter().map(|&v| px(v)).collect(),
+        points3d: chains.vs.iter().map(|&v| verts[v as usize]).collect(),
+        mesh_edges,
+        on_boundary: chains.segs.iter().map(|k| *k == Seg::Boundary).collect(),
+        gap: chains.segs.iter().map(|k| *k == Seg::Gap).collect(),
+        offsets: chains.vs_off,
+        segment_offsets: chains.seg_off,
+        vertices: chains.vs,
+        closed: chains.closed,
+    })
 }
 
 /// The contours of a silhouette in flat arrays (see [`Contour`] for the fields): contour `i`
@@ -282,45 +262,82 @@ enum Seg {
 
 type Chain = (Vec<u32>, bool, Vec<Seg>);
 
+/// Chains in flat arrays: chain `i` has the vertices `vs[vs_off[i]..vs_off[i + 1]]` and the
+/// segments `segs[seg_off[i]..seg_off[i + 1]]`.
+#[derive(Debug, Clone)]
+struct Chains {
+    vs: Vec<u32>,
+    vs_off: Vec<usize>,
+    segs: Vec<Seg>,
+    seg_off: Vec<usize>,
+    closed: Vec<bool>,
+}
+
+impl Chains {
+    fn with_capacity(n_edges: usize) -> Self {
+        Self {
+            vs: Vec::with_capacity(n_edges + 16),
+            vs_off: vec![0],
+            segs: Vec::with_capacity(n_edges),
+            seg_off: vec![0],
+            closed: Vec::new(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.closed.len()
+    }
+
+    /// Ends the chain begun at `vs.len() == v0` (kept when it is closed or has two points).
+    fn finish(&mut self, v0: usize, s0: usize, closed: bool) {
+        if closed || self.vs.len() - v0 > 1 {
+            self.vs_off.push(self.vs.len());
+            self.seg_off.push(self.segs.len());
+            self.closed.push(closed);
+        } else {
+            self.vs.truncate(v0);
+            self.segs.truncate(s0);
+        }
+    }
+
+    fn into_vec(self) -> Vec<Chain> {
+        (0..self.len())
+            .map(|i| {
+                (
+                    self.vs[self.vs_off[i]..self.vs_off[i + 1]].to_vec(),
+                    self.closed[i],
+                    self.segs[self.seg_off[i]..self.seg_off[i + 1]].to_vec(),
+                )
+            })
+            .collect()
+    }
+
+    fn from_vec(chains: Vec<Chain>) -> Self {
+        let mut c = Self::with_capacity(0);
+        for (vs, closed, segs) in chains {
+            let (v0, s0) = (c.vs.len(), c.segs.len());
+            c.vs.extend(vs);
+            c.segs.extend(segs);
+            c.finish(v0, s0, closed);
+        }
+        c
+    }
+}
+
 /// Chains edges into polylines: open chains between vertices of degree ≠ 2 first, then loops.
-fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
+fn chain(edges: &[([u32; 2], bool)]) -> Chains {
     // Edge ends sorted by vertex (packed keys: vertex, edge, side), so the ends at a vertex
     // form a group; each end knows its group and the other end of its edge: walking is O(1)
     // per step, with no hashing.
     let n = edges.len();
-    // sorted by vertex: a counting sort (O(V + E)) when the contour has many edges for the
-    // range of vertex ids (a noisy surface's thousands of fragments), else a comparison sort;
-    // within a vertex the ends stay in edge order, then side order — the packed keys' order
+    // sorted by vertex: a stable radix sort of the ends on their vertex bits (8 at a time),
+    // O(E) without touching an array the size of the mesh; generated in edge, side order, the
+    // ends at a vertex stay in that order — the packed keys' order
     let key =
         |i: usize, side: usize| ((edges[i].0[side] as u64) << 32) | ((i as u64) << 1) | side as u64;
-    let max_v = edges
-        .iter()
-        .map(|(e, _)| e[0].max(e[1]) as usize)
-        .max()
-        .unwrap_or(0);
-    let ends: Vec<u64> = if 16 * n >= max_v {
-        let mut start = vec![0u32; max_v + 2];
-        for (e, _) in edges {
-            start[e[0] as usize + 1] += 1;
-            start[e[1] as usize + 1] += 1;
-        }
-        for v in 0..=max_v {
-            start[v + 1] += start[v];
-        }
-        let mut ends = vec![0u64; 2 * n];
-        for (i, (e, _)) in edges.iter().enumerate() {
-            for side in 0..2 {
-                let slot = &mut start[e[side] as usize];
-                ends[*slot as usize] = key(i, side);
-                *slot += 1;
-            }
-        }
-        ends
-    } else {
-        let mut ends: Vec<u64> = (0..n).flat_map(|i| [key(i, 0), key(i, 1)]).collect();
-        ends.sort_unstable();
-        ends
-    };
+    let max_v = edges.iter().map(|(e, _)| e[0].max(e[1])).max().unwrap_or(0);
+    let mut ends: Vec<u64> = (0..n).flat_map(|i| [key(i, 0), key(i, 1)]).collect();
+    radix_sort_by_vertex(&mut ends, 32 - max_v.leading_zeros());
     debug_assert!(ends.windows(2).all(|w| w[0] < w[1]));
     let vertex = |k: usize| (ends[k] >> 32) as u32;
     let edge = |k: usize| ((ends[k] & 0xffff_ffff) >> 1) as usize;
@@ -350,18 +367,19 @@ fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
         other[a[1] as usize] = a[0];
     }
     let mut used = vec![false; n];
-    let mut out = Vec::new();
-    let walk = |first: usize, used: &mut Vec<bool>| -> Option<Chain> {
+    let mut out = Chains::with_capacity(n);
+    let walk = |first: usize, used: &mut Vec<bool>, out: &mut Chains| {
+        let (v0, s0) = (out.vs.len(), out.segs.len());
         let start = vertex(first);
-        let mut vs = vec![start];
-        let mut bnd = Vec::new();
+        out.vs.push(start);
         let (mut g0, mut gn) = group[first];
+        let mut closed = false;
         loop {
             let next = (g0..g0 + gn).map(|j| j as usize).find(|&j| !used[edge(j)]);
             let Some(j) = next else { break };
             let ei = edge(j);
             used[ei] = true;
-            bnd.push(if edges[ei].1 {
+            out.segs.push(if edges[ei].1 {
                 Seg::Boundary
             } else {
                 Seg::Fold
@@ -369,34 +387,56 @@ fn chain(edges: &[([u32; 2], bool)]) -> Vec<Chain> {
             let o = other[j] as usize;
             let nv = vertex(o);
             if nv == start {
-                return Some((vs, true, bnd));
+                closed = true;
+                break;
             }
-            vs.push(nv);
+            out.vs.push(nv);
             (g0, gn) = group[o];
             if gn != 2 {
                 break;
             }
         }
-        (vs.len() > 1).then_some((vs, false, bnd))
+        out.finish(v0, s0, closed);
     };
     // chains start at the vertices that are not on exactly two contour edges (ends,
     // junctions), in vertex order; what is left are closed loops
     for &g in &starts {
         let (g0, gn) = group[g];
         while (g0..g0 + gn).any(|j| !used[edge(j as usize)]) {
-            if let Some(c) = walk(g, &mut used) {
-                out.push(c);
-            }
+            walk(g, &mut used, &mut out);
         }
     }
     for i in 0..n {
         if !used[i] {
-            if let Some(c) = walk(at[i][0] as usize, &mut used) {
-                out.push(c);
-            }
+            walk(at[i][0] as usize, &mut used, &mut out);
         }
     }
     out
+}
+
+/// Sorts `keys` stably by their bits `32 .. 32 + bits` (LSD radix, 8-bit digits).
+fn radix_sort_by_vertex(keys: &mut Vec<u64>, bits: u32) {
+    const DIGIT: u32 = 8;
+    let mut buf = vec![0u64; keys.len()];
+    let mut shift = 32;
+    while shift < 32 + bits {
+        let mut count = [0u32; 1 << DIGIT];
+        let digit = |k: u64| ((k >> shift) & ((1 << DIGIT) - 1)) as usize;
+        for &k in keys.iter() {
+            count[digit(k)] += 1;
+        }
+        let mut sum = 0;
+        for c in count.iter_mut() {
+            (*c, sum) = (sum, sum + *c);
+        }
+        for &k in keys.iter() {
+            let slot = &mut count[digit(k)];
+            buf[*slot as usize] = k;
+            *slot += 1;
+        }
+        std::mem::swap(keys, &mut buf);
+        shift += DIGIT;
+    }
 }
 
 /// Joins open chains end to end (nearest ends in the image first) into closed loops.
@@ -495,7 +535,24 @@ mod tests {
                 [v[0] * r * 1.4, v[1] * r, v[2] * r * 0.8]
             })
             .collect();
-        let mesh = TriMesh::from_vec(verts, base.faces().to_vec()).unwrap();
+        let closed = TriMesh::from_vec(verts.clone(), base.faces().to_vec()).unwrap();
+        // and the same with holes (every 7th face left out): boundary edges, found against
+        // the facing array's sentinel
+        let holed: Vec<[u32; 3]> = base
+            .faces()
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| k % 7 != 3)
+            .map(|(_, f)| *f)
+            .collect();
+        let open = TriMesh::from_vec(verts, holed).unwrap();
+        assert!(!open.topology().boundary_edges().is_empty());
+        for mesh in [closed, open] {
+            check_against_brute_force(&mesh);
+        }
+    }
+
+    fn check_against_brute_force(mesh: &TriMesh) {
         let sources: [P3; 4] = [
             [0.0, -300.0, 0.0],
             [120.0, 80.0, -60.0],
@@ -527,7 +584,7 @@ mod tests {
                 512,
             )
             .unwrap();
-            let got: HashSet<[u32; 2]> = silhouette(&mesh, &view, false)
+            let got: HashSet<[u32; 2]> = silhouette(mesh, &view, false)
                 .unwrap()
                 .iter()
                 .flat_map(|c| {
@@ -543,7 +600,7 @@ mod tests {
                 })
                 .collect();
             // in front of the source only
-            let want: HashSet<[u32; 2]> = brute(&mesh, *src)
+            let want: HashSet<[u32; 2]> = brute(mesh, *src)
                 .into_iter()
                 .filter(|e| {
                     e.iter()
