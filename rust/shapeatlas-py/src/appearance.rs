@@ -12,18 +12,6 @@ pub struct PiecewiseAffineCore {
     inner: PiecewiseAffine,
 }
 
-fn triangles_of(t: &PyReadonlyArray2<'_, u32>) -> PyResult<Vec<[u32; 3]>> {
-    if t.shape()[1] != 3 {
-        return Err(err(format!(
-            "Expected `triangles` to have shape (T, 3), got ({}, {})",
-            t.shape()[0],
-            t.shape()[1]
-        )));
-    }
-    let s = slice2(t, "triangles")?;
-    Ok(s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
-}
-
 #[pymethods]
 impl PiecewiseAffineCore {
     /// The pixel centres of a `width × height` frame inside the `triangles (T, 3)` of the
@@ -38,7 +26,7 @@ impl PiecewiseAffineCore {
         height: usize,
     ) -> PyResult<Self> {
         let p = crate::conv::points::<2>(&points, "points")?;
-        let t = triangles_of(&triangles)?;
+        let t = crate::conv::triples(&triangles, "triangles", "T")?;
         let inner = detached(py, || PiecewiseAffine::new(&p, &t, width, height))?;
         Ok(Self { inner })
     }

@@ -149,6 +149,22 @@ pub fn similarity3(
     })
 }
 
+/// `(rows, 3)` uint32 index triples (faces, triangles) as fixed-size rows, checking the
+/// column count; `rows` names the row count in the message (`"F"`, `"T"`).
+pub fn triples(a: &PyReadonlyArray2<'_, u32>, name: &str, rows: &str) -> PyResult<Vec<[u32; 3]>> {
+    let sh = a.shape();
+    if sh[1] != 3 {
+        return Err(err(format!(
+            "Expected `{name}` to have shape ({rows}, 3), got ({}, {})",
+            sh[0], sh[1]
+        )));
+    }
+    Ok(slice2(a, name)?
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect())
+}
+
 /// `(n, D)` finite points as fixed-size rows, checking the column count.
 pub fn points<const D: usize>(
     a: &PyReadonlyArray2<'_, f64>,

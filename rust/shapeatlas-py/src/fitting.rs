@@ -1,9 +1,9 @@
 //! Bindings of `shapeatlas::fitting`.
 
-use crate::conv::{detached, err, slice2, vec1_to_py};
+use crate::conv::{detached, err, vec1_to_py};
 use crate::mesh::MeshCore;
 use crate::pca::PyPcaModel;
-use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use shapeatlas::fitting::{fit as fit_core, FitOptions, FitTarget, Pose, Robust};
@@ -41,17 +41,7 @@ fn fit<'py>(
     max_iterations: Option<usize>,
     tolerance: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    if faces.shape()[1] != 3 {
-        return Err(err(format!(
-            "Expected `faces` to have shape (F, 3), got ({}, {})",
-            faces.shape()[0],
-            faces.shape()[1]
-        )));
-    }
-    let f: Vec<[u32; 3]> = slice2(&faces, "faces")?
-        .chunks_exact(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
+    let f = crate::conv::triples(&faces, "faces", "F")?;
     let init = crate::conv::similarity3(
         init_rotation.as_ref(),
         init_scale,
@@ -150,17 +140,7 @@ fn surface_distances<'py>(
     faces: PyReadonlyArray2<'py, u32>,
     points: PyReadonlyArray2<'py, f64>,
 ) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
-    if faces.shape()[1] != 3 {
-        return Err(err(format!(
-            "Expected `faces` to have shape (F, 3), got ({}, {})",
-            faces.shape()[0],
-            faces.shape()[1]
-        )));
-    }
-    let f: Vec<[u32; 3]> = slice2(&faces, "faces")?
-        .chunks_exact(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
+    let f = crate::conv::triples(&faces, "faces", "F")?;
     let v = crate::conv::points::<3>(&vertices, "vertices")?;
     let p = crate::conv::points::<3>(&points, "points")?;
     let d = detached(py, || shapeatlas::fitting::surface_distances(&v, &f, &p))?;

@@ -11,20 +11,6 @@ pub struct MeshCore {
     pub inner: TriMesh,
 }
 
-fn faces_of(faces: &PyReadonlyArray2<'_, u32>) -> PyResult<Vec<[u32; 3]>> {
-    if faces.shape()[1] != 3 {
-        return Err(crate::conv::err(format!(
-            "Expected `faces` to have shape (F, 3), got ({}, {})",
-            faces.shape()[0],
-            faces.shape()[1]
-        )));
-    }
-    let s = faces
-        .as_slice()
-        .map_err(|_| crate::conv::err("Expected `faces` to be a C-contiguous uint32 array"))?;
-    Ok(s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
-}
-
 fn p3_to_py(py: Python<'_>, v: Vec<[f64; 3]>) -> PyResult<Bound<'_, PyArray2<f64>>> {
     let n = v.len();
     vec2_to_py(py, v.into_iter().flatten().collect(), n, 3)
@@ -48,7 +34,7 @@ impl MeshCore {
     ) -> PyResult<Self> {
         let (nv, d) = (vertices.shape()[0], vertices.shape()[1]);
         let v = slice2(&vertices, "vertices")?;
-        let f = faces_of(&faces)?;
+        let f = crate::conv::triples(&faces, "faces", "F")?;
         let inner = detached(py, || TriMesh::new(view(v, nv, d), &f))?;
         Ok(Self { inner })
     }

@@ -474,17 +474,7 @@ fn reconstruct_from_contours<'py>(
     n_starts: usize,
     start_spread: (f64, f64),
 ) -> PyResult<Bound<'py, PyDict>> {
-    if faces.shape()[1] != 3 {
-        return Err(err(format!(
-            "Expected `faces` to have shape (F, 3), got ({}, {})",
-            faces.shape()[0],
-            faces.shape()[1]
-        )));
-    }
-    let f: Vec<[u32; 3]> = slice2(&faces, "faces")?
-        .chunks_exact(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
+    let f = crate::conv::triples(&faces, "faces", "F")?;
     if images.len() != views.len() {
         return Err(err(format!(
             "Expected as many `views` as `images` ({}), got {}",

@@ -216,13 +216,7 @@ pub fn surface_distances(vertices: &[P3], faces: &[[u32; 3]], points: &[P3]) -> 
             got: 0,
         });
     }
-    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
-        return Err(Error::InvalidArgument {
-            name: "faces",
-            expected: format!("vertex indices in [0, {v})"),
-            got: format!("{f:?}"),
-        });
-    }
+    crate::mesh::check_face_indices(faces, v)?;
     for (name, pts) in [("vertices", vertices), ("points", points)] {
         if let Some(row) = pts.iter().position(|q| !q.iter().all(|c| c.is_finite())) {
             return Err(Error::NonFinite { name, row });
@@ -250,13 +244,7 @@ pub(crate) fn check_surface_model(model: &PcaModel, faces: &[[u32; 3]]) -> Resul
         });
     }
     let v = p / 3;
-    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
-        return Err(Error::InvalidArgument {
-            name: "faces",
-            expected: format!("vertex indices in [0, {v})"),
-            got: format!("{f:?}"),
-        });
-    }
+    crate::mesh::check_face_indices(faces, v)?;
     Ok(v)
 }
 

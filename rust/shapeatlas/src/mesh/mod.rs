@@ -9,6 +9,7 @@
 
 mod closest_points;
 mod contains;
+mod icosphere;
 mod normals;
 pub(crate) mod parity;
 pub(crate) mod patches;
@@ -112,14 +113,8 @@ impl TriMesh {
             });
         }
         check_magnitude("vertices", &vertices)?;
+        check_face_indices(&faces, nv)?;
         for (fi, f) in faces.iter().enumerate() {
-            if let Some(&bad) = f.iter().find(|&&v| v as usize >= nv) {
-                return Err(Error::InvalidArgument {
-                    name: "faces",
-                    expected: format!("vertex indices in [0, {nv})"),
-                    got: format!("index {bad} in face {fi}"),
-                });
-            }
             if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
                 return Err(Error::InvalidArgument {
                     name: "faces",
@@ -240,6 +235,23 @@ impl TriMesh {
     }
 }
 
+/// Checks that every vertex index of `faces` is below `n_vertices`.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] naming `faces`, with the first index out of range and its face.
+pub(crate) fn check_face_indices(faces: &[[u32; 3]], n_vertices: usize) -> Result<()> {
+    for (fi, f) in faces.iter().enumerate() {
+        if let Some(&bad) = f.iter().find(|&&v| v as usize >= n_vertices) {
+            return Err(Error::InvalidArgument {
+                name: "faces",
+                expected: format!("vertex indices in [0, {n_vertices})"),
+                got: format!("index {bad} in face {fi}"),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Largest coordinate magnitude of vertices and query points: squared distances and the
 /// products of the BVH's tests stay finite below it (`1e150² = 1e300 < f64::MAX`).
 pub const MAX_COORDINATE: f64 = 1e150;
@@ -321,71 +333,7 @@ pub(crate) mod test_meshes {
 
     /// An icosphere of radius `r` (subdivided `level` times, projected on the sphere).
     pub fn sphere(r: f64, level: usize) -> TriMesh {
-        let t = (1.0 + 5f64.sqrt()) / 2.0;
-        let mut v: Vec<P3> = vec![
-            [-1.0, t, 0.0],
-            [1.0, t, 0.0],
-            [-1.0, -t, 0.0],
-            [1.0, -t, 0.0],
-            [0.0, -1.0, t],
-            [0.0, 1.0, t],
-            [0.0, -1.0, -t],
-            [0.0, 1.0, -t],
-            [t, 0.0, -1.0],
-            [t, 0.0, 1.0],
-            [-t, 0.0, -1.0],
-            [-t, 0.0, 1.0],
-        ];
-        let mut f: Vec<[u32; 3]> = vec![
-            [0, 11, 5],
-            [0, 5, 1],
-            [0, 1, 7],
-            [0, 7, 10],
-            [0, 10, 11],
-            [1, 5, 9],
-            [5, 11, 4],
-            [11, 10, 2],
-            [10, 7, 6],
-            [7, 1, 8],
-            [3, 9, 4],
-            [3, 4, 2],
-            [3, 2, 6],
-            [3, 6, 8],
-            [3, 8, 9],
-            [4, 9, 5],
-            [2, 4, 11],
-            [6, 2, 10],
-            [8, 6, 7],
-            [9, 8, 1],
-        ];
-        for _ in 0..level {
-            let mut mid = std::collections::HashMap::new();
-            let mut nf = Vec::new();
-            let mut midpoint = |a: u32, b: u32, v: &mut Vec<P3>| -> u32 {
-                let key = (a.min(b), a.max(b));
-                *mid.entry(key).or_insert_with(|| {
-                    let (p, q) = (v[a as usize], v[b as usize]);
-                    v.push([
-                        (p[0] + q[0]) / 2.0,
-                        (p[1] + q[1]) / 2.0,
-                        (p[2] + q[2]) / 2.0,
-                    ]);
-                    (v.len() - 1) as u32
-                })
-            };
-            for &[a, b, c] in &f {
-                let ab = midpoint(a, b, &mut v);
-                let bc = midpoint(b, c, &mut v);
-                let ca = midpoint(c, a, &mut v);
-                nf.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-            }
-            f = nf;
-        }
-        for p in v.iter_mut() {
-            let n = norm(*p);
-            *p = [p[0] * r / n, p[1] * r / n, p[2] * r / n];
-        }
-        TriMesh::from_vec(v, f).unwrap()
+        TriMesh::icosphere(r, level)
     }
 
     #[test]
