@@ -11,6 +11,18 @@ pub struct MeshCore {
     pub inner: TriMesh,
 }
 
+/// One value per row of `points (m, d)`: `f` on the points as a matrix, with the GIL released.
+fn per_point<'py, T: numpy::Element + Send>(
+    py: Python<'py>,
+    points: &PyReadonlyArray2<'py, f64>,
+    f: impl Send + FnOnce(faer::MatRef<'_, f64>) -> shapeatlas::Result<Vec<T>>,
+) -> PyResult<Bound<'py, PyArray1<T>>> {
+    let (m, d) = (points.shape()[0], points.shape()[1]);
+    let p = slice2(points, "points")?;
+    let r = detached(py, || f(view(p, m, d)))?;
+    Ok(vec1_to_py(py, r))
+}
+
 fn p3_to_py(py: Python<'_>, v: Vec<[f64; 3]>) -> PyResult<Bound<'_, PyArray2<f64>>> {
     let n = v.len();
     vec2_to_py(py, v.into_iter().flatten().collect(), n, 3)
@@ -113,10 +125,7 @@ impl MeshCore {
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray1<bool>>> {
-        let (m, d) = (points.shape()[0], points.shape()[1]);
-        let p = slice2(&points, "points")?;
-        let r = detached(py, || self.inner.contains(view(p, m, d)))?;
-        Ok(vec1_to_py(py, r))
+        per_point(py, &points, |q| self.inner.contains(q))
     }
 
     /// Exact inside test; an error for meshes that are not watertight.
@@ -125,10 +134,7 @@ impl MeshCore {
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray1<bool>>> {
-        let (m, d) = (points.shape()[0], points.shape()[1]);
-        let p = slice2(&points, "points")?;
-        let r = detached(py, || self.inner.contains_exact(view(p, m, d)))?;
-        Ok(vec1_to_py(py, r))
+        per_point(py, &points, |q| self.inner.contains_exact(q))
     }
 
     /// Generalized winding numbers.
@@ -137,10 +143,7 @@ impl MeshCore {
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (m, d) = (points.shape()[0], points.shape()[1]);
-        let p = slice2(&points, "points")?;
-        let r = detached(py, || self.inner.winding_number(view(p, m, d)))?;
-        Ok(vec1_to_py(py, r))
+        per_point(py, &points, |q| self.inner.winding_number(q))
     }
 
     /// Signed distances, negative inside.
@@ -149,10 +152,7 @@ impl MeshCore {
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (m, d) = (points.shape()[0], points.shape()[1]);
-        let p = slice2(&points, "points")?;
-        let r = detached(py, || self.inner.signed_distance(view(p, m, d)))?;
-        Ok(vec1_to_py(py, r))
+        per_point(py, &points, |q| self.inner.signed_distance(q))
     }
 
     /// Angle-weighted unit vertex normals `(V, 3)`.
