@@ -10,7 +10,9 @@ left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
   ``complete`` from a rigid start on the 10 landmarks; the error over the whole true shape,
   the error of the part not observed on its own (mean distance of the unobserved true points
   to the completed surface), and the calibration of the result's uncertainty (fraction of
-  vertices within 2 × ``FitResult.vertex_std`` of the true surface);
+  vertices within 2 × ``FitResult.vertex_std`` of the true surface); and the body with the 10
+  landmarks as constraints of the fit (``complete(..., landmarks=...)``: 7 of them lie on the
+  arch, so this is not the body alone);
 - the 10 landmarks alone (posterior mean).
 Errors are mean symmetric surface distances (mm), by our BVH on both sides.
 
@@ -142,17 +144,24 @@ def main() -> None:
         body = surface_distance(r.vertices, atlas.faces, target)
         body_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
         lv = atlas.landmark_vertices
+        # the body and the 10 landmarks as constraints of the fit (7 of them are on the arch:
+        # not the body alone, but what a surgeon with the exposed body and points digitized
+        # on the arch has)
+        r = sa.complete(atlas, v[seen], init=init, landmarks=(lv, landmarks))
+        body_lm = surface_distance(r.vertices, atlas.faces, target)
+        body_lm_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
         to_model = sa.procrustes(landmarks, atlas.mean[lv], scaling=False)
         post = atlas.posterior(to_model.apply(landmarks), lv, noise_variance=4.0)
         lm_err = surface_distance(to_model.inverse().apply(post.mean), atlas.faces, target)
         rows.append(
             (SUBJECTS[i], full, rbf, *halves, float(np.mean(calib)), lm_err, t_fit)
-            + (*unseen, body, body_unseen)
+            + (*unseen, body, body_unseen, body_lm, body_lm_unseen)
         )
         print(
             f"fold {SUBJECTS[i]}: full {full:.3f} mm, rbf {rbf:.3f}, half {np.round(halves, 3)} "
             f"(unobserved part {np.round(unseen, 3)}), body alone {body:.3f} (unobserved part "
-            f"{body_unseen:.3f}), calibration {np.mean(calib):.2f}, landmarks {lm_err:.3f}, fit "
+            f"{body_unseen:.3f}), body + landmarks {body_lm:.3f} (unobserved part "
+            f"{body_lm_unseen:.3f}), calibration {np.mean(calib):.2f}, landmarks {lm_err:.3f}, fit "
             f"{t_fit:.3f} s ({res.iterations} iterations)",
             flush=True,
         )
@@ -191,7 +200,8 @@ def main() -> None:
     print(
         f"  unobserved parts of the halves {a[:, 8:11].mean(axis=0).round(3)}; body alone "
         f"{a[:, 11].mean():.3f} (worst {a[:, 11].max():.3f}), its unobserved part "
-        f"{a[:, 12].mean():.3f}"
+        f"{a[:, 12].mean():.3f}; body + landmarks {a[:, 13].mean():.3f} (worst "
+        f"{a[:, 13].max():.3f}), its unobserved part {a[:, 14].mean():.3f}"
     )
 
 

@@ -241,6 +241,16 @@ def piecewise_affine_warp(
     Returns
     -------
     (height, width) float64
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from shapeatlas.appearance import piecewise_affine_warp
+    >>> image = np.add.outer(np.arange(32.0), np.zeros(32))
+    >>> corners = np.array([[0.0, 0.0], [31.0, 0.0], [31.0, 31.0], [0.0, 31.0]])
+    >>> warped = piecewise_affine_warp(image, corners, corners + [0.0, 2.0], (32, 32))
+    >>> warped.shape
+    (32, 32)
     """
     t = delaunay(target) if triangles is None else triangles
     return PiecewiseAffineWarp(target, t, shape)(image, source, fill)

@@ -119,7 +119,18 @@ def register_template(
 ) -> tuple[NDArray[np.float64] | None, RegistrationReport]:
     """Fit ``template`` to ``target``: similarity from landmarks (or ICP), TPS initialization
     from the landmarks, non-rigid ICP. Returns the fitted vertices ``(V, 3)`` in the target's
-    coordinates (None on failure) and the report; never raises for a failed fit."""
+    coordinates (None on failure) and the report; never raises for a failed fit.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> template = trimesh.creation.icosphere(3, radius=10.0)
+    >>> target = template.copy()
+    >>> target.vertices *= [1.2, 1.0, 0.8]
+    >>> fitted, report = sa.register_template(template, target)
+    >>> fitted.shape, bool(report.mean_distance < 0.1), report.error
+    ((642, 3), True, None)
+    """
     t0 = time.perf_counter()
     try:
         tv, tf = _load_mesh(template, "template")
@@ -415,6 +426,17 @@ def build_atlas(
     Returns
     -------
     Atlas
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh, shapeatlas as sa
+    >>> template = trimesh.creation.icosphere(3, radius=10.0)
+    >>> rng = np.random.default_rng(5)
+    >>> shapes = [trimesh.Trimesh(template.vertices * rng.uniform(0.8, 1.2, size=3), template.faces)
+    ...           for _ in range(6)]
+    >>> atlas = sa.build_atlas(shapes, template, progress=False)
+    >>> atlas.mean.shape, atlas.n_modes
+    ((642, 3), 5)
     """
     if isinstance(meshes, Mapping):
         return _build_multi(

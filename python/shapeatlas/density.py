@@ -107,6 +107,15 @@ def tetrahedralize(mesh: MeshLike, spacing: float | None = None) -> TetMesh:
     Returns
     -------
     TetMesh
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> from shapeatlas.density import tetrahedralize
+    >>> ball = trimesh.creation.icosphere(2, radius=10.0)
+    >>> tm = tetrahedralize(ball, spacing=4.0)
+    >>> tm.tets.shape[1], bool(abs(tm.volumes.sum() - ball.volume) < 1e-6 * ball.volume)
+    (4, True)
     """
     from scipy.spatial import Delaunay
 
@@ -281,6 +290,17 @@ def fit_density(
     Returns
     -------
     DensityFit
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh, shapeatlas as sa
+    >>> from shapeatlas.density import fit_density, tetrahedralize
+    >>> ball = trimesh.creation.icosphere(2, radius=10.0)
+    >>> tm = tetrahedralize(ball, spacing=4.0)
+    >>> ct = sa.Volume(np.full((30, 30, 30), 700.0), origin=(-14.5, -14.5, -14.5))
+    >>> fit = fit_density(ct, tm.nodes, tm.tets, degree=1)
+    >>> bool(np.allclose(fit.coefficients, 700.0, atol=1.0))
+    True
     """
     if not isinstance(volume, Volume):
         raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")

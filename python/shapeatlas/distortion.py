@@ -337,6 +337,15 @@ def detect_beads(
     sigma : float
     threshold : float
         Fraction in (0, 1) of the strongest contrast.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> from shapeatlas.distortion import detect_beads
+    >>> beads = sa.synth.bead_grid((128, 128), n=4)
+    >>> found = detect_beads(sa.synth.bead_phantom_image(beads, (128, 128), noise=0.0))
+    >>> len(found), bool(np.abs(np.sort(found, axis=0) - np.sort(beads, axis=0)).max() < 0.1)
+    (16, True)
     """
     img = as_array(image, "image")
     if img.ndim != 2:
@@ -374,6 +383,16 @@ def match_beads(
     Returns
     -------
     (detected index (K,), expected index (K,))
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from shapeatlas.distortion import match_beads
+    >>> expected = np.array([[10.0, 10.0], [50.0, 10.0], [10.0, 50.0]])
+    >>> detected = expected[[2, 0, 1]] + 0.3
+    >>> i, j = match_beads(detected, expected)
+    >>> i.tolist(), j.tolist()
+    ([0, 1, 2], [2, 0, 1])
     """
     d = as_points(detected, "detected", dim=2, min_points=0)
     e = as_points(expected, "expected", dim=2)

@@ -160,6 +160,19 @@ def fit_to_volume(
         ``distance["model_to_boundary"]`` (the final offsets to the boundary found);
         ``extra["boundary_offset"] (V,)`` the signed offset of each vertex's boundary and
         ``extra["boundary_kept"] (V,)`` whether it was strong enough to be used.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> pop = sa.synth.femur_population(8, seed=1)
+    >>> model = sa.ShapeModel.build(pop.meshes[1:])
+    >>> truth = pop.meshes[0]
+    >>> ct = sa.synth.ct_phantom(truth, spacing=1.5, margin=8.0)
+    >>> start = sa.SimilarityTransform(np.eye(3), 1.0, [2.0, -1.0, 1.0])
+    >>> res = sa.fit_to_volume(model, ct, init=start, lengths=(12.0, 6.0), iterations=(6, 4))
+    >>> d = sa.Mesh(truth.vertices, truth.faces).closest_points(res.vertices).distance
+    >>> bool(d.mean() < 1.5)
+    True
     """
     if not isinstance(model, ShapeModel):
         raise TypeError(f"Expected `model` to be a ShapeModel, got {type(model).__name__}")

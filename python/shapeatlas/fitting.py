@@ -544,6 +544,18 @@ def complete(
     Returns
     -------
     FitResult
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> pop = sa.synth.femur_population(10, seed=5)
+    >>> model = sa.ShapeModel.build(pop.meshes[1:])
+    >>> truth = pop.meshes[0]
+    >>> part = truth.vertices[truth.vertices[:, 2] > truth.vertices[:, 2].mean()]
+    >>> res = sa.complete(model, part, init=sa.SimilarityTransform.identity(3))
+    >>> err = np.linalg.norm(res.vertices - truth.vertices, axis=1)
+    >>> res.vertices.shape == truth.vertices.shape, bool(err.mean() < 2.0)
+    (True, True)
     """
     pts = partial.vertices if (isinstance(partial, Mesh) or is_mesh_like(partial)) else partial
     pts = as_points(pts, "partial", dim=3, min_points=4)

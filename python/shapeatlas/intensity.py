@@ -178,6 +178,21 @@ def register_volume(
     ValueError
         Naming the argument: images and views of different counts or sizes, NaN pixels,
         a start from which no view sees the CT.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> femur = sa.synth.femur_population(2, seed=1).meshes[0]
+    >>> ct = sa.synth.ct_phantom(femur, spacing=1.5, margin=10.0)
+    >>> c = femur.vertices.mean(axis=0)
+    >>> views = [sa.View.from_c_arm(1000, 700, 1.0, (128, 128), a, isocenter=c)
+    ...          for a in (0.0, 90.0)]
+    >>> images = [sa.drr(ct, v) for v in views]
+    >>> start = sa.SimilarityTransform(np.eye(3), 1.0, [3.0, -2.0, 1.0])
+    >>> reg = sa.register_volume(ct, images, views, init=start)
+    >>> moved = reg.transform.apply(femur.vertices) - femur.vertices
+    >>> bool(np.linalg.norm(moved, axis=1).max() < 2.0)
+    True
     """
     t_start = time.perf_counter()
     try:

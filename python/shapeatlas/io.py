@@ -70,7 +70,18 @@ def _remove_stale_temporaries(target: Path) -> None:
 def atomic_path(path: Any) -> Iterator[str]:
     """A temporary path next to ``path``; renamed onto it when the block succeeds, removed
     when it fails (so a failed write never leaves a truncated file behind). Temporaries left
-    by killed writers of the same file on this host are removed first."""
+    by killed writers of the same file on this host are removed first.
+
+    Examples
+    --------
+    >>> import os, tempfile, shapeatlas as sa
+    >>> path = os.path.join(tempfile.mkdtemp(), "out.txt")
+    >>> with sa.io.atomic_path(path) as tmp:
+    ...     with open(tmp, "w") as f:
+    ...         _ = f.write("done")
+    >>> open(path).read()
+    'done'
+    """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale_temporaries(target)
@@ -108,6 +119,15 @@ def read_mesh(path: Any) -> Any:
     ------
     ValueError
         Naming the file when it cannot be read, is not a triangle mesh, or is empty.
+
+    Examples
+    --------
+    >>> import os, tempfile, trimesh, shapeatlas as sa
+    >>> path = os.path.join(tempfile.mkdtemp(), "box.stl")
+    >>> sa.io.write_mesh(path, trimesh.creation.box())
+    >>> box = sa.io.read_mesh(path)
+    >>> type(box).__name__, len(box.faces)
+    ('Trimesh', 12)
     """
     import trimesh
 
@@ -144,7 +164,16 @@ def read_mesh(path: Any) -> Any:
 
 def write_mesh(path: Any, mesh: MeshLike) -> None:
     """Write a mesh (``Mesh``, ``trimesh.Trimesh`` or ``(vertices, faces)``) atomically, the
-    format from the suffix (trimesh's writers; VTK/VTU through meshio)."""
+    format from the suffix (trimesh's writers; VTK/VTU through meshio).
+
+    Examples
+    --------
+    >>> import os, tempfile, trimesh, shapeatlas as sa
+    >>> path = os.path.join(tempfile.mkdtemp(), "ball.ply")
+    >>> sa.io.write_mesh(path, trimesh.creation.icosphere(2))
+    >>> sa.io.read_mesh(path).faces.shape
+    (320, 3)
+    """
     import trimesh
 
     from .mesh import as_mesh
@@ -223,6 +252,14 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
     Slicer coordinates declared RAS (``"coordinateSystem": "RAS"``, ``# CoordinateSystem = 0``
     or ``RAS``, and FCSV files without the header, which Slicer reads as RAS) are converted
     to LPS (x and y negated); Scalismo JSON and CSV are returned as stored.
+
+    Examples
+    --------
+    >>> import os, tempfile, shapeatlas as sa
+    >>> path = os.path.join(tempfile.mkdtemp(), "points.json")
+    >>> sa.io.write_landmarks(path, [[0.0, 0.0, 1.0]])
+    >>> sa.io.read_landmarks(path)[1].shape
+    (1, 3)
     """
     p = Path(path)
     if not p.is_file():
@@ -286,7 +323,17 @@ def read_landmarks(path: Any) -> tuple[list[str], NDArray[np.float64]]:
 def write_landmarks(path: Any, points: Any, names: Any = None) -> None:
     """Write ``(L, 3)`` landmarks in LPS (with optional names) atomically: Scalismo JSON
     (``.json``), Slicer markups (``.mrk.json``, Slicer 5's format, or ``.fcsv``), both declaring
-    LPS, or CSV."""
+    LPS, or CSV.
+
+    Examples
+    --------
+    >>> import os, tempfile, shapeatlas as sa
+    >>> path = os.path.join(tempfile.mkdtemp(), "landmarks.json")
+    >>> sa.io.write_landmarks(path, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], names=["a", "b"])
+    >>> names, points = sa.io.read_landmarks(path)
+    >>> names, points.tolist()
+    (['a', 'b'], [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    """
     from ._checks import as_points
 
     pts = as_points(points, "points", dim=3)

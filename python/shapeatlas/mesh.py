@@ -60,6 +60,14 @@ class Mesh:
     vertices : (V, 3) float64
     faces : (F, 3) int
         Vertex indices; faces must have three distinct vertices and non-zero area.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> tm = trimesh.creation.icosphere(3, radius=10.0)
+    >>> m = sa.Mesh(tm.vertices, tm.faces)
+    >>> m.is_watertight, round(float(m.closest_points([[0.0, 0.0, 20.0]]).distance[0]), 3)
+    (True, 10.0)
     """
 
     __slots__ = ("_core", "_vertices", "_faces")
@@ -268,7 +276,15 @@ MeshLike: TypeAlias = Mesh | HasVerticesFaces | tuple[ArrayLike, ArrayLike]
 
 def as_mesh(mesh: object, name: str = "mesh") -> Mesh:
     """A :class:`Mesh` from a :data:`MeshLike` (a ``Mesh``, a ``trimesh.Trimesh`` or a
-    ``(vertices, faces)`` pair); a ``TypeError`` naming ``name`` for anything else."""
+    ``(vertices, faces)`` pair); a ``TypeError`` naming ``name`` for anything else.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> m = sa.as_mesh(trimesh.creation.icosphere(2))
+    >>> type(m).__name__, m.faces.shape
+    ('Mesh', (320, 3))
+    """
     if isinstance(mesh, Mesh):
         return mesh
     if is_mesh_like(mesh):

@@ -159,6 +159,15 @@ def stack_shapes(
     stacked : (N, V, D) float64
     faces : (F, 3) int64 or None
         The faces of the first mesh, if meshes were given.
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh
+    >>> from shapeatlas.model import stack_shapes
+    >>> balls = [trimesh.creation.icosphere(1, radius=r) for r in (1.0, 2.0)]
+    >>> x, faces = stack_shapes(balls)
+    >>> x.shape, faces.shape
+    ((2, 42, 3), (80, 3))
     """
     faces = None
     if isinstance(shapes, np.ndarray) and shapes.dtype != object:

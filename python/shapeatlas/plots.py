@@ -57,6 +57,17 @@ def draw_mesh(
         Base colour (ignored when ``scalars`` is given).
     scalars : (V,) float64, optional
         Per-vertex values to colour by (e.g. signed displacement along the normal).
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt, trimesh
+    >>> from shapeatlas import plots
+    >>> ball = trimesh.creation.icosphere(2)
+    >>> fig, ax = plt.subplots()
+    >>> plots.draw_mesh(ax, ball.vertices, ball.faces, view="front")
+    >>> plt.close(fig)
     """
     from matplotlib import colormaps
     from matplotlib.collections import PolyCollection
@@ -113,6 +124,17 @@ def plot_modes(
     -------
     str
         ``path``.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import os, tempfile, shapeatlas as sa
+    >>> from shapeatlas import plots
+    >>> model = sa.ShapeModel.build(sa.synth.femur_population(5, seed=1).meshes)
+    >>> path = plots.plot_modes(model, os.path.join(tempfile.mkdtemp(), "modes.png"), n_modes=2)
+    >>> os.path.getsize(path) > 0
+    True
     """
     import matplotlib
 

@@ -50,6 +50,15 @@ class SimilarityTransform:
         Translation ``t``.
     rms : float
         Root-mean-square residual of the fit that produced it (NaN if none).
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> t = sa.SimilarityTransform(np.eye(3), 2.0, [1.0, 2.0, 3.0])
+    >>> t.apply([[1.0, 1.0, 1.0]])
+    array([[3., 4., 5.]])
+    >>> t.inverse().apply(t.apply([[0.5, 0.0, 0.0]]))
+    array([[0.5, 0. , 0. ]])
     """
 
     __slots__ = ("_core", "_rotation", "_translation", "_rms")
@@ -188,6 +197,18 @@ def procrustes(
     -------
     SimilarityTransform
         With ``rms`` the weighted root-mean-square residual.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> rng = np.random.default_rng(0)
+    >>> a = rng.normal(size=(20, 3))
+    >>> c, s = np.cos(0.3), np.sin(0.3)
+    >>> rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    >>> moved = sa.SimilarityTransform(rot, 2.0, [1.0, 0.0, -1.0]).apply(a)
+    >>> t = sa.procrustes(a, moved)
+    >>> round(t.scale, 6), bool(np.allclose(t.apply(a), moved))
+    (2.0, True)
     """
     src = as_points(source, "source", min_points=2)
     tgt = as_points(target, "target", dim=src.shape[1], n=src.shape[0])
@@ -237,6 +258,17 @@ def generalized_procrustes(
     -------
     GpaResult
         ``(aligned (N, V, D), mean (V, D), transforms)``.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> rng = np.random.default_rng(1)
+    >>> base = rng.normal(size=(30, 3))
+    >>> shapes = [base + rng.normal(scale=0.01, size=base.shape) + rng.normal(size=3)
+    ...           for _ in range(5)]
+    >>> gpa = sa.generalized_procrustes(shapes)
+    >>> gpa.aligned.shape, bool(np.abs(gpa.aligned - gpa.mean).max() < 0.1)
+    ((5, 30, 3), True)
     """
     from .model import stack_shapes
 

@@ -85,6 +85,16 @@ class RbfWarp:
         ``p(x) = b + x @ A`` for degree 1.
     centers : (m, D) float64
         The centres.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> rng = np.random.default_rng(2)
+    >>> src = rng.uniform(-1, 1, size=(50, 3))
+    >>> dst = src + 0.1 * np.sin(src)
+    >>> warp = sa.RbfWarp(src, dst)
+    >>> bool(np.allclose(warp(src), dst))
+    True
     """
 
     __slots__ = (
@@ -306,6 +316,14 @@ class ThinPlateSpline(RbfWarp):
         Corresponding points (landmarks).
     smoothing : float or (n,) array_like
         Regularization (0: exact interpolation).
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> src = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]])
+    >>> tps = sa.ThinPlateSpline(src, src + [0.0, 0.0, 2.0])
+    >>> tps(np.array([[0.5, 0.5, 0.5]]))
+    array([[0.5, 0.5, 2.5]])
     """
 
     def __init__(self, source: Any, target: Any, smoothing: Any = 0.0) -> None:

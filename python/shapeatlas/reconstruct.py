@@ -275,6 +275,18 @@ def initialize_from_landmarks(
     pixels : (n_views, L, 2) array
         The landmarks' pixels in each view.
     views : list of View
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> pop = sa.synth.femur_population(6, seed=2)
+    >>> model = sa.ShapeModel.build(pop.meshes)
+    >>> vertices = [0, 500, 1500, 3000, 5000]
+    >>> views = [sa.View.from_c_arm(1000, 700, 0.5, (512, 512), a) for a in (0.0, 90.0)]
+    >>> pixels = np.stack([v.project(model.mean[vertices]) for v in views])
+    >>> pose = sa.initialize_from_landmarks(model, vertices, pixels, views)
+    >>> bool(np.allclose(pose.apply(model.mean[vertices]), model.mean[vertices], atol=1e-6))
+    True
     """
     idx = np.asarray(vertices)
     if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
@@ -581,7 +593,18 @@ def reconstruct_from_xrays(
 def read_image(path: Any) -> NDArray[np.float64]:
     """An X-ray image as a float64 ``(H, W)`` array: PNG/TIFF/JPEG (colour converted to grey),
     NumPy ``.npy``, or a 2D NIfTI (``.nii``, ``.nii.gz``; a singleton third axis is dropped;
-    NIfTI's first axis is taken as the column)."""
+    NIfTI's first axis is taken as the column).
+
+    Examples
+    --------
+    >>> import os, tempfile, numpy as np, imageio.v3 as iio
+    >>> from shapeatlas.reconstruct import read_image
+    >>> path = os.path.join(tempfile.mkdtemp(), "xray.png")
+    >>> iio.imwrite(path, np.full((4, 6), 200, dtype=np.uint8))
+    >>> image = read_image(path)
+    >>> image.shape, image.dtype, float(image[0, 0])
+    ((4, 6), dtype('float64'), 200.0)
+    """
     p = os.fspath(path)
     low = p.lower()
     if low.endswith(".npy"):

@@ -274,6 +274,16 @@ def nonrigid_icp(
     NonrigidResult
         ``vertices (V, 3)`` (the deformed template; its faces still apply), ``iterations``,
         ``converged``, ``stopped``, ``mean_distance``, ``matched``.
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh, shapeatlas as sa
+    >>> template = trimesh.creation.icosphere(3, radius=10.0)
+    >>> target = template.copy()
+    >>> target.vertices *= [1.2, 1.0, 0.8]
+    >>> res = sa.nonrigid_icp(template, target)
+    >>> bool(res.mean_distance < 0.1), res.vertices.shape
+    (True, (642, 3))
     """
     tm = as_mesh(template, "template")
     if isinstance(target, (np.ndarray, list)):  # a point cloud ((vertices, faces) is a mesh)

@@ -51,7 +51,15 @@ def _is_on_disk(x: Any) -> bool:
 
 
 def is_streamed(shapes: Any) -> bool:
-    """Whether ``ShapeModel.build`` takes the streamed route for ``shapes``."""
+    """Whether ``ShapeModel.build`` takes the streamed route for ``shapes``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from shapeatlas.streamed import is_streamed
+    >>> is_streamed(np.zeros((5, 10, 3))), is_streamed(iter([np.zeros((10, 3))] * 5))
+    (False, True)
+    """
     if isinstance(shapes, (str, os.PathLike)):
         return Path(shapes).is_dir()
     if _is_dask(shapes) or _is_on_disk(shapes):

@@ -75,6 +75,13 @@ def femur_parameters(n: int, seed: int | None = 0) -> dict[str, NDArray[np.float
     -------
     dict of name → (n,) float64
         Keys of :data:`FEMUR_PARAMETERS`.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> params = sa.synth.femur_parameters(3, seed=0)
+    >>> all(len(v) == 3 for v in params.values())
+    True
     """
     rng = np.random.default_rng(seed)
     size = np.clip(rng.standard_normal(n), -2.5, 2.5)
@@ -182,6 +189,14 @@ def femur_sdf(params: Params | None = None) -> Callable[[NDArray[np.float64]], N
     -------
     callable
         ``f(points (n, 3)) -> (n,)`` (a smooth union of distances, not an exact distance).
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> sdf = sa.synth.femur_sdf()
+    >>> verts, faces = sa.synth.femur_template(resolution=3.0)
+    >>> bool(np.abs(sdf(verts)).max() < 1.0)
+    True
     """
     g = _geometry(_mean_params() if params is None else _full(params))
 
@@ -253,6 +268,13 @@ def femur_template(
     vertices : (V, 3) float64
     faces : (F, 3) int64
         Closed, outward-oriented.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> verts, faces = sa.synth.femur_template(resolution=3.0)
+    >>> verts.shape[1], faces.shape[1], bool(len(faces) > 1000)
+    (3, 3, True)
     """
     if not (np.isfinite(resolution) and resolution > 0):
         raise ShapeatlasError(
@@ -342,6 +364,15 @@ def femur_mesh(
     vertices : (V, 3) float64
     faces : (F, 3) int64
         The template's faces.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> template = sa.synth.femur_template(resolution=3.0)
+    >>> params = {k: v[0] for k, v in sa.synth.femur_parameters(1, seed=2).items()}
+    >>> verts, faces = sa.synth.femur_mesh(params, template)
+    >>> verts.shape == template[0].shape, bool((faces == template[1]).all())
+    (True, True)
     """
     p = _full(params)
     ref = _geometry(_mean_params())
@@ -417,6 +448,13 @@ def femur_population(n: int = 20, seed: int | None = 0, resolution: float = 2.0)
     Returns
     -------
     FemurPopulation
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> pop = sa.synth.femur_population(5, seed=1)
+    >>> len(pop.meshes), pop.meshes[0].vertices.shape == pop.meshes[4].vertices.shape
+    (5, True)
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ShapeatlasError(f"Expected `n` to be a positive integer, got {n!r}")
@@ -442,6 +480,13 @@ def femur_scans(
     -------
     meshes : list of trimesh.Trimesh
     parameters : dict of name → (n,) float64
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> scans, truth = sa.synth.femur_scans(3, seed=0)
+    >>> len(scans), len({len(m.vertices) for m in scans}) > 1
+    (3, True)
     """
     import trimesh
 
@@ -681,7 +726,15 @@ def bead_grid(
     shape: tuple[int, int] = (512, 512), n: int = 16, margin: float = 24.0
 ) -> NDArray[np.float64]:
     """(n², 2) the ideal pixel positions ``(u, v)`` of an ``n × n`` calibration bead grid
-    spanning the image inside ``margin`` pixels."""
+    spanning the image inside ``margin`` pixels.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> beads = sa.synth.bead_grid((256, 256), n=8)
+    >>> beads.shape, bool(beads.min() >= 0 and beads.max() < 256)
+    ((64, 2), True)
+    """
     h, w = shape
     u = np.linspace(margin, w - 1 - margin, n)
     v = np.linspace(margin, h - 1 - margin, n)
@@ -699,7 +752,17 @@ def bead_phantom_image(
 ) -> NDArray[np.float64]:
     """An X-ray of a bead phantom: dark discs (radio-opaque steel beads, soft-edged, of
     ``radius`` pixels) at the pixel positions ``beads (N, 2)`` on a bright background, with
-    seeded Gaussian noise of ``noise`` (the background is 1)."""
+    seeded Gaussian noise of ``noise`` (the background is 1).
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> beads = sa.synth.bead_grid((128, 128), n=4)
+    >>> image = sa.synth.bead_phantom_image(beads, (128, 128), noise=0.0)
+    >>> u, v = beads[0].round().astype(int)
+    >>> image.shape, bool(image[v, u] < image[0, 0])
+    ((128, 128), True)
+    """
     h, w = shape
     img = np.ones(shape)
     v, u = np.indices(shape, dtype=np.float64)

@@ -72,6 +72,14 @@ def generalization(
         ``hausdorff``, plus the per-shape values ``vertex_per_shape`` (N, M), etc. A fold
         whose model has fewer than ``m`` modes (duplicate shapes) reconstructs with all of
         them: the missing modes have zero variance.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> from shapeatlas import validation
+    >>> g = validation.generalization(sa.synth.femur_population(6, seed=1).meshes, max_modes=3)
+    >>> g["modes"], bool(np.all(np.diff(g["vertex"]) <= 1e-9))
+    ([1, 2, 3], True)
     """
     data, f = stack_shapes(shapes)
     faces = f if faces is None else np.asarray(faces)
@@ -116,7 +124,17 @@ def generalization(
 
 
 def compactness(model: ShapeModel) -> dict[str, Any]:
-    """Cumulative explained variance (fraction and absolute) by number of modes."""
+    """Cumulative explained variance (fraction and absolute) by number of modes.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> from shapeatlas import validation
+    >>> model = sa.ShapeModel.build(sa.synth.femur_population(6, seed=1).meshes)
+    >>> c = validation.compactness(model)
+    >>> c["modes"], bool(np.isclose(c["cumulative_ratio"][-1], 1.0))
+    ([1, 2, 3, 4, 5], True)
+    """
     ratio = model.explained_variance_ratio
     return {
         "modes": list(range(1, model.n_modes + 1)),
@@ -133,7 +151,17 @@ def specificity(
     max_modes: int | None = None,
 ) -> dict[str, Any]:
     """Specificity: the mean vertex distance of random model instances (``m`` modes) to their
-    nearest training shape — low when the model only makes shapes like the training ones."""
+    nearest training shape — low when the model only makes shapes like the training ones.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> from shapeatlas import validation
+    >>> pop = sa.synth.femur_population(6, seed=1).meshes
+    >>> s = validation.specificity(sa.ShapeModel.build(pop), pop, n_samples=10)
+    >>> len(s["specificity"]), s["n_samples"]
+    (5, 10)
+    """
     data, _ = stack_shapes(shapes)
     if data.shape[1:] != model.mean.shape:
         raise ShapeatlasError(
@@ -166,7 +194,20 @@ def specificity(
 
 
 def plot_validation(results: dict[str, Any], path: Any) -> str:
-    """A PNG with the generalization, compactness and specificity curves."""
+    """A PNG with the generalization, compactness and specificity curves.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import os, tempfile, shapeatlas as sa
+    >>> from shapeatlas import validation
+    >>> pop = sa.synth.femur_population(6, seed=1).meshes
+    >>> results = validation.validate(sa.ShapeModel.build(pop), pop, n_samples=10, max_modes=3)
+    >>> path = validation.plot_validation(results, os.path.join(tempfile.mkdtemp(), "v.png"))
+    >>> os.path.getsize(path) > 0
+    True
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -237,7 +278,19 @@ def validate(
     """Generalization (leave-``k``-out), compactness and specificity of ``model`` on
     ``shapes`` (default: an Atlas's ``aligned`` training shapes); with ``out_dir``, writes
     ``validation.png`` and ``validation.json`` there (strict JSON: a value that is not a
-    number — a surface distance without faces — is ``null``)."""
+    number — a surface distance without faces — is ``null``).
+
+    Examples
+    --------
+    >>> import os, tempfile, shapeatlas as sa
+    >>> from shapeatlas import validation
+    >>> pop = sa.synth.femur_population(6, seed=1).meshes
+    >>> out = tempfile.mkdtemp()
+    >>> model = sa.ShapeModel.build(pop)
+    >>> results = validation.validate(model, pop, out_dir=out, n_samples=10, max_modes=3)
+    >>> sorted(results)[:3], sorted(os.listdir(out))
+    (['compactness', 'generalization', 'n_shapes'], ['validation.json', 'validation.png'])
+    """
     if shapes is None:
         shapes = getattr(model, "aligned", None)
         if shapes is None or len(shapes) == 0:

@@ -59,6 +59,13 @@ class Volume:
     direction : (3, 3) float
         Columns are the world directions of the index axes (orthonormal for scanner images,
         any invertible matrix allowed).
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> vol = sa.Volume(np.zeros((4, 5, 6)), spacing=(0.5, 0.5, 2.0), origin=(10.0, 0.0, 0.0))
+    >>> vol.index_to_world([[1, 2, 3]])
+    array([[10.5,  1. ,  6. ]])
     """
 
     __slots__ = ("_data", "_grid", "_spacing", "_origin", "_direction")
@@ -277,6 +284,16 @@ def voxelize(
     -------
     Volume
         Boolean data on the grid.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(3, radius=10.0)
+    >>> vol = sa.voxelize(ball, shape=(32, 32, 32), spacing=(1.0, 1.0, 1.0),
+    ...                   origin=(-15.5, -15.5, -15.5))
+    >>> inside = float(vol.data.sum())
+    >>> bool(abs(inside - 4 / 3 * 3.14159 * 10**3) < 0.05 * inside)
+    True
     """
     m = as_mesh(mesh)
     g = _grid_of(like, shape, spacing, origin, direction)
@@ -293,7 +310,17 @@ def signed_distance_volume(
     origin: Any = None,
     direction: Any = None,
 ) -> Volume:
-    """Signed distance (negative inside) from every voxel centre to the mesh surface."""
+    """Signed distance (negative inside) from every voxel centre to the mesh surface.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(4, radius=10.0)
+    >>> sdf = sa.signed_distance_volume(ball, shape=(3, 3, 3), spacing=(10.0, 10.0, 10.0),
+    ...                                 origin=(-10.0, -10.0, -10.0))
+    >>> round(float(sdf.data[1, 1, 1]), 1), round(float(sdf.data[1, 1, 2]), 1)
+    (-10.0, 0.0)
+    """
     m = as_mesh(mesh)
     g = _grid_of(like, shape, spacing, origin, direction)
     sd = m.signed_distance(g.voxel_centres()).reshape(g.shape)
@@ -315,7 +342,16 @@ class InsideSample(NamedTuple):
 
 def sample_inside(volume: Volume, mesh: MeshLike, bins: Any = 64) -> InsideSample:
     """The values of ``volume`` at the voxels inside ``mesh`` (exact voxelization), with mean,
-    standard deviation and histogram."""
+    standard deviation and histogram.
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh, shapeatlas as sa
+    >>> vol = sa.Volume(np.full((20, 20, 20), 300.0), origin=(-9.5, -9.5, -9.5))
+    >>> s = sa.sample_inside(vol, trimesh.creation.icosphere(3, radius=5.0))
+    >>> float(s.mean), bool(len(s.values) > 400)
+    (300.0, True)
+    """
     if not isinstance(volume, Volume):
         raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")
     occ = voxelize(mesh, like=volume).data
@@ -354,6 +390,18 @@ def sample_profiles(
     profiles : (V, n) float64
     offsets : (n,) float64
         Signed offsets along the normal of each sample.
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(3, radius=8.0)
+    >>> bright = sa.voxelize(ball, shape=(24, 24, 24), origin=(-11.5, -11.5, -11.5))
+    >>> vol = bright.with_data(1000.0 * bright.data.astype(float))
+    >>> profiles, offsets = sa.sample_profiles(vol, ball, length=6.0, n=7)
+    >>> profiles.shape, offsets.tolist()
+    ((642, 7), [-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0])
+    >>> bool(profiles[:, 0].mean() > 900 and profiles[:, -1].mean() < 100)
+    True
     """
     if not isinstance(volume, Volume):
         raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")
@@ -384,6 +432,15 @@ def mesh_from_volume(
         Which side of ``level`` is the object: "above" for masks and intensities, "below" for
         signed distances (negative inside, as :func:`signed_distance_volume` gives); "auto"
         takes the side the grid's border voxels are not on.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(3, radius=10.0)
+    >>> vol = sa.voxelize(ball, shape=(32, 32, 32), origin=(-15.5, -15.5, -15.5))
+    >>> surface = sa.mesh_from_volume(vol)
+    >>> bool(surface.is_watertight and abs(surface.volume - ball.volume) < 0.05 * ball.volume)
+    True
     """
     from skimage.measure import marching_cubes
 

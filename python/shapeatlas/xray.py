@@ -515,6 +515,15 @@ def silhouette(mesh: MeshLike, view: View, outer_only: bool = False) -> Silhouet
     misses the mesh — chained into closed loops (Dong et al.'s contour templates). A view that
     sees the mesh outside its image still gives its contours (pixels beyond the image); one
     with the whole mesh behind its source raises.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(4, radius=20.0)
+    >>> view = sa.View.from_c_arm(1000, 700, 0.5, (256, 256))
+    >>> s = sa.silhouette(ball, view)
+    >>> len(s), bool(s[0].closed), s[0].points.shape[1], s[0].points3d.shape[1]
+    (1, True, 2, 3)
     """
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
@@ -523,7 +532,17 @@ def silhouette(mesh: MeshLike, view: View, outer_only: bool = False) -> Silhouet
 
 
 def project_mask(mesh: MeshLike, view: View) -> NDArray[np.bool_]:
-    """``(height, width)`` mask of the pixels whose centres fall inside a projected triangle."""
+    """``(height, width)`` mask of the pixels whose centres fall inside a projected triangle.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(4, radius=20.0)
+    >>> view = sa.View.from_c_arm(1000, 700, 0.5, (256, 256))
+    >>> mask = sa.project_mask(ball, view)
+    >>> mask.shape, bool(mask[128, 128]), bool(mask[0, 0])
+    ((256, 256), True, False)
+    """
     if not isinstance(view, View):
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
     m = as_mesh(mesh)
@@ -563,6 +582,16 @@ def drr(
         The C-arm's image distortion (:class:`shapeatlas.Distortion`, of the view's image
         size): the DRR is rendered in the ideal geometry and then shown as that C-arm would
         (:meth:`Distortion.distort`; NaN where the distorted image sees outside the ideal one).
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> ct = sa.Volume(np.full((40, 40, 40), 1000.0, dtype=np.float32),
+    ...                origin=(-19.5, -19.5, -19.5))
+    >>> view = sa.View.from_c_arm(1000, 700, 1.0, (64, 64))
+    >>> image = sa.drr(ct, view)
+    >>> image.shape, image.dtype, bool(image[32, 32] > image[0, 0])
+    ((64, 64), dtype('float32'), True)
     """
     if _check_distortion(distortion, view) is not None:
         ideal = drr(
@@ -636,7 +665,15 @@ def _pair(a: Any, b: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
 
 
 def ncc(a: Any, b: Any, mask: Any = None) -> float:
-    """Normalized cross-correlation of two images (same shape), over ``mask`` if given."""
+    """Normalized cross-correlation of two images (same shape), over ``mask`` if given.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> a = np.random.default_rng(3).random((32, 32))
+    >>> round(sa.ncc(a, 2.0 * a + 1.0), 9), round(sa.ncc(a, -a), 9)
+    (1.0, -1.0)
+    """
     x, y = _pair(a, b)
     m = None if mask is None else np.ascontiguousarray(np.asarray(mask, dtype=bool).reshape(-1))
     return float(_core.ncc(x.reshape(-1), y.reshape(-1), m))
@@ -644,7 +681,16 @@ def ncc(a: Any, b: Any, mask: Any = None) -> float:
 
 def gradient_correlation(a: Any, b: Any) -> float:
     """Gradient correlation (Penney et al. 1998) of two 2D images: the mean NCC of their
-    horizontal and vertical gradients."""
+    horizontal and vertical gradients.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> y, x = np.mgrid[0:32, 0:32]
+    >>> a = np.sin(x / 4.0) + np.cos(y / 5.0)
+    >>> round(sa.gradient_correlation(a, 3.0 * a + 2.0), 9)
+    1.0
+    """
     x, y = _pair(a, b)
     if x.ndim != 2:
         raise ShapeatlasError(f"Expected `a` to be a 2D image, got shape {x.shape}")
@@ -652,7 +698,16 @@ def gradient_correlation(a: Any, b: Any) -> float:
 
 
 def mutual_information(a: Any, b: Any, bins: int = 32, mask: Any = None) -> float:
-    """Mutual information (nats) of two images from a ``bins × bins`` joint histogram."""
+    """Mutual information (nats) of two images from a ``bins × bins`` joint histogram.
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> rng = np.random.default_rng(4)
+    >>> a = rng.random((64, 64))
+    >>> bool(sa.mutual_information(a, 1.0 - a) > sa.mutual_information(a, rng.random((64, 64))))
+    True
+    """
     x, y = _pair(a, b)
     bins = check_positive_int(bins, "bins", minimum=2)
     m = None if mask is None else np.ascontiguousarray(np.asarray(mask, dtype=bool).reshape(-1))

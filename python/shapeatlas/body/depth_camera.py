@@ -329,7 +329,18 @@ class DepthCamera:
 
 
 def merge_scans(cameras: Sequence[DepthCamera], depths: Sequence[Any]) -> NDArray[np.float64]:
-    """One ``(N, 3)`` world point cloud of several cameras' depth images."""
+    """One ``(N, 3)`` world point cloud of several cameras' depth images.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(3, radius=0.3)
+    >>> cams = [sa.DepthCamera.looking_at(eye=(0, 0, s), target=(0, 0, 0), width=64, height=48)
+    ...         for s in (1.5, -1.5)]
+    >>> cloud = sa.body.merge_scans(cams, [c.render(ball) for c in cams])
+    >>> cloud.shape[1], bool(cloud[:, 2].min() < -0.2 and cloud[:, 2].max() > 0.2)
+    (3, True)
+    """
     if len(cameras) != len(depths):
         raise ShapeatlasError(
             f"Expected one depth image per camera ({len(cameras)}), got {len(depths)}"
@@ -343,7 +354,17 @@ def scan_mesh(
     cameras: Sequence[DepthCamera], depths: Sequence[Any], max_jump: float = 0.02
 ) -> Mesh:
     """One mesh of several cameras' depth images (each triangulated by
-    :meth:`DepthCamera.mesh`, in the world frame): the target of :func:`shapeatlas.body.fit`."""
+    :meth:`DepthCamera.mesh`, in the world frame): the target of :func:`shapeatlas.body.fit`.
+
+    Examples
+    --------
+    >>> import trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(3, radius=0.3)
+    >>> cam = sa.DepthCamera.looking_at(eye=(0, 0, 1.5), target=(0, 0, 0), width=64, height=48)
+    >>> surface = sa.body.scan_mesh([cam], [cam.render(ball)])
+    >>> bool(len(surface.faces) > 100 and surface.vertices[:, 2].min() > 0.0)
+    True
+    """
     if len(cameras) != len(depths):
         raise ShapeatlasError(
             f"Expected one depth image per camera ({len(cameras)}), got {len(depths)}"

@@ -118,6 +118,16 @@ def detect_spots(
         In the frames' units.
     shape : (H, W), optional
         The size every frame must have (default: the first frame's).
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> before = np.zeros((40, 60, 3), dtype=np.uint8)
+    >>> after = before.copy()
+    >>> after[10:13, 20:23, 0] = 255
+    >>> spots = sa.body.detect_spots([before, after])
+    >>> spots[0] is None, [round(float(c), 3) for c in spots[1].pixel]
+    (True, [11.0, 21.0])
     """
     if len(frames) < 2:
         raise ShapeatlasError(

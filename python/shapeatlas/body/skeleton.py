@@ -67,7 +67,14 @@ def smpl_landmarks(mesh: MeshLike) -> dict[str, NDArray[np.float64]]:
 
 
 def rotation(axis: Any, degrees: float) -> NDArray[np.float64]:
-    """(3, 3) the rotation by ``degrees`` about ``axis`` (3,) (right-handed)."""
+    """(3, 3) the rotation by ``degrees`` about ``axis`` (3,) (right-handed).
+
+    Examples
+    --------
+    >>> import numpy as np, shapeatlas as sa
+    >>> sa.body.rotation([0, 0, 1], 90).round(12) @ [1.0, 0.0, 0.0]
+    array([0., 1., 0.])
+    """
     a = as_array(axis, "axis").reshape(-1)
     if a.shape != (3,) or not np.linalg.norm(a) > 0:
         raise ShapeatlasError(f"Expected `axis` to be a non-zero (3,) vector, got {a}")
@@ -77,7 +84,15 @@ def rotation(axis: Any, degrees: float) -> NDArray[np.float64]:
 def example_pose() -> dict[str, NDArray[np.float64]]:
     """The pose of issue 12's posed targets for the SMPL skeleton (rest pose: T-pose, y up,
     x to the body's left, z forward): both arms 40° down, the left knee bent 30°, the torso
-    twisted 20° to the left at the spine."""
+    twisted 20° to the left at the spine.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> pose = sa.body.example_pose()
+    >>> all(r.shape == (3, 3) for r in pose.values())
+    True
+    """
     return {
         "shoulder_left": rotation((0, 0, 1), -40.0),
         "shoulder_right": rotation((0, 0, 1), 40.0),
