@@ -414,25 +414,51 @@ fn chain(edges: &[([u32; 2], bool)]) -> Chains {
     out
 }
 
-/// Sorts `keys` stably by their bits `32 .. 32 + bits` (LSD radix, 8-bit digits).
+/// Sorts `keys` stably by their bits `32 .. 32 + bits` (LSD radix, 8-bit digits). Each pass
+/// works on four quarters of the keys at once, each with its own counters (stable: quarter
+/// `q`'s slots of a digit follow those of the quarters before it), so that runs of keys with
+/// the same digit — the ends of consecutive contour edges — do not serialize on one counter.
 fn radix_sort_by_vertex(keys: &mut Vec<u64>, bits: u32) {
     const DIGIT: u32 = 8;
-    let mut buf = vec![0u64; keys.len()];
+    const B: usize = 1 << DIGIT;
+    const Q: usize = 4;
+    let n = keys.len();
+    let quarter = n.div_ceil(Q);
+    let mut buf = vec![0u64; n];
     let mut shift = 32;
     while shift < 32 + bits {
-        let mut count = [0u32; 1 << DIGIT];
-        let digit = |k: u64| ((k >> shift) & ((1 << DIGIT) - 1)) as usize;
-        for &k in keys.iter() {
-            count[digit(k)] += 1;
+        let digit = |k: u64| ((k >> shift) & (B as u64 - 1)) as usize;
+        let mut count = [[0u32; B]; Q];
+        for (q, part) in keys.chunks(quarter.max(1)).enumerate() {
+            for &k in part {
+                count[q][digit(k)] += 1;
+            }
         }
-        let mut sum = 0;
-        for c in count.iter_mut() {
-            (*c, sum) = (sum, sum + *c);
+        // exclusive prefix over (digit, quarter)
+        let mut sum = 0u32;
+        for d in 0..B {
+            for c in count.iter_mut() {
+                (c[d], sum) = (sum, sum + c[d]);
+            }
         }
-        for &k in keys.iter() {
-            let slot = &mut count[digit(k)];
-            buf[*slot as usize] = k;
-            *slot += 1;
+        let [c0, c1, c2, c3] = &mut count;
+        let (k0, rest) = keys.split_at(quarter.min(n));
+        let (k1, rest) = rest.split_at(quarter.min(rest.len()));
+        let (k2, k3) = rest.split_at(quarter.min(rest.len()));
+        // the four quarters in lockstep (the last ones may be shorter)
+        for i in 0..quarter {
+            for (c, part) in [
+                (&mut *c0, k0),
+                (&mut *c1, k1),
+                (&mut *c2, k2),
+                (&mut *c3, k3),
+            ] {
+                if let Some(&k) = part.get(i) {
+                    let slot = &mut c[digit(k)];
+                    buf[*slot as usize] = k;
+                    *slot += 1;
+                }
+            }
         }
         std::mem::swap(keys, &mut buf);
         shift += DIGIT;
@@ -506,6 +532,29 @@ mod tests {
     use crate::mesh::test_meshes::sphere;
     use crate::mesh::NO_FACE;
     use std::collections::HashSet;
+
+    #[test]
+    fn radix_sort_of_the_ends_is_stable_and_sorted() {
+        let mut rng = crate::random::Rng::new(7);
+        for (n, max_v) in [
+            (0usize, 1u32),
+            (1, 5),
+            (7, 3),
+            (1000, 40),
+            (3001, 70_000),
+            (4096, 1 << 20),
+        ] {
+            // keys as the chaining makes them: vertex, then the running (edge, side) index
+            let keys: Vec<u64> = (0..n)
+                .map(|i| ((rng.next_u64() % max_v as u64) << 32) | i as u64)
+                .collect();
+            let mut got = keys.clone();
+            radix_sort_by_vertex(&mut got, 32 - max_v.leading_zeros());
+            let mut want = keys;
+            want.sort_unstable(); // the low bits are distinct and increasing: stable = sorted
+            assert_eq!(got, want, "n = {n}, max_v = {max_v}");
+        }
+    }
 
     /// Contour edges by brute force: every edge whose two faces disagree on facing the source.
     fn brute(mesh: &TriMesh, s: P3) -> HashSet<[u32; 2]> {
