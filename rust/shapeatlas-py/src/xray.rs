@@ -175,8 +175,9 @@ fn silhouette<'py>(
     let offsets = to_i64(&p.offsets);
     let seg_offsets = to_i64(&p.segment_offsets);
     let vertices: Vec<i64> = p.vertices.iter().map(|&x| i64::from(x)).collect();
-    let points: Vec<f64> = p.points.iter().flatten().copied().collect();
-    let points3d: Vec<f64> = p.points3d.iter().flatten().copied().collect();
+    // moved, not copied (the rows are contiguous)
+    let points: Vec<f64> = p.points.into_flattened();
+    let points3d: Vec<f64> = p.points3d.into_flattened();
     let edges: Vec<i64> = p
         .mesh_edges
         .iter()
