@@ -87,14 +87,8 @@ impl PiecewiseAffine {
             }
         }
         let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(f64::MIN_POSITIVE);
+        crate::mesh::check_indices(triangles, n, "triangles", "triangle", "point")?;
         for (t, tri) in triangles.iter().enumerate() {
-            if let Some(&i) = tri.iter().find(|&&i| i as usize >= n) {
-                return Err(Error::InvalidArgument {
-                    name: "triangles",
-                    expected: format!("indices below the number of points ({n})"),
-                    got: format!("index {i} in triangle {t}"),
-                });
-            }
             let [a, b, c] = tri.map(|i| points[i as usize]);
             let area2 = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
             if !(area2.abs() > 1e-12 * extent * extent) {

@@ -54,14 +54,8 @@ pub fn rasterize_tetrahedra(
         .map(|d| hi[d] - lo[d])
         .fold(0.0f64, f64::max)
         .max(f64::MIN_POSITIVE);
+    crate::mesh::check_indices(tets, n, "tets", "tetrahedron", "node")?;
     for (t, tet) in tets.iter().enumerate() {
-        if let Some(&i) = tet.iter().find(|&&i| i as usize >= n) {
-            return Err(Error::InvalidArgument {
-                name: "tets",
-                expected: format!("indices below the number of nodes ({n})"),
-                got: format!("index {i} in tetrahedron {t}"),
-            });
-        }
         let [a, b, c, d] = tet.map(|i| nodes[i as usize]);
         let v = det(sub(b, a), sub(c, a), sub(d, a)) / 6.0;
         if !skip_degenerate && !(v.abs() > 1e-12 * extent.powi(3)) {

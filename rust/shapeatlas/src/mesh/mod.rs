@@ -240,12 +240,28 @@ impl TriMesh {
 /// # Errors
 /// [`Error::InvalidArgument`] naming `faces`, with the first index out of range and its face.
 pub(crate) fn check_face_indices(faces: &[[u32; 3]], n_vertices: usize) -> Result<()> {
-    for (fi, f) in faces.iter().enumerate() {
-        if let Some(&bad) = f.iter().find(|&&v| v as usize >= n_vertices) {
+    check_indices(faces, n_vertices, "faces", "face", "vertex")
+}
+
+/// Checks that every index of the `rows` of an index array (faces, triangles, tetrahedra)
+/// is below `n`, the number of the things they index (`of`: "vertex", "point", "node").
+///
+/// # Errors
+/// [`Error::InvalidArgument`] naming `name`, with the first index out of range and its row
+/// (`row`: "face", "triangle", "tetrahedron").
+pub(crate) fn check_indices<const K: usize>(
+    rows: &[[u32; K]],
+    n: usize,
+    name: &'static str,
+    row: &str,
+    of: &str,
+) -> Result<()> {
+    for (i, r) in rows.iter().enumerate() {
+        if let Some(&bad) = r.iter().find(|&&v| v as usize >= n) {
             return Err(Error::InvalidArgument {
-                name: "faces",
-                expected: format!("vertex indices in [0, {n_vertices})"),
-                got: format!("index {bad} in face {fi}"),
+                name,
+                expected: format!("{of} indices in [0, {n})"),
+                got: format!("index {bad} in {row} {i}"),
             });
         }
     }
