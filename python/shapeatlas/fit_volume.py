@@ -24,7 +24,7 @@ from ._checks import check_positive_int, check_real
 from ._core import ShapeatlasError
 from .fitting import FitResult
 from .mesh import Mesh
-from .model import ShapeModel
+from .model import ShapeModel, check_surface_model
 from .procrustes import SimilarityTransform, procrustes
 from .volume import Volume, sample_profiles
 
@@ -174,10 +174,7 @@ def fit_to_volume(
     >>> bool(d.mean() < 1.5)
     True
     """
-    if not isinstance(model, ShapeModel):
-        raise TypeError(f"Expected `model` to be a ShapeModel, got {type(model).__name__}")
-    if model.faces is None:
-        raise ShapeatlasError("Expected `model` to have faces (a mesh model), got faces=None")
+    check_surface_model(model)
     if not isinstance(volume, Volume):
         raise TypeError(f"Expected `volume` to be a shapeatlas.Volume, got {type(volume).__name__}")
     if not isinstance(init, SimilarityTransform) or init.dim != 3:

@@ -26,7 +26,7 @@ from . import _core
 from ._checks import as_points, check_positive_int, check_real, is_mesh_like
 from ._core import ShapeatlasError
 from .mesh import Mesh, MeshLike, as_mesh
-from .model import ShapeModel
+from .model import ShapeModel, check_surface_model
 from .procrustes import SimilarityTransform, procrustes
 
 __all__ = ["fit", "complete", "FitResult"]
@@ -328,15 +328,7 @@ def fit(
     >>> bool(res.converged and res.distance["symmetric"]["mean"] < 0.5)
     True
     """
-    if not isinstance(model, ShapeModel):
-        raise TypeError(
-            f"Expected `model` to be a shapeatlas.ShapeModel, got {type(model).__name__}"
-        )
-    if model.dim != 3 or model.faces is None:
-        raise ShapeatlasError(
-            "Expected `model` to be a surface model (3D points with faces): build it from "
-            "meshes, or load a mesh model"
-        )
+    model_faces = check_surface_model(model)
     from .fit_search import SEARCHES, search_pose
 
     if optimizer != "icp" and optimizer not in SEARCHES:
@@ -423,7 +415,7 @@ def fit(
     )
     vertices = model_vertices
     if refine == "rbf":
-        vertices = _refine_rbf(model_vertices, model.faces, tgt)
+        vertices = _refine_rbf(model_vertices, model_faces, tgt)
     elif refine == "nonrigid":
         from .registration import nonrigid_icp
 
@@ -432,7 +424,7 @@ def fit(
     extra: dict[str, Any] = {}
     if refine is not None:
         # the model-only fit's distances, next to the refined surface's
-        extra["model_distance"] = _distances(model_vertices, model.faces, tgt)
+        extra["model_distance"] = _distances(model_vertices, model_faces, tgt)
     return FitResult(
         vertices=vertices,
         faces=np.asarray(model.faces, dtype=np.int64),
@@ -455,7 +447,7 @@ def fit(
         _distance=partial(
             _distances,
             vertices.copy(),
-            model.faces,
+            model_faces,
             tgt if isinstance(tgt, Mesh) else tgt.copy(),
         ),
     )

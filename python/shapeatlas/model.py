@@ -862,6 +862,23 @@ class ShapeModel:
         return trimesh.Trimesh(self.instance(beta), self._faces, process=False)
 
 
+def check_surface_model(model: object) -> NDArray[np.int64]:
+    """The faces of ``model`` if it is a :class:`ShapeModel` of 3D points with faces (what
+    fitting to a surface, a CT or X-rays needs): a ``TypeError`` for anything else, a
+    ``ValueError`` (:class:`ShapeatlasError`) for a model without faces or of other
+    dimension."""
+    if not isinstance(model, ShapeModel):
+        raise TypeError(
+            f"Expected `model` to be a shapeatlas.ShapeModel, got {type(model).__name__}"
+        )
+    if model.dim != 3 or model.faces is None:
+        raise ShapeatlasError(
+            "Expected `model` to be a surface model (3D points with faces): build it from "
+            "meshes, or load a mesh model"
+        )
+    return model.faces
+
+
 def _rebuild(
     cls: type[ShapeModel],
     mean: Any,

@@ -22,7 +22,7 @@ from . import _core
 from ._checks import as_array, as_points, check_positive_int, check_real
 from ._core import ShapeatlasError
 from .mesh import Mesh
-from .model import ShapeModel
+from .model import ShapeModel, check_surface_model
 from .procrustes import SimilarityTransform, procrustes
 from .xray import Contour, View
 
@@ -501,15 +501,7 @@ def reconstruct_from_xrays(
     >>> bool(res.converged and d.distance.mean() < 1.0)
     True
     """
-    if not isinstance(model, ShapeModel):
-        raise TypeError(
-            f"Expected `model` to be a shapeatlas.ShapeModel, got {type(model).__name__}"
-        )
-    if model.dim != 3 or model.faces is None:
-        raise ShapeatlasError(
-            "Expected `model` to be a surface model (3D points with faces): build it from "
-            "meshes, or load a mesh model"
-        )
+    check_surface_model(model)
     if method != "contour":
         raise ShapeatlasError(
             f"Expected `method` to be 'contour' (intensity-based reconstruction is not "
