@@ -208,15 +208,7 @@ pub fn fit(
 /// [`Error::NonFinite`] for a non-finite vertex or point.
 pub fn surface_distances(vertices: &[P3], faces: &[[u32; 3]], points: &[P3]) -> Result<Vec<f64>> {
     let v = vertices.len();
-    if faces.is_empty() {
-        return Err(Error::TooFew {
-            name: "faces",
-            min: 1,
-            what: "faces",
-            got: 0,
-        });
-    }
-    crate::mesh::check_face_indices(faces, v)?;
+    crate::mesh::check_faces(faces, v)?;
     for (name, pts) in [("vertices", vertices), ("points", points)] {
         if let Some(row) = pts.iter().position(|q| !q.iter().all(|c| c.is_finite())) {
             return Err(Error::NonFinite { name, row });

@@ -95,14 +95,6 @@ impl TriMesh {
                 got: nv,
             });
         }
-        if faces.is_empty() {
-            return Err(Error::TooFew {
-                name: "faces",
-                min: 1,
-                what: "faces",
-                got: 0,
-            });
-        }
         if let Some(i) = vertices
             .iter()
             .position(|v| !v.iter().all(|c| c.is_finite()))
@@ -113,7 +105,7 @@ impl TriMesh {
             });
         }
         check_magnitude("vertices", &vertices)?;
-        check_face_indices(&faces, nv)?;
+        check_faces(&faces, nv)?;
         for (fi, f) in faces.iter().enumerate() {
             if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
                 return Err(Error::InvalidArgument {
@@ -233,6 +225,23 @@ impl TriMesh {
             })
             .sum()
     }
+}
+
+/// Checks that there is at least one face and that every vertex index of `faces` is below
+/// `n_vertices` (the faces of a surface).
+///
+/// # Errors
+/// [`Error::TooFew`] naming `faces` when there is none; as [`check_face_indices`].
+pub(crate) fn check_faces(faces: &[[u32; 3]], n_vertices: usize) -> Result<()> {
+    if faces.is_empty() {
+        return Err(Error::TooFew {
+            name: "faces",
+            min: 1,
+            what: "faces",
+            got: 0,
+        });
+    }
+    check_face_indices(faces, n_vertices)
 }
 
 /// Checks that every vertex index of `faces` is below `n_vertices`.

@@ -7,7 +7,6 @@ use std::ops::Range;
 
 /// Faces per patch (64 was faster than 16, 32 and 128 on the VerSe vertebrae).
 pub(crate) const PATCH: usize = 64;
-const _: () = assert!(PATCH <= 64);
 
 /// Which way the faces of a patch face a given point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -306,26 +305,22 @@ impl FacePatches {
         self.ptr[p] as usize..self.ptr[p + 1] as usize
     }
 
-    /// The internal edges of patch `p`, and its other edges grouped by the patch of their
-    /// other face (`u32::MAX` for boundary and non-manifold edges), as ranges of
-    /// [`edge_faces`](Self::edge_faces) and [`edge_verts`](Self::edge_verts).
+    /// The edges of patch `p` shared with other patches, grouped by the patch of their other
+    /// face (`u32::MAX` for boundary and non-manifold edges), as ranges of
+    /// [`edge_faces`](Self::edge_faces) and [`edge_verts`](Self::edge_verts) (its internal
+    /// edges come first in [`patch_range`](Self::patch_range)).
     #[inline]
-    pub(crate) fn patch_edges(
-        &self,
-        p: usize,
-    ) -> (Range<usize>, impl Iterator<Item = (u32, Range<usize>)> + '_) {
-        let (a, m) = (self.ptr[p] as usize, self.split[p] as usize);
+    pub(crate) fn patch_groups(&self, p: usize) -> impl Iterator<Item = (u32, Range<usize>)> + '_ {
         let gs = &self.groups[self.gptr[p] as usize..self.gptr[p + 1] as usize];
-        let mut start = m;
-        let it = gs.iter().map(move |&(q, end)| {
+        let mut start = self.split[p] as usize;
+        gs.iter().map(move |&(q, end)| {
             let r = start..end as usize;
             start = end as usize;
             (q, r)
-        });
-        (a..m, it)
+        })
     }
 
-    /// Per edge (in the order of [`patch_edges`](Self::patch_edges)): the positions of its
+    /// Per edge (in the order of [`patch_range`](Self::patch_range)): the positions of its
     /// two faces in patch order; [`padded_len`](Self::padded_len) stands for no face (both
     /// for a non-manifold edge).
     #[inline]
@@ -357,7 +352,7 @@ impl FacePatches {
         }
     }
 
-    /// Per edge (in the order of [`patch_edges`](Self::patch_edges)): its two vertices.
+    /// Per edge (in the order of [`patch_range`](Self::patch_range)): its two vertices.
     #[inline]
     pub(crate) fn edge_verts(&self) -> &[[u32; 2]] {
         &self.edge_verts

@@ -88,7 +88,7 @@ pub fn silhouette_packed(
         if status[p] == PatchFacing::Mixed {
             add(patches.patch_range(p));
         } else {
-            for (q, es) in patches.patch_edges(p).1 {
+            for (q, es) in patches.patch_groups(p) {
                 if q == u32::MAX || status[q as usize] != status[p] {
                     add(es);
                 }
