@@ -1,0 +1,184 @@
+"""Automatic initialization of a proximal femur from two calibrated X-rays (issue 11 §2): the
+geometric femur (head sphere, neck cone, shaft cylinder) fitted with no initial guess, checked
+against the synthetic femur's own construction (its head centre, neck and shaft axes), then the
+statistical model aligned to it and the X-ray reconstruction run from there."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import shapeatlas as sa
+from shapeatlas.synth import _geometry
+
+
+def _rotation(axis, degrees):
+    from scipy.spatial.transform import Rotation
+
+    axis = np.asarray(axis, dtype=float)
+    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.deg2rad(degrees)).as_matrix()
+
+
+def _angle(a, b):
+    return float(np.degrees(np.arccos(np.clip(abs(np.dot(a, b)), -1.0, 1.0))))
+
+
+def _views(centre, size=256, pixel=1.2):
+    return [
+        sa.View.from_c_arm(1000.0, 700.0, pixel, (size, size), primary_angle=a, isocenter=centre)
+        for a in (0.0, 90.0)
+    ]
+
+
+def _scan(seed):
+    """A femur scan (its own tessellation) moved by a random rotation of up to 15° and a shift
+    of up to 8 mm, in a soft-tissue box; two noisy DRRs 90° apart; and the true primitives."""
+    scans, params = sa.synth.femur_scans(1, seed=100 + seed)
+    p = {k: float(v[0]) for k, v in params.items()}
+    geo = _geometry(p)
+    rng = np.random.default_rng(seed)
+    rot = _rotation(rng.standard_normal(3), rng.uniform(0.0, 15.0))
+    shift = rng.uniform(-8.0, 8.0, 3)
+    v = scans[0].vertices
+    centre = v.mean(axis=0)
+    moved = sa.Mesh((v - centre) @ rot.T + centre + shift, scans[0].faces)
+    truth = {
+        "head": (geo.head - centre) @ rot.T + centre + shift,
+        "head_radius": geo.head_radius,
+        "neck": rot @ geo.axis,
+        "shaft": rot @ np.array([0.0, 0.0, -1.0]),
+        "neck_shaft_angle": p["neck_shaft_angle"],
+    }
+    views = _views(centre)
+    ct = sa.synth.ct_phantom(moved, spacing=1.0, margin=30.0)
+    images = [
+        sa.synth.poisson_noise(sa.drr(ct, w), 1e4, seed=seed + i) for i, w in enumerate(views)
+    ]
+    return images, views, truth
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_primitives_found_with_no_initial_guess(seed):
+    """Seed 1 used to put the head on the box's edge (strong edges crossed at an angle scored
+    as bone) and seed 3 to lose the shaft (too few first draws): both within the issue's
+    bounds now (head centre < 1 mm, axes < 2°)."""
+    images, views, truth = _scan(seed)
+    g = sa.femur_primitives(images, views, seed=0)
+    assert np.linalg.norm(g.head_centre - truth["head"]) < 1.0
+    assert abs(g.head_radius - truth["head_radius"]) < 1.0
+    assert _angle(g.neck_axis, truth["neck"]) < 2.0
+    assert _angle(g.shaft_axis, truth["shaft"]) < 2.0
+    # the shaft axis points distally: away from the head
+    assert (g.head_centre - g.shaft_point) @ g.shaft_axis < 0
+    assert abs(g.neck_shaft_angle - truth["neck_shaft_angle"]) < 3.0
+    assert 0.5 < g.score <= 1.0
+    assert len(g.history) > 50 and g.history[-1] >= g.history[0]
+    d = g.to_dict()
+    assert d["neck_length"] == pytest.approx(g.neck_length)
+    if seed == 1:
+        # radiographs displayed the other way round (bone dark): the same fit
+        dark = sa.femur_primitives([-im for im in images], views, polarity="dark", seed=0)
+        np.testing.assert_allclose(dark.head_centre, g.head_centre, atol=1e-9)
+
+
+def test_initialize_from_primitives_recovers_a_known_transform():
+    """With the model's primitives given, the alignment is the transform between the two sets
+    (exactly, when one is the other moved)."""
+    pop = sa.synth.femur_population(6, seed=0, resolution=3.0)
+    model = sa.ShapeModel.build(pop.meshes)
+    mine = sa.FemurPrimitives(
+        head_centre=np.array([40.0, 8.0, 30.0]),
+        head_radius=23.0,
+        neck_base=np.array([3.0, 0.0, 0.0]),
+        neck_axis=np.array([37.0, 8.0, 30.0]) / np.linalg.norm([37.0, 8.0, 30.0]),
+        neck_radii=np.array([14.0, 14.5]),
+        shaft_point=np.array([0.0, 0.0, 0.0]),
+        shaft_axis=np.array([0.0, 0.0, -1.0]),
+        shaft_radius=13.5,
+    )
+    true = sa.SimilarityTransform(_rotation([1.0, -2.0, 0.5], 33.0), 1.1, [5.0, -20.0, 12.0])
+    init = sa.initialize_from_primitives(model, mine.transformed(true), model_primitives=mine)
+    np.testing.assert_allclose(init.rotation, true.rotation, atol=1e-12)
+    assert init.scale == pytest.approx(1.1)
+    np.testing.assert_allclose(init.translation, true.translation, atol=1e-9)
+
+
+def test_primitives_start_recovers_a_strongly_rotated_femur():
+    """A femur turned 40° and moved 15 mm: the model aligned to the primitives found in the
+    images (both measured the same way) starts within a few mm of the bone, and the
+    reconstruction from there converges onto it (from the default start, the mean where the
+    central rays meet, it does not: 13.4 mm, not converged)."""
+    pop = sa.synth.femur_population(12, seed=1)
+    model = sa.ShapeModel.build(pop.meshes[1:])
+    m = pop.meshes[0]
+    rng = np.random.default_rng(1)
+    rot = _rotation(rng.standard_normal(3), 40.0)
+    centre = m.vertices.mean(axis=0)
+    shift = rng.standard_normal(3)
+    shift *= 15.0 / np.linalg.norm(shift)
+    patient = sa.Mesh((m.vertices - centre) @ rot.T + centre + shift, m.faces)
+    views = _views(centre)
+    ct = sa.synth.ct_phantom(patient, spacing=1.0, margin=30.0)
+    images = [sa.synth.poisson_noise(sa.drr(ct, w), 1e4, seed=i) for i, w in enumerate(views)]
+    g = sa.femur_primitives(images, views, seed=0)
+    init = sa.initialize_from_primitives(model, g)
+    start = patient.closest_points(init.apply(model.mean.reshape(-1, 3))).distance.mean()
+    assert start < 6.0
+    res = sa.reconstruct_from_xrays(model, images, views, init)
+    assert res.converged
+    assert patient.closest_points(res.vertices).distance.mean() < 0.6
+
+
+def test_errors_name_the_argument():
+    pop = sa.synth.femur_population(4, seed=1, resolution=3.0)
+    model = sa.ShapeModel.build(pop.meshes)
+    views = _views(pop.meshes[0].vertices.mean(axis=0), size=64, pixel=4.0)
+    images = [sa.project_mask(pop.meshes[0], v).astype(float) for v in views]
+    with pytest.raises(ValueError, match="at least two `views`"):
+        sa.femur_primitives(images[:1], views[:1])
+    with pytest.raises(ValueError, match="one image per view"):
+        sa.femur_primitives(images[:1], views)
+    with pytest.raises(ValueError, match="polarity"):
+        sa.femur_primitives(images, views, polarity="up")
+    with pytest.raises(ValueError, match="n_particles"):
+        sa.femur_primitives(images, views, n_particles=5)
+    bad = images[0].copy()
+    bad[3, 4] = np.nan
+    with pytest.raises(ValueError, match=r"images\[0\].*finite"):
+        sa.femur_primitives([bad, images[1]], views)
+    with pytest.raises(ValueError, match=r"images\[1\]"):
+        sa.femur_primitives([images[0], images[1][:10]], views)
+    with pytest.raises(ValueError, match="flat image"):
+        sa.femur_primitives([np.zeros(v.shape) for v in views], views)
+    with pytest.raises(TypeError, match="View"):
+        sa.femur_primitives(images, [views[0], "lateral"])
+    with pytest.raises(TypeError, match="FemurPrimitives"):
+        sa.initialize_from_primitives(model, {"head_centre": [0, 0, 0]})
+    with pytest.raises(TypeError, match="ShapeModel"):
+        sa.initialize_from_primitives("model.h5", None)
+    g = sa.FemurPrimitives(
+        np.zeros(3),
+        20.0,
+        np.ones(3),
+        np.ones(3) / 3**0.5,
+        np.ones(2),
+        np.ones(3),
+        np.array([0.0, 0.0, -1.0]),
+        10.0,
+    )
+    with pytest.raises(TypeError, match="model_primitives"):
+        sa.initialize_from_primitives(model, g, model_primitives="mean")
+    with pytest.raises(TypeError, match="SimilarityTransform"):
+        g.transformed(np.eye(4))
+    with pytest.raises(ValueError, match="`head_centre` to be 3 finite"):
+        sa.FemurPrimitives(
+            np.zeros(2), 20.0, np.ones(3), np.ones(3), np.ones(2), np.ones(3), np.ones(3), 1.0
+        )
+    with pytest.raises(ValueError, match="at an angle"):
+        sa.FemurPrimitives(
+            np.zeros(3), 20.0, np.ones(3), [0, 0, 1.0], np.ones(2), np.ones(3), [0, 0, -1.0], 9.0
+        )
+    with pytest.raises(ValueError, match="head_radius"):
+        sa.FemurPrimitives(
+            np.zeros(3), -2.0, np.ones(3), [1.0, 0, 0], np.ones(2), np.ones(3), [0, 0, 1.0], 9.0
+        )
