@@ -121,7 +121,9 @@ def test_primitives_start_recovers_a_strongly_rotated_femur():
     ct = sa.synth.ct_phantom(patient, spacing=1.0, margin=30.0)
     images = [sa.synth.poisson_noise(sa.drr(ct, w), 1e4, seed=i) for i, w in enumerate(views)]
     g = sa.femur_primitives(images, views, seed=0)
-    init = sa.initialize_from_primitives(model, g)
+    mine = sa.mean_shape_primitives(model)  # measured once, reusable for every patient
+    assert 110 < mine.neck_shaft_angle < 140 and 18 < mine.head_radius < 30
+    init = sa.initialize_from_primitives(model, g, model_primitives=mine)
     start = patient.closest_points(init.apply(model.mean.reshape(-1, 3))).distance.mean()
     assert start < 6.0
     res = sa.reconstruct_from_xrays(model, images, views, init)
@@ -156,6 +158,8 @@ def test_errors_name_the_argument():
         sa.initialize_from_primitives(model, {"head_centre": [0, 0, 0]})
     with pytest.raises(TypeError, match="ShapeModel"):
         sa.initialize_from_primitives("model.h5", None)
+    with pytest.raises(TypeError, match="ShapeModel"):
+        sa.mean_shape_primitives("model.h5")
     g = sa.FemurPrimitives(
         np.zeros(3),
         20.0,

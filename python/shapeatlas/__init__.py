@@ -25,7 +25,7 @@ View, silhouette, project_mask, drr
     Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
 extract_contour, triangulate, initialize_from_landmarks, reconstruct_from_xrays
     A bone reconstructed from calibrated X-ray images with its shape model.
-femur_primitives, initialize_from_primitives
+femur_primitives, initialize_from_primitives, mean_shape_primitives
     Automatic initialization: a geometric femur (head sphere, neck cone, shaft cylinder)
     fitted to calibrated X-rays with no initial guess, and a femur model aligned to it.
 register_volume
@@ -63,7 +63,12 @@ from .fitting import FitResult, complete, fit
 from .intensity import VolumeRegistration, register_volume
 from .mesh import Mesh, as_mesh
 from .model import ShapeModel
-from .primitives import FemurPrimitives, femur_primitives, initialize_from_primitives
+from .primitives import (
+    FemurPrimitives,
+    femur_primitives,
+    initialize_from_primitives,
+    mean_shape_primitives,
+)
 from .procrustes import GpaResult, SimilarityTransform, generalized_procrustes, procrustes
 from .rbf import KERNELS, RbfWarp, ThinPlateSpline
 from .reconstruct import (
@@ -127,6 +132,7 @@ __all__ = [
     "FemurPrimitives",
     "femur_primitives",
     "initialize_from_primitives",
+    "mean_shape_primitives",
     "synth",
     "io",
     "validation",

@@ -29,7 +29,12 @@ from .model import ShapeModel, check_surface_model
 from .procrustes import SimilarityTransform
 from .xray import View
 
-__all__ = ["FemurPrimitives", "femur_primitives", "initialize_from_primitives"]
+__all__ = [
+    "FemurPrimitives",
+    "femur_primitives",
+    "initialize_from_primitives",
+    "mean_shape_primitives",
+]
 
 
 @dataclass(frozen=True)
@@ -777,7 +782,8 @@ def initialize_from_primitives(
     primitives : FemurPrimitives
         From :func:`femur_primitives` on the patient's images.
     model_primitives : FemurPrimitives, optional
-        The model's own (model coordinates); default: measured on its mean shape.
+        The model's own (model coordinates), from :func:`mean_shape_primitives`; default:
+        measured on its mean shape now.
     seed : int, optional
         Seed of the measurement on the mean shape.
 
@@ -801,8 +807,8 @@ def initialize_from_primitives(
     >>> round(init.scale, 6), np.round(init.translation, 6).tolist()
     (1.1, [5.0, -20.0, 12.0])
 
-    With ``model_primitives`` left out, the model's own are measured on its mean (two DRRs of
-    it through :func:`femur_primitives`, ~15 s).
+    With ``model_primitives`` left out, the model's own are measured on its mean
+    (:func:`mean_shape_primitives`, ~15 s: measure them once for many patients).
     """
     check_surface_model(model)
     if not isinstance(primitives, FemurPrimitives):
@@ -845,10 +851,42 @@ def initialize_from_primitives(
     return SimilarityTransform(rot, scale, t)
 
 
+def mean_shape_primitives(model: ShapeModel, *, seed: int | None = 0) -> FemurPrimitives:
+    """The geometric femur of a femur model's mean shape, in model coordinates: measure it
+    once and pass it as ``model_primitives`` to :func:`initialize_from_primitives` for every
+    patient.
+
+    A CT phantom of the mean (in air), two DRRs of it 90° apart, through
+    :func:`femur_primitives` (measured the way a patient's are), then refined by least-squares
+    sphere and cylinder fits to the mean surface's head and shaft (the regions the image fit
+    found). About as long as one :func:`femur_primitives` call.
+
+    Parameters
+    ----------
+    model : ShapeModel
+        A 3D surface model of the proximal femur (head, neck and shaft in its mean).
+    seed : int, optional
+        Seed of the image fit.
+
+    Returns
+    -------
+    FemurPrimitives
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import shapeatlas as sa
+    >>> pop = sa.synth.femur_population(6, seed=0, resolution=3.0)
+    >>> model = sa.ShapeModel.build(pop.meshes)
+    >>> g = sa.mean_shape_primitives(model)
+    >>> bool(20 < g.head_radius < 27 and 110 < g.neck_shaft_angle < 140)
+    True
+    """
+    check_surface_model(model)
+    return _model_primitives(model, seed)
+
+
 def _model_primitives(model: ShapeModel, seed: int | None) -> FemurPrimitives:
-    """The primitives of the model's mean: a CT phantom of it (in air), two DRRs 90° apart,
-    through :func:`femur_primitives` (measured the way the patient's are), then refined by
-    sphere and cylinder fits to the mean surface's head and shaft."""
     from .mesh import Mesh
     from .synth import ct_phantom
     from .xray import drr
