@@ -187,7 +187,14 @@ def test_exact_interpolation_at_centres(kernel, dim):
     x, y, _ = problem(dim, seed=40 + dim)
     eps = 1.5 if kernel == "wendland" else epsilon_for(kernel, dim)
     w = RbfWarp(x, y, kernel=kernel, epsilon=eps, degree=default_degree(kernel))
-    assert np.abs(w(x) - y).max() < 1e-9 * np.abs(y).max()
+    # the residual at the centres is bounded by the system's conditioning, not a fixed 1e-9:
+    # quintic (r⁵, cond ~8e7 here) leaves 1.1e-9 relative on an AMD EPYC without AVX-512 and
+    # scipy itself 2.0e-9; so: 1e-9, or 10× scipy's own residual where that is larger
+    tol = 1e-9
+    if kernel in SCIPY_KERNELS:
+        ref = RBFInterpolator(x, y, kernel=kernel, epsilon=eps, degree=default_degree(kernel))
+        tol = max(tol, 10.0 * np.abs(ref(x) - y).max() / np.abs(y).max())
+    assert np.abs(w(x) - y).max() < tol * np.abs(y).max()
     assert w.centers.shape == x.shape
     np.testing.assert_array_equal(w.centers, x)
     assert w.center_indices is None
