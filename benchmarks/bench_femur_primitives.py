@@ -30,7 +30,7 @@ from _common import machine
 from scipy.spatial.transform import Rotation
 
 import shapeatlas as sa
-from shapeatlas.synth import _geometry
+from shapeatlas.synth import _turned_femur_scan
 
 
 def _rotation(axis, degrees):
@@ -53,25 +53,16 @@ def _images(mesh, centre):
 
 
 def primitives(seed):
-    scans, params = sa.synth.femur_scans(1, seed=100 + seed)
-    p = {k: float(v[0]) for k, v in params.items()}
-    geo = _geometry(p)
-    rng = np.random.default_rng(seed)
-    rot = _rotation(rng.standard_normal(3), rng.uniform(0.0, 15.0))
-    shift = rng.uniform(-8.0, 8.0, 3)
-    v = scans[0].vertices
-    centre = v.mean(axis=0)
-    moved = sa.Mesh((v - centre) @ rot.T + centre + shift, scans[0].faces)
+    moved, centre, truth = _turned_femur_scan(seed)
     imgs, views = _images(moved, centre)
     t0 = time.perf_counter()
     g = sa.femur_primitives(imgs, views)
     dt = time.perf_counter() - t0
-    head = (geo.head - centre) @ rot.T + centre + shift
     return (
-        float(np.linalg.norm(g.head_centre - head)),
-        abs(g.head_radius - geo.head_radius),
-        _angle(g.neck_axis, rot @ geo.axis),
-        _angle(g.shaft_axis, rot @ np.array([0.0, 0.0, -1.0])),
+        float(np.linalg.norm(g.head_centre - truth["head"])),
+        abs(g.head_radius - truth["head_radius"]),
+        _angle(g.neck_axis, truth["neck"]),
+        _angle(g.shaft_axis, truth["shaft"]),
         dt,
     )
 

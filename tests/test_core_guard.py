@@ -2245,6 +2245,69 @@ def _recipes_triangulate() -> dict[str, Recipe]:
     return r
 
 
+def _base_limbs() -> dict[str, Any]:
+    """Two lines of 6 samples (a ring of 12 around the model's centre) scored in the first
+    reconstruction view's image gradient."""
+    view = _recon_views()[0]
+    gy, gx = np.gradient(_recon_images()[0])
+    centre = _fit_model().mean.reshape(-1, 3).mean(axis=0)
+    a = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    limbs = centre + 20.0 * np.c_[np.cos(a), np.sin(a), np.zeros(12)]
+    return {
+        "view": view._core,
+        "gx": np.ascontiguousarray(gx),
+        "gy": np.ascontiguousarray(gy),
+        "limbs": limbs,
+        "inner": np.tile(centre, (12, 1)),
+        "keep": np.ones(12, dtype=bool),
+        "samples": 6,
+        "sign": 1.0,
+        "max_weight": 4.0,
+    }
+
+
+def _check_limbs(out: Any, a: dict[str, Any]) -> None:
+    n = _rows(a, "limbs", 3)
+    assert _rows(a, "inner", 3) == n, "succeeded with inner points not one per sample"
+    assert _shape_of(a, "keep") == (n,), "succeeded with a keep mask not one per sample"
+    assert _shape_of(a, "gx") == _shape_of(a, "gy"), "succeeded with gradients of two shapes"
+    assert a["samples"] >= 2 and n % a["samples"] == 0, "succeeded with partial lines"
+    v, w = out
+    _arr(v, (n,), "agreement")
+    _arr(w, (n,), "weight")
+    assert ((v >= 0) & (v <= 1)).all() and ((w >= 0) & (w <= a["max_weight"])).all()
+
+
+def _recipes_limbs() -> dict[str, Recipe]:
+    r = _view_arg_recipes("view")
+    for name in ("gx", "gy"):
+        wrong = {
+            "other_shape": lambda x: np.ascontiguousarray(x[:, :-1]),
+            "1d": lambda x: np.ascontiguousarray(x).ravel(),
+            "3d": lambda x: np.ascontiguousarray(x)[None],
+        }
+        r.update(_array_recipes(name, 2, wrong))
+    # a point that is not finite is a sample not seen (weight 0), not an error
+    for name in ("limbs", "inner"):
+        r.update(_points_recipes(name, nan=OK, inf=OK))
+        r[f"{name}_fewer"] = Recipe(_mod(name, lambda x: np.ascontiguousarray(x[:-1])), RAISE)
+    r["keep_fewer"] = Recipe(_mod("keep", lambda k: np.ascontiguousarray(k[:-1])), RAISE)
+    r["keep_2d"] = Recipe(_mod("keep", lambda k: k.reshape(2, 6)), RAISE)
+    r["keep_float"] = Recipe(_mod("keep", lambda k: k.astype(np.float64)), RAISE)
+    r["keep_none"] = Recipe(_val("keep", None), RAISE)
+    r["keep_all_false"] = Recipe(_mod("keep", np.zeros_like), OK)
+    r["samples_zero"] = Recipe(_val("samples", 0), RAISE)
+    r["samples_one"] = Recipe(_val("samples", 1), RAISE)
+    r["samples_not_dividing"] = Recipe(_val("samples", 5), RAISE)
+    r["samples_negative"] = Recipe(_val("samples", -1), RAISE, overflow=True)
+    r["samples_none"] = Recipe(_val("samples", None), RAISE)
+    r.update(_float_recipes("sign", zero=RAISE, negative=OK))
+    r["sign_half"] = Recipe(_val("sign", 0.5), RAISE)
+    r.update(_float_recipes("max_weight", zero=RAISE, negative=RAISE))
+    r.update(_extra_arg())
+    return r
+
+
 def _base_reconstruct() -> dict[str, Any]:
     m = _fit_model()
     return {
@@ -2515,6 +2578,7 @@ SPECS: dict[str, Spec] = {
         _base_gc, _check_similarity(-1.0, 1.0), _recipes_images(2, mask=False, extra={})
     ),
     "mutual_information": Spec(_base_mi, _check_similarity(0.0, math.inf), _recipes_mi()),
+    "limb_agreement": Spec(_base_limbs, _check_limbs, _recipes_limbs()),
     # GridCore
     "GridCore": Spec(_base_grid_new, _check_grid_new, _recipes_grid_new(), _grid_fp),
     "GridCore.index_to_world": Spec(

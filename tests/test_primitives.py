@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import shapeatlas as sa
-from shapeatlas.synth import _geometry
+from shapeatlas.synth import _turned_femur_scan
 
 
 def _rotation(axis, degrees):
@@ -33,22 +33,7 @@ def _views(centre, size=256, pixel=1.2):
 def _scan(seed):
     """A femur scan (its own tessellation) moved by a random rotation of up to 15° and a shift
     of up to 8 mm, in a soft-tissue box; two noisy DRRs 90° apart; and the true primitives."""
-    scans, params = sa.synth.femur_scans(1, seed=100 + seed)
-    p = {k: float(v[0]) for k, v in params.items()}
-    geo = _geometry(p)
-    rng = np.random.default_rng(seed)
-    rot = _rotation(rng.standard_normal(3), rng.uniform(0.0, 15.0))
-    shift = rng.uniform(-8.0, 8.0, 3)
-    v = scans[0].vertices
-    centre = v.mean(axis=0)
-    moved = sa.Mesh((v - centre) @ rot.T + centre + shift, scans[0].faces)
-    truth = {
-        "head": (geo.head - centre) @ rot.T + centre + shift,
-        "head_radius": geo.head_radius,
-        "neck": rot @ geo.axis,
-        "shaft": rot @ np.array([0.0, 0.0, -1.0]),
-        "neck_shaft_angle": p["neck_shaft_angle"],
-    }
+    moved, centre, truth = _turned_femur_scan(seed)
     views = _views(centre)
     ct = sa.synth.ct_phantom(moved, spacing=1.0, margin=30.0)
     images = [
@@ -186,3 +171,78 @@ def test_errors_name_the_argument():
         sa.FemurPrimitives(
             np.zeros(3), -2.0, np.ones(3), [1.0, 0, 0], np.ones(2), np.ones(3), [0, 0, 1.0], 9.0
         )
+
+
+def _score_numpy(vd, x, inner, keep, sigma, sign):
+    """The observation model in numpy (how femur_primitives scored before the core did):
+    the oracle of ``_core.limb_agreement``."""
+    from scipy import ndimage
+
+    def project(p):
+        h = p @ vd.view.matrix[:, :3].T + vd.view.matrix[:, 3]
+        ok = h[..., 2] > 0
+        uv = h[..., :2] / np.where(ok, h[..., 2], 1.0)[..., None]
+        return np.where(ok[..., None], uv, 0.0), ok
+
+    uv, ok = project(x)
+    c, ok2 = project(np.broadcast_to(inner, x.shape))
+    t = np.zeros_like(uv)
+    t[..., 1:-1, :] = uv[..., 2:, :] - uv[..., :-2, :]
+    t[..., 0, :] = uv[..., 1, :] - uv[..., 0, :]
+    t[..., -1, :] = uv[..., -1, :] - uv[..., -2, :]
+    length = 0.5 * np.linalg.norm(t, axis=-1)
+    length[..., 0] *= 2.0
+    length[..., -1] *= 2.0
+    n = np.stack([t[..., 1], -t[..., 0]], axis=-1)
+    flip = np.einsum("...i,...i->...", n, uv - c) < 0
+    n = np.where(flip[..., None], -n, n)
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    gx, gy = vd.grads[sigma]
+    h, w = gx.shape
+    inside = (uv[..., 0] >= 0) & (uv[..., 0] <= w - 1) & (uv[..., 1] >= 0)
+    inside &= uv[..., 1] <= h - 1
+    flat = uv.reshape(-1, 2)
+    coords = np.array([flat[:, 1], flat[:, 0]])
+    sx = ndimage.map_coordinates(gx, coords, order=1, mode="nearest").reshape(uv.shape[:-1])
+    sy = ndimage.map_coordinates(gy, coords, order=1, mode="nearest").reshape(uv.shape[:-1])
+    mag = np.hypot(sx, sy)
+    cos = -sign * (sx * n[..., 0] + sy * n[..., 1]) / np.maximum(mag, 1e-12)
+    v = np.maximum(cos, 0.0) ** 2 * np.tanh(mag)
+    wt = np.where(ok & ok2 & np.broadcast_to(keep, ok.shape), np.minimum(length, 4.0), 0.0)
+    return np.where(inside, v, 0.0), wt
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_limb_agreement_matches_numpy(sign):
+    """The core's edge agreement of limb samples equals the numpy observation model to
+    rounding: tubes and spheres of random particles (some partly outside the image, some
+    samples behind the source), masks, both polarities."""
+    from shapeatlas.primitives import _sphere_limb, _tube_limbs, _ViewData
+
+    rng = np.random.default_rng(7)
+    centre = np.array([10.0, -5.0, 3.0])
+    view = _views(centre, size=96, pixel=3.0)[0]
+    yy, xx = np.mgrid[:96, :96]
+    image = np.exp(-((xx - 40.0) ** 2 + (yy - 55.0) ** 2) / 300.0) + 0.05 * rng.random((96, 96))
+    vd = _ViewData(image, view, (2.0,))
+    p = 40
+    a = centre + rng.normal(scale=60.0, size=(p, 3))
+    d = rng.normal(size=(p, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t = np.linspace(-80.0, 80.0, 33)[None, :] + rng.uniform(-5, 5, (p, 1))
+    r = np.broadcast_to(rng.uniform(5.0, 20.0, (p, 1)), t.shape)
+    limb, axis = _tube_limbs(a, d, t, r, vd.source)
+    limb[0, 0, :5] = vd.source - 100.0 * (centre - vd.source)  # behind the source
+    keep = rng.random(limb.shape[:-1]) > 0.2
+    got = vd.score(limb, axis, keep, 2.0, sign)
+    want = _score_numpy(vd, limb, axis, keep, 2.0, sign)
+    assert (want[1] == 0).any() and (want[0] > 0.1).any()
+    for g, w in zip(got, want, strict=True):
+        assert g.shape == w.shape
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+    ring, inner = _sphere_limb(a, rng.uniform(10.0, 30.0, p), vd.source, 24)
+    keep = np.ones(ring.shape[:-1], dtype=bool)
+    got = vd.score(ring[:, None], inner[:, None], keep[:, None], 2.0, sign)
+    want = _score_numpy(vd, ring[:, None], inner[:, None], keep[:, None], 2.0, sign)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)

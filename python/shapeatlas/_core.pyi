@@ -34,6 +34,7 @@ __all__ = [
     "gradient_correlation",
     "icp",
     "kernels",
+    "limb_agreement",
     "mutual_information",
     "ncc",
     "nonrigid_default_schedule",
@@ -456,3 +457,14 @@ def gradient_correlation(a: _F64, b: _F64) -> float: ...
 def mutual_information(
     a: _F64, b: _F64, bins: int, mask: NDArray[np.bool_] | None = None
 ) -> float: ...
+def limb_agreement(
+    view: ViewCore,
+    gx: _F64,
+    gy: _F64,
+    limbs: _F64,
+    inner: _F64,
+    keep: NDArray[np.bool_],
+    samples: int,
+    sign: float,
+    max_weight: float,
+) -> tuple[_F64, _F64]: ...

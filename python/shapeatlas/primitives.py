@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _core
 from ._checks import check_positive_int
 from ._core import ShapeatlasError
 from .model import ShapeModel, check_surface_model
@@ -198,6 +199,7 @@ _N_NECK = 12
 _N_HEAD = 48
 _W_NECK = 100.0  # the neck's and the head's weights (about their silhouettes' length, px)
 _W_HEAD = 180.0
+_MAX_LENGTH = 4.0  # px: the most a limb sample weighs (its length in the image)
 _BLEND = 3.0  # mm: samples this close inside another primitive are dropped too
 
 
@@ -209,7 +211,6 @@ class _ViewData:
 
         self.view = view
         self.source = np.asarray(view.source, dtype=np.float64)
-        self.P = np.asarray(view.matrix, dtype=np.float64)
         self.grads: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         img = np.asarray(image, dtype=np.float64)
         for s in sigmas:
@@ -223,15 +224,7 @@ class _ViewData:
             ref = max(3.0 * float(np.median(mag)), 0.02 * float(np.percentile(mag, 99)))
             if not ref > 0:
                 raise ShapeatlasError("Expected `images` with some contrast, got a flat image")
-            self.grads[s] = (gx / ref, gy / ref)
-
-    def project(self, x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """Pixels (..., 2) of points (..., 3), and whether they are in front of the source."""
-        h = x @ self.P[:, :3].T + self.P[:, 3]
-        w = h[..., 2]
-        ok = w > 1e-9
-        w = np.where(ok, w, 1.0)
-        return h[..., :2] / w[..., None], ok
+            self.grads[s] = (np.ascontiguousarray(gx / ref), np.ascontiguousarray(gy / ref))
 
     def score(
         self,
@@ -245,44 +238,20 @@ class _ViewData:
         sample's weight (its length in the image, px, capped; zero where not scored);
         ``inner (..., 3)`` is a point on the inside of each (its projection fixes the outward
         normal's side); ``keep`` masks the samples on the union's surface."""
-        from scipy import ndimage
-
-        uv, ok = self.project(x)
-        c, ok2 = self.project(inner)
-        # the silhouette's 2D normal: the limb's tangent from neighbouring samples (axis -2)
-        t = np.zeros_like(uv)
-        t[..., 1:-1, :] = uv[..., 2:, :] - uv[..., :-2, :]
-        t[..., 0, :] = uv[..., 1, :] - uv[..., 0, :]
-        t[..., -1, :] = uv[..., -1, :] - uv[..., -2, :]
-        # each sample weighs its length in the image (px): a line integral of the agreement,
-        # so that a part seen end-on does not count the same pixels many times
-        length = 0.5 * np.linalg.norm(t, axis=-1)
-        length[..., 0] *= 2.0
-        length[..., -1] *= 2.0
-        n = np.stack([t[..., 1], -t[..., 0]], axis=-1)
-        out = uv - c
-        flip = np.einsum("...i,...i->...", n, out) < 0
-        n = np.where(flip[..., None], -n, n)
-        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+        shape = x.shape[:-1]
         gx, gy = self.grads[sigma]
-        h, w = gx.shape
-        inside = (uv[..., 0] >= 0) & (uv[..., 0] <= w - 1) & (uv[..., 1] >= 0)
-        inside &= uv[..., 1] <= h - 1
-        flat = uv.reshape(-1, 2)
-        coords = np.array([flat[:, 1], flat[:, 0]])
-        sx = ndimage.map_coordinates(gx, coords, order=1, mode="nearest").reshape(uv.shape[:-1])
-        sy = ndimage.map_coordinates(gy, coords, order=1, mode="nearest").reshape(uv.shape[:-1])
-        # bright inside: the intensity falls outwards, i.e. the gradient points inwards
-        # the agreement is the edge's presence (its strength, saturating) times how well its
-        # direction matches the silhouette's normal: a strong edge crossed at an angle (a
-        # box's, a table's) does not count as one met along the normal
-        mag = np.hypot(sx, sy)
-        cos = -sign * (sx * n[..., 0] + sy * n[..., 1]) / np.maximum(mag, 1e-12)
-        v = np.maximum(cos, 0.0) ** 2 * np.tanh(mag)
-        # (a sample outside the image keeps its weight and scores zero: a primitive is not
-        # made better by leaving the field of view)
-        wt = np.where(ok & ok2 & keep, np.minimum(length, 4.0), 0.0)
-        return np.where(inside, v, 0.0), wt
+        v, w = _core.limb_agreement(
+            self.view._core,
+            gx,
+            gy,
+            np.ascontiguousarray(x.reshape(-1, 3)),
+            np.ascontiguousarray(np.broadcast_to(inner, x.shape).reshape(-1, 3)),
+            np.ascontiguousarray(np.broadcast_to(keep, shape).reshape(-1)),
+            shape[-1],
+            sign,
+            _MAX_LENGTH,
+        )
+        return v.reshape(shape), w.reshape(shape)
 
 
 def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -351,34 +320,41 @@ class _Scorer:
         self.sign = sign
         self.extent = extent
 
-    def _shaft(self, X, stage: int, vd: _ViewData, sigma: float) -> tuple[Any, Any]:
-        c, d, rs = X[:, _C], X[:, _D], X[:, _RS]
+    def _shaft_line(self, X, vd: _ViewData, sigma: float) -> tuple[Any, Any]:
+        """The shaft alone, before the neck is placed: the whole axis line through the field
+        of view."""
         p = len(X)
-        if stage == 0:
-            n = int(2 * self.extent / _SHAFT_STEP) + 1
-            t = np.broadcast_to(np.linspace(-self.extent, self.extent, n), (p, n))
-            a = c
-            dd = d
-        else:
-            # the half line distal of the neck's foot, from 1.5 shaft radii below it
-            j = X[:, _J]
-            foot = np.einsum("pk,pk->p", j - c, d)
-            a = c + foot[:, None] * d
-            h = X[:, _H]
-            distal = np.where((np.einsum("pk,pk->p", h - j, d) > 0)[:, None], -d, d)
-            n = int(self.extent / _SHAFT_STEP) + 1
-            t = np.broadcast_to(np.linspace(0.0, self.extent, n), (p, n)) + 1.5 * rs[:, None]
-            dd = distal
+        n = int(2 * self.extent / _SHAFT_STEP) + 1
+        t = np.broadcast_to(np.linspace(-self.extent, self.extent, n), (p, n))
+        return self._tube(X[:, _C], X[:, _D], t, X[:, _RS], None, vd, sigma)
+
+    def _shaft_distal(self, X, vd: _ViewData, sigma: float) -> tuple[Any, Any]:
+        """The shaft once the neck is placed: the half line distal of the neck's foot, from
+        1.5 shaft radii below it, less what lies inside the neck."""
+        c, d, rs = X[:, _C], X[:, _D], X[:, _RS]
+        j, h = X[:, _J], X[:, _H]
+        foot = np.einsum("pk,pk->p", j - c, d)
+        a = c + foot[:, None] * d
+        distal = np.where((np.einsum("pk,pk->p", h - j, d) > 0)[:, None], -d, d)
+        n = int(self.extent / _SHAFT_STEP) + 1
+        t = np.broadcast_to(np.linspace(0.0, self.extent, n), (len(X), n)) + 1.5 * rs[:, None]
+        return self._tube(a, distal, t, rs, X, vd, sigma)
+
+    def _tube(self, a, d, t, rs, neck_of, vd: _ViewData, sigma: float) -> tuple[Any, Any]:
+        """Score the shaft's limbs (axis points a, directions d, stations t, radii rs), less
+        the samples inside the neck of particles ``neck_of`` (None: no neck yet)."""
         r = np.broadcast_to(rs[:, None], t.shape)
-        limb, axis = _tube_limbs(a, dd, t, r, vd.source)
+        limb, axis = _tube_limbs(a, d, t, r, vd.source)
         keep = np.ones(limb.shape[:-1], dtype=bool)
-        if stage >= 1:
-            j, h = X[:, _J], X[:, _H]
+        if neck_of is not None:
+            j, h = neck_of[:, _J], neck_of[:, _H]
             nl = np.linalg.norm(h - j, axis=-1)
-            keep &= ~_inside_tube(limb, j, _unit(h - j), nl, X[:, _RB], X[:, _RT])
+            keep &= ~_inside_tube(limb, j, _unit(h - j), nl, neck_of[:, _RB], neck_of[:, _RT])
         return vd.score(limb, axis, keep, sigma, self.sign)
 
-    def _neck(self, X, stage: int, vd: _ViewData, sigma: float) -> tuple[Any, Any]:
+    def _neck(self, X, vd: _ViewData, sigma: float, *, head: bool) -> tuple[Any, Any]:
+        """The neck's limbs, less the samples inside the shaft and, with ``head``, inside the
+        head sphere (not yet placed while the neck is sampled)."""
         j, h = X[:, _J], X[:, _H]
         v = h - j
         nl = np.linalg.norm(v, axis=-1)
@@ -397,7 +373,7 @@ class _Scorer:
         up = np.where(np.einsum("pk,pk->p", v, d) > 0, 1.0, -1.0)
         above = up[:, None, None] * (along - foot[:, None, None]) > rs[:, None, None]
         keep &= (radial > rs[:, None, None] + _BLEND) | above
-        if stage >= 2:
+        if head:
             keep &= ~_inside_sphere(limb, h[:, None, None, :], X[:, _RH][:, None, None])
         return vd.score(limb, axis, keep, sigma, self.sign)
 
@@ -417,7 +393,7 @@ class _Scorer:
         the other's is not the bone."""
         parts: list[list[NDArray[np.float64]]] = [[], [], []]
         for vd in self.views:
-            v, w = self._shaft(X, stage, vd, sigma)
+            v, w = (self._shaft_line if stage == 0 else self._shaft_distal)(X, vd, sigma)
             s = v * w
             # a shaft is a pair of parallel edges: each station scores the geometric mean of
             # its two limbs (one strong edge and nothing opposite is not a bone)
@@ -426,7 +402,7 @@ class _Scorer:
                 # a pair of edges too; the neck and the head score their mean agreement
                 # (times a fixed weight, about their length in pixels): a longer neck or a
                 # larger head must not score more by its size alone
-                v, w = self._neck(X, stage, vd, sigma)
+                v, w = self._neck(X, vd, sigma, head=stage >= 2)
                 s = v * w
                 pair = np.sqrt(s[:, 0] * s[:, 1]).sum(axis=1)
                 parts[1].append(
@@ -457,8 +433,8 @@ class _Scorer:
         num = den = 0.0
         for vd in self.views:
             for v, w in (
-                self._shaft(X, 2, vd, sigma),
-                self._neck(X, 2, vd, sigma),
+                self._shaft_distal(X, vd, sigma),
+                self._neck(X, vd, sigma, head=True),
                 self._head(X, vd, sigma),
             ):
                 num += float((v * w).sum())
@@ -552,7 +528,7 @@ def _shaft_ends(scorer: _Scorer, x: NDArray[np.float64], sigma: float) -> tuple[
     the views): one end is the proximal end of the shaft, near the neck."""
     per_view = []
     for vd in scorer.views:
-        v, w = scorer._shaft(x[None], 0, vd, sigma)
+        v, w = scorer._shaft_line(x[None], vd, sigma)
         per_view.append(np.sqrt(v[0, 0] * v[0, 1]) * (w[0, 0] > 0) * (w[0, 1] > 0))
     station = np.mean(per_view, axis=0)
     t = np.linspace(-scorer.extent, scorer.extent, len(station))
@@ -737,7 +713,9 @@ def femur_primitives(
     s = scorer(X, 2, sigmas[2])
     b = X[int(np.argmax(s))]
     if not np.isfinite(s.max()) or s.max() <= 0:
-        raise ShapeatlasError("femur_primitives found no femur in `images` (no edge agreement)")
+        raise ShapeatlasError(
+            "Expected `images` to show a femur (no edge agrees with any silhouette)"
+        )
     c, d, j, h = b[_C], b[_D], b[_J], b[_H]
     if (h - j) @ d > 0:
         d = -d

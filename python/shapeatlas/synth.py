@@ -503,6 +503,39 @@ def femur_scans(
     return meshes, params
 
 
+def _turned_femur_scan(
+    seed: int, degrees: float = 15.0, shift: float = 8.0
+) -> tuple[Any, Any, dict]:
+    """One femur scan (:func:`femur_scans`, seed ``100 + seed``) turned about its centroid by
+    a random rotation of up to ``degrees`` and moved by up to ``shift`` mm per axis; returns
+    the moved :class:`shapeatlas.Mesh`, the scan's centroid before the move, and its true
+    primitives after it (``head`` centre, ``head_radius``, ``neck`` and ``shaft`` axes,
+    ``neck_shaft_angle``), for the tests and benchmarks of :mod:`shapeatlas.primitives`."""
+    from scipy.spatial.transform import Rotation
+
+    from .mesh import Mesh
+
+    scans, params = femur_scans(1, seed=100 + seed)
+    p = {k: float(v[0]) for k, v in params.items()}
+    geo = _geometry(p)
+    rng = np.random.default_rng(seed)
+    axis = rng.standard_normal(3)
+    angle = np.deg2rad(rng.uniform(0.0, degrees))
+    rot = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+    move = rng.uniform(-shift, shift, 3)
+    v = scans[0].vertices
+    centre = v.mean(axis=0)
+    moved = Mesh((v - centre) @ rot.T + centre + move, scans[0].faces)
+    truth = {
+        "head": (geo.head - centre) @ rot.T + centre + move,
+        "head_radius": geo.head_radius,
+        "neck": rot @ geo.axis,
+        "shaft": rot @ np.array([0.0, 0.0, -1.0]),
+        "neck_shaft_angle": p["neck_shaft_angle"],
+    }
+    return moved, centre, truth
+
+
 def ct_phantom(
     mesh: MeshLike,
     *,

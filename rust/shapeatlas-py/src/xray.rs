@@ -585,6 +585,62 @@ fn triangulate<'py>(
     Ok(vec1_to_py(py, x.to_vec()))
 }
 
+fn rows3(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<[f64; 3]>> {
+    if a.shape()[1] != 3 {
+        return Err(err(format!(
+            "Expected `{name}` to have shape (n, 3), got ({}, {})",
+            a.shape()[0],
+            a.shape()[1]
+        )));
+    }
+    Ok(slice2(a, name)?
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect())
+}
+
+/// Edge agreement `(N,)` and weight `(N,)` of limb samples `limbs (N, 3)` (lines of
+/// `samples` points) against the gradient field `gx, gy (H, W)` seen in `view`; `inner
+/// (N, 3)` a point inside each sample, `keep (N,)` the samples on the union's surface
+/// (`shapeatlas::xray::limb_agreement`).
+#[pyfunction]
+#[pyo3(signature = (view, gx, gy, limbs, inner, keep, samples, sign, max_weight))]
+#[allow(clippy::too_many_arguments)]
+fn limb_agreement<'py>(
+    py: Python<'py>,
+    view: &ViewCore,
+    gx: PyReadonlyArray2<'py, f64>,
+    gy: PyReadonlyArray2<'py, f64>,
+    limbs: PyReadonlyArray2<'py, f64>,
+    inner: PyReadonlyArray2<'py, f64>,
+    keep: PyReadonlyArray1<'py, bool>,
+    samples: usize,
+    sign: f64,
+    max_weight: f64,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    let (h, w) = (gx.shape()[0], gx.shape()[1]);
+    if gy.shape() != gx.shape() {
+        return Err(err(format!(
+            "Expected `gy` to have shape ({h}, {w}) like `gx`, got ({}, {})",
+            gy.shape()[0],
+            gy.shape()[1]
+        )));
+    }
+    let field = xray::GradientField {
+        gx: slice2(&gx, "gx")?,
+        gy: slice2(&gy, "gy")?,
+        width: w,
+        height: h,
+    };
+    let (l, c) = (rows3(&limbs, "limbs")?, rows3(&inner, "inner")?);
+    let k = crate::conv::slice1(&keep, "keep")?;
+    let v = &view.inner;
+    let r = detached(py, || {
+        xray::limb_agreement(v, &field, &l, &c, k, samples, sign, max_weight)
+    })?;
+    Ok((vec1_to_py(py, r.agreement), vec1_to_py(py, r.weight)))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ViewCore>()?;
     m.add_function(wrap_pyfunction!(silhouette, m)?)?;
@@ -596,5 +652,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(ncc, m)?)?;
     m.add_function(wrap_pyfunction!(gradient_correlation, m)?)?;
     m.add_function(wrap_pyfunction!(mutual_information, m)?)?;
+    m.add_function(wrap_pyfunction!(limb_agreement, m)?)?;
     Ok(())
 }

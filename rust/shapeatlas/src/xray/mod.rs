@@ -1,11 +1,13 @@
 //! X-ray engines: calibrated views (`view.rs`), projected silhouettes with 2D–3D
 //! correspondence (`silhouette.rs`), triangle-mask rasterization (`mask.rs`), digitally
 //! reconstructed radiographs (`drr.rs`), image similarity measures (`similarity.rs`), contour
-//! extraction (`contour_extraction.rs`), triangulation (`triangulate.rs`) and contour-based
+//! extraction (`contour_extraction.rs`), the edge agreement of primitives' limbs
+//! (`limb_agreement.rs`), triangulation (`triangulate.rs`) and contour-based
 //! 2D/3D reconstruction (`reconstruct.rs`).
 
 mod contour_extraction;
 mod drr;
+mod limb_agreement;
 mod mask;
 mod reconstruct;
 mod silhouette;
@@ -18,6 +20,7 @@ pub use contour_extraction::{
     Polarity,
 };
 pub use drr::{drr, Attenuation, DrrMethod, DrrOptions, MU_WATER};
+pub use limb_agreement::{limb_agreement, GradientField, LimbScores};
 pub use mask::project_mask;
 pub use reconstruct::{reconstruct_from_contours, ReconstructOptions, XrayFit, XrayImage};
 pub use silhouette::{silhouette, silhouette_packed, Contour, PackedSilhouette};
