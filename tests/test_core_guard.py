@@ -2308,6 +2308,52 @@ def _recipes_limbs() -> dict[str, Recipe]:
     return r
 
 
+def _base_tubes() -> dict[str, Any]:
+    """Three tubes of 4 stations seen from a source 700 mm away."""
+    rng = _rng()
+    d = rng.normal(size=(3, 3))
+    return {
+        "source": np.array([0.0, -700.0, 0.0]),
+        "points": rng.normal(scale=10.0, size=(3, 3)),
+        "directions": d / np.linalg.norm(d, axis=1, keepdims=True),
+        "stations": np.tile(np.linspace(-20.0, 20.0, 4), (3, 1)),
+        "radii": np.full((3, 4), 8.0),
+    }
+
+
+def _check_tubes(out: Any, a: dict[str, Any]) -> None:
+    p = _rows(a, "points", 3)
+    assert _rows(a, "directions", 3) == p, "succeeded with directions not one per point"
+    sh = _shape_of(a, "stations")
+    assert sh[0] == p and _shape_of(a, "radii") == sh, "succeeded with stations/radii mismatch"
+    limbs, axis = out
+    _arr(limbs, (2 * p * sh[1], 3), "limbs")
+    _arr(axis, (2 * p * sh[1], 3), "axis")
+    assert np.isfinite(limbs).all() and np.isfinite(axis).all()
+
+
+def _recipes_tubes() -> dict[str, Recipe]:
+    r = _vec3_recipes("source")
+    r.update(_points_recipes("points"))
+    r.update(_points_recipes("directions"))
+    r["directions_fewer"] = Recipe(
+        _mod("directions", lambda x: np.ascontiguousarray(x[:-1])), RAISE
+    )
+    for name in ("stations", "radii"):
+        wrong = {
+            "fewer_rows": lambda x: np.ascontiguousarray(x[:-1]),
+            "fewer_columns": lambda x: np.ascontiguousarray(x[:, :-1]),
+            "1d": lambda x: np.ascontiguousarray(x).ravel(),
+            "3d": lambda x: np.ascontiguousarray(x)[None],
+        }
+        r.update(_array_recipes(name, 2, wrong))
+    r["both_no_columns"] = Recipe(
+        _many(stations=lambda a: np.zeros((3, 0)), radii=lambda a: np.zeros((3, 0))), RAISE
+    )
+    r.update(_extra_arg())
+    return r
+
+
 def _base_reconstruct() -> dict[str, Any]:
     m = _fit_model()
     return {
@@ -2579,6 +2625,7 @@ SPECS: dict[str, Spec] = {
     ),
     "mutual_information": Spec(_base_mi, _check_similarity(0.0, math.inf), _recipes_mi()),
     "limb_agreement": Spec(_base_limbs, _check_limbs, _recipes_limbs()),
+    "tube_limbs": Spec(_base_tubes, _check_tubes, _recipes_tubes()),
     # GridCore
     "GridCore": Spec(_base_grid_new, _check_grid_new, _recipes_grid_new(), _grid_fp),
     "GridCore.index_to_world": Spec(

@@ -246,3 +246,41 @@ def test_limb_agreement_matches_numpy(sign):
     want = _score_numpy(vd, ring[:, None], inner[:, None], keep[:, None], 2.0, sign)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+
+
+def test_tube_limbs_match_numpy():
+    """The core's limb lines of tubes equal the numpy construction (how femur_primitives made
+    them before the core did) to rounding, cones and cylinders, some with a radius larger
+    than the distance to the source's line (clamped)."""
+    from shapeatlas.primitives import _tube_limbs
+
+    rng = np.random.default_rng(3)
+    p, n = 50, 17
+    s = np.array([3.0, -650.0, 20.0])
+    a = rng.normal(scale=40.0, size=(p, 3))
+    d = rng.normal(size=(p, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t = np.linspace(-60.0, 60.0, n)[None, :] + rng.uniform(-5, 5, (p, 1))
+    r = rng.uniform(5.0, 25.0, (p, 1)) * np.linspace(1.0, 0.7, n)[None, :]
+    r[0] = 1e4  # wider than the distance to the source: clamped
+    got = _tube_limbs(a, d, t, r, s)
+    ax = a[:, None, :] + t[..., None] * d[:, None, :]
+    w = s - ax
+    w = w - np.einsum("ptk,pk->pt", w, d)[..., None] * d[:, None, :]
+    rho = np.linalg.norm(w, axis=-1)
+    wu = w / np.maximum(rho, 1e-9)[..., None]
+    b = np.cross(d[:, None, :], wu)
+    ca = np.clip(r / np.maximum(rho, 1e-9), 0.0, 0.999)
+    sa = np.sqrt(1.0 - ca * ca)
+    rad = r[..., None]
+    left = ax + rad * (ca[..., None] * wu + sa[..., None] * b)
+    right = ax + rad * (ca[..., None] * wu - sa[..., None] * b)
+    want = np.stack([left, right], axis=1), np.stack([ax, ax], axis=1)
+    for g, w_ in zip(got, want, strict=True):
+        assert g.shape == (p, 2, n, 3)
+        np.testing.assert_allclose(g, w_, rtol=1e-12, atol=1e-9)
+    # broadcast (read-only, strided) stations and radii as femur_primitives passes them
+    tb = np.broadcast_to(np.linspace(-60.0, 60.0, n), (p, n))
+    rb = np.broadcast_to(np.full((p, 1), 9.0), (p, n))
+    limbs, axis = _tube_limbs(a, d, tb, rb, s)
+    np.testing.assert_allclose(np.linalg.norm(limbs - axis, axis=-1), 9.0, rtol=1e-12)

@@ -48,6 +48,7 @@ __all__ = [
     "blend_skinning",
     "silhouette",
     "triangulate",
+    "tube_limbs",
 ]
 
 class ShapeatlasError(ValueError): ...
@@ -467,4 +468,7 @@ def limb_agreement(
     samples: int,
     sign: float,
     max_weight: float,
+) -> tuple[_F64, _F64]: ...
+def tube_limbs(
+    source: _F64, points: _F64, directions: _F64, stations: _F64, radii: _F64
 ) -> tuple[_F64, _F64]: ...

@@ -281,19 +281,17 @@ def _sphere_limb(h, r, s, k: int) -> tuple[NDArray[np.float64], NDArray[np.float
 
 def _tube_limbs(a, d, t, r, s) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The two limb lines (P, 2, T, 3) of tubes with axis points a (P, 3), unit directions
-    d (P, 3), stations t (P, T) and radii r (P, T), seen from s; and their axis points."""
-    ax = a[:, None, :] + t[..., None] * d[:, None, :]  # (P, T, 3)
-    w = s - ax
-    w = w - np.einsum("ptk,pk->pt", w, d)[..., None] * d[:, None, :]
-    rho = np.linalg.norm(w, axis=-1)
-    wu = w / np.maximum(rho, 1e-9)[..., None]
-    b = np.cross(d[:, None, :], wu)
-    ca = np.clip(r / np.maximum(rho, 1e-9), 0.0, 0.999)
-    sa = np.sqrt(1.0 - ca * ca)
-    rad = r[..., None]
-    left = ax + rad * (ca[..., None] * wu + sa[..., None] * b)
-    right = ax + rad * (ca[..., None] * wu - sa[..., None] * b)
-    return np.stack([left, right], axis=1), np.stack([ax, ax], axis=1)
+    d (P, 3), stations t (P, T) and radii r (P, T), seen from s; and their axis points
+    (:func:`_core.tube_limbs`)."""
+    p, n = np.shape(t)
+    limbs, axis = _core.tube_limbs(
+        np.asarray(s, dtype=np.float64),
+        np.ascontiguousarray(a, dtype=np.float64),
+        np.ascontiguousarray(d, dtype=np.float64),
+        np.ascontiguousarray(t, dtype=np.float64),
+        np.ascontiguousarray(r, dtype=np.float64),
+    )
+    return limbs.reshape(p, 2, n, 3), axis.reshape(p, 2, n, 3)
 
 
 def _inside_sphere(x, h, r):

@@ -641,6 +641,41 @@ fn limb_agreement<'py>(
     Ok((vec1_to_py(py, r.agreement), vec1_to_py(py, r.weight)))
 }
 
+/// The two limb lines `(P·2·T, 3)` of tubes seen from `source (3,)` and their axis points:
+/// axis `points (P, 3)`, unit `directions (P, 3)`, `stations (P, T)` and `radii (P, T)`
+/// (`shapeatlas::xray::tube_limbs`).
+#[pyfunction]
+fn tube_limbs<'py>(
+    py: Python<'py>,
+    source: PyReadonlyArray1<'py, f64>,
+    points: PyReadonlyArray2<'py, f64>,
+    directions: PyReadonlyArray2<'py, f64>,
+    stations: PyReadonlyArray2<'py, f64>,
+    radii: PyReadonlyArray2<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    let s = fixed1::<3>(&source, "source")?;
+    let (a, d) = (
+        crate::conv::points::<3>(&points, "points")?,
+        crate::conv::points::<3>(&directions, "directions")?,
+    );
+    let t = stations.shape()[1];
+    if radii.shape() != stations.shape() {
+        return Err(err(format!(
+            "Expected `radii` to have shape ({}, {t}) like `stations`, got ({}, {})",
+            stations.shape()[0],
+            radii.shape()[0],
+            radii.shape()[1]
+        )));
+    }
+    let (st, r) = (slice2(&stations, "stations")?, slice2(&radii, "radii")?);
+    let out = detached(py, || xray::tube_limbs(s, &a, &d, st, r, t))?;
+    let n = out.limbs.len();
+    Ok((
+        vec2_to_py(py, out.limbs.into_iter().flatten().collect(), n, 3)?,
+        vec2_to_py(py, out.axis.into_iter().flatten().collect(), n, 3)?,
+    ))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ViewCore>()?;
     m.add_function(wrap_pyfunction!(silhouette, m)?)?;
@@ -653,5 +688,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gradient_correlation, m)?)?;
     m.add_function(wrap_pyfunction!(mutual_information, m)?)?;
     m.add_function(wrap_pyfunction!(limb_agreement, m)?)?;
+    m.add_function(wrap_pyfunction!(tube_limbs, m)?)?;
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! correspondence (`silhouette.rs`), triangle-mask rasterization (`mask.rs`), digitally
 //! reconstructed radiographs (`drr.rs`), image similarity measures (`similarity.rs`), contour
 //! extraction (`contour_extraction.rs`), the edge agreement of primitives' limbs
-//! (`limb_agreement.rs`), triangulation (`triangulate.rs`) and contour-based
+//! (`limb_agreement.rs`) and the limb lines of tubes (`tube_limbs.rs`), triangulation (`triangulate.rs`) and contour-based
 //! 2D/3D reconstruction (`reconstruct.rs`).
 
 mod contour_extraction;
@@ -13,6 +13,7 @@ mod reconstruct;
 mod silhouette;
 mod similarity;
 mod triangulate;
+mod tube_limbs;
 mod view;
 
 pub use contour_extraction::{
@@ -26,4 +27,5 @@ pub use reconstruct::{reconstruct_from_contours, ReconstructOptions, XrayFit, Xr
 pub use silhouette::{silhouette, silhouette_packed, Contour, PackedSilhouette};
 pub use similarity::{gradient_correlation, mutual_information, normalized_cross_correlation};
 pub use triangulate::triangulate;
+pub use tube_limbs::{tube_limbs, TubeLimbs};
 pub use view::{Orientation, View};
