@@ -284,6 +284,15 @@ mod tests {
         (gx, gy)
     }
 
+    fn field<'a>(gx: &'a [f64], gy: &'a [f64]) -> GradientField<'a> {
+        GradientField {
+            gx,
+            gy,
+            width: 64,
+            height: 64,
+        }
+    }
+
     fn ring(radius_px: f64, t: usize) -> Vec<P3> {
         // points at z = 0 (focal 100 / 1000 = 0.1 px per mm)
         (0..t)
@@ -298,12 +307,7 @@ mod tests {
     fn rim_on_the_edge_agrees_and_off_it_does_not() {
         let v = view();
         let (gx, gy) = disc_field();
-        let f = GradientField {
-            gx: &gx,
-            gy: &gy,
-            width: 64,
-            height: 64,
-        };
+        let f = field(&gx, &gy);
         let t = 48;
         let on = ring(10.0, t);
         let off = ring(16.0, t);
@@ -334,12 +338,7 @@ mod tests {
     fn behind_the_source_and_outside_the_image() {
         let v = view();
         let (gx, gy) = disc_field();
-        let f = GradientField {
-            gx: &gx,
-            gy: &gy,
-            width: 64,
-            height: 64,
-        };
+        let f = field(&gx, &gy);
         let behind: Vec<P3> = (0..4).map(|k| [k as f64, 0.0, -2000.0]).collect();
         let far: Vec<P3> = (0..4).map(|k| [5000.0 + k as f64, 0.0, 0.0]).collect();
         let inner = vec![[0.0; 3]; 4];
@@ -356,12 +355,7 @@ mod tests {
     fn shapes_are_checked() {
         let v = view();
         let (gx, gy) = disc_field();
-        let f = GradientField {
-            gx: &gx,
-            gy: &gy,
-            width: 64,
-            height: 64,
-        };
+        let f = field(&gx, &gy);
         let p = ring(10.0, 6);
         let inner = vec![[0.0; 3]; 6];
         let keep = vec![true; 6];
