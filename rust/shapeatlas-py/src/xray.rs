@@ -654,10 +654,8 @@ fn tube_limbs<'py>(
     radii: PyReadonlyArray2<'py, f64>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let s = fixed1::<3>(&source, "source")?;
-    let (a, d) = (
-        crate::conv::points::<3>(&points, "points")?,
-        crate::conv::points::<3>(&directions, "directions")?,
-    );
+    // (finiteness is the core's check)
+    let (a, d) = (rows3(&points, "points")?, rows3(&directions, "directions")?);
     let t = stations.shape()[1];
     if radii.shape() != stations.shape() {
         return Err(err(format!(

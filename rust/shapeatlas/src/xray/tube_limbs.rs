@@ -66,30 +66,20 @@ pub fn tube_limbs(
             });
         }
     }
-    if !source.iter().all(|x| x.is_finite()) {
-        return Err(Error::NonFinite {
-            name: "source",
-            row: 0,
-        });
+    // the first non-finite value of each argument, by its row (a tube)
+    let first_bad =
+        |x: &[f64], per_row: usize| x.iter().position(|v| !v.is_finite()).map(|i| i / per_row);
+    for (name, row) in [
+        ("source", first_bad(&source, 3)),
+        ("points", first_bad(points.as_flattened(), 3)),
+        ("directions", first_bad(directions.as_flattened(), 3)),
+        ("stations", first_bad(stations, samples)),
+        ("radii", first_bad(radii, samples)),
+    ] {
+        if let Some(row) = row {
+            return Err(Error::NonFinite { name, row });
+        }
     }
-    let all_finite = |name: &'static str, x: &[f64]| match x.iter().position(|v| !v.is_finite()) {
-        Some(i) => Err(Error::NonFinite {
-            name,
-            row: i / samples,
-        }),
-        None => Ok(()),
-    };
-    for (name, x) in [("points", points), ("directions", directions)] {
-        all_finite(name, x.as_flattened()).map_err(|_| Error::NonFinite {
-            name,
-            row: x
-                .iter()
-                .position(|v| !v.iter().all(|c| c.is_finite()))
-                .unwrap_or(0),
-        })?;
-    }
-    all_finite("stations", stations)?;
-    all_finite("radii", radii)?;
     let t = samples;
     let mut limbs = vec![[0.0; 3]; 2 * p * t];
     let mut axis = vec![[0.0; 3]; 2 * p * t];
@@ -176,5 +166,17 @@ mod tests {
         assert!(e.to_string().contains("`directions`"), "{e}");
         let e = tube_limbs([0.0; 3], &[[0.0; 3]], &d, &[], &[], 0).unwrap_err();
         assert!(e.to_string().contains("`samples`"), "{e}");
+        let two = [[0.0; 3], [1.0, 0.0, f64::NAN]];
+        let e = tube_limbs([0.0; 3], &two, &[d[0], d[0]], &[1.0; 2], &[1.0; 2], 1).unwrap_err();
+        assert!(
+            e.to_string().contains("`points`") && e.to_string().contains("row 1"),
+            "{e}"
+        );
+        let e =
+            tube_limbs([0.0; 3], &two[..1], &d, &[1.0, f64::INFINITY], &[1.0; 2], 2).unwrap_err();
+        assert!(
+            e.to_string().contains("`stations`") && e.to_string().contains("row 0"),
+            "{e}"
+        );
     }
 }
