@@ -2354,6 +2354,51 @@ def _recipes_tubes() -> dict[str, Recipe]:
     return r
 
 
+def _base_inside_tubes() -> dict[str, Any]:
+    """Twelve points around three cones, four per cone."""
+    rng = _rng()
+    d = rng.normal(size=(3, 3))
+    return {
+        "points": rng.normal(scale=10.0, size=(12, 3)),
+        "samples": 4,
+        "starts": rng.normal(scale=5.0, size=(3, 3)),
+        "directions": d / np.linalg.norm(d, axis=1, keepdims=True),
+        "lengths": np.full(3, 30.0),
+        "start_radii": np.full(3, 8.0),
+        "end_radii": np.full(3, 5.0),
+        "margin": -1.0,
+    }
+
+
+def _check_inside_tubes(out: Any, a: dict[str, Any]) -> None:
+    p = _rows(a, "starts", 3)
+    assert _rows(a, "directions", 3) == p, "succeeded with directions not one per tube"
+    for name in ("lengths", "start_radii", "end_radii"):
+        assert _shape_of(a, name) == (p,), f"succeeded with `{name}` not one per tube"
+    n = _rows(a, "points", 3)
+    assert n == p * a["samples"], "succeeded with points not `samples` per tube"
+    _arr(out, (n,), "inside", np.bool_)
+
+
+def _recipes_inside_tubes() -> dict[str, Recipe]:
+    r = _points_recipes("points")
+    r.update(_uint_recipes("samples"))
+    r["samples_other"] = Recipe(_val("samples", 3), RAISE)
+    r.update(_points_recipes("starts"))
+    r.update(_points_recipes("directions"))
+    for name in ("lengths", "start_radii", "end_radii"):
+        wrong = {
+            "fewer": lambda x: np.ascontiguousarray(x[:-1]),
+            "2d": lambda x: np.ascontiguousarray(x)[None],
+        }
+        r.update(_array_recipes(name, 1, wrong))
+    r["lengths_zero"] = Recipe(_mod("lengths", lambda x: 0.0 * x), OK)
+    r["lengths_negative"] = Recipe(_mod("lengths", lambda x: -x), OK)
+    r.update(_float_recipes("margin"))
+    r.update(_extra_arg())
+    return r
+
+
 def _base_reconstruct() -> dict[str, Any]:
     m = _fit_model()
     return {
@@ -2626,6 +2671,7 @@ SPECS: dict[str, Spec] = {
     "mutual_information": Spec(_base_mi, _check_similarity(0.0, math.inf), _recipes_mi()),
     "limb_agreement": Spec(_base_limbs, _check_limbs, _recipes_limbs()),
     "tube_limbs": Spec(_base_tubes, _check_tubes, _recipes_tubes()),
+    "inside_tubes": Spec(_base_inside_tubes, _check_inside_tubes, _recipes_inside_tubes()),
     # GridCore
     "GridCore": Spec(_base_grid_new, _check_grid_new, _recipes_grid_new(), _grid_fp),
     "GridCore.index_to_world": Spec(

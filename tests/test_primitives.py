@@ -284,3 +284,47 @@ def test_tube_limbs_match_numpy():
     rb = np.broadcast_to(np.full((p, 1), 9.0), (p, n))
     limbs, axis = _tube_limbs(a, d, tb, rb, s)
     np.testing.assert_allclose(np.linalg.norm(limbs - axis, axis=-1), 9.0, rtol=1e-12)
+
+
+def _inside_tube_numpy(x, a, d, length, r0, r1, margin):
+    """Which of x (P, ..., 3) lie inside the truncated cones, in numpy (how femur_primitives
+    masked its samples before the core did): the oracle of ``_core.inside_tubes``."""
+    extra = (1,) * (x.ndim - 2)
+    a_ = a.reshape(a.shape[0], *extra, 3)
+    d_ = d.reshape(d.shape[0], *extra, 3)
+    rel = x - a_
+    t = np.einsum("...k,...k->...", rel, d_)
+    radial = np.linalg.norm(rel - t[..., None] * d_, axis=-1)
+    lf = np.reshape(length, (-1,) + extra)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.clip(t / lf, 0.0, 1.0)
+    rad = np.reshape(r0, (-1,) + extra) * (1 - f) + np.reshape(r1, (-1,) + extra) * f
+    return (t > 0) & (t < lf) & (radial < rad + margin)
+
+
+@pytest.mark.parametrize("margin", [-3.0, 0.0, 3.0])
+def test_inside_tube_matches_numpy(margin):
+    """The core's test of points against tubes equals the numpy construction: points around
+    random cones (some of zero length, some with a margin deeper than their radius), shaped
+    as the limb lines (P, 2, T, 3) and the head's ring (P, K, 3)."""
+    from shapeatlas.primitives import _inside_tube
+
+    rng = np.random.default_rng(11)
+    p = 60
+    a = rng.normal(scale=20.0, size=(p, 3))
+    d = rng.normal(size=(p, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    length = rng.uniform(10.0, 60.0, p)
+    length[:3] = 0.0
+    r0, r1 = rng.uniform(1.0, 20.0, p), rng.uniform(1.0, 20.0, p)
+    r0[3] = r1[3] = 2.0  # the dropped margin is deeper than the tube
+    for shape in [(p, 2, 25, 3), (p, 48, 3)]:
+        x = a.reshape(p, *(1,) * (len(shape) - 2), 3) + rng.normal(scale=25.0, size=shape)
+        got = _inside_tube(x, a, d, length, r0, r1, margin)
+        want = _inside_tube_numpy(x, a, d, length, r0, r1, margin)
+        assert got.shape == want.shape == shape[:-1]
+        assert want.any() and not want.all()
+        # the two agree but on points within rounding of a surface (none here)
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="`points`"):
+        _inside_tube(np.full((p, 4, 3), np.nan), a, d, length, r0, r1, margin)

@@ -49,6 +49,7 @@ __all__ = [
     "silhouette",
     "triangulate",
     "tube_limbs",
+    "inside_tubes",
 ]
 
 class ShapeatlasError(ValueError): ...
@@ -472,3 +473,13 @@ def limb_agreement(
 def tube_limbs(
     source: _F64, points: _F64, directions: _F64, stations: _F64, radii: _F64
 ) -> tuple[_F64, _F64]: ...
+def inside_tubes(
+    points: _F64,
+    samples: int,
+    starts: _F64,
+    directions: _F64,
+    lengths: _F64,
+    start_radii: _F64,
+    end_radii: _F64,
+    margin: float,
+) -> NDArray[np.bool_]: ...

@@ -201,6 +201,7 @@ _W_NECK = 100.0  # the neck's and the head's weights (about their silhouettes' l
 _W_HEAD = 180.0
 _MAX_LENGTH = 4.0  # px: the most a limb sample weighs (its length in the image)
 _BLEND = 3.0  # mm: samples this close inside another primitive are dropped too
+_FAR = 1e9  # mm: the length of a tube that ends nowhere in view
 
 
 class _ViewData:
@@ -298,18 +299,23 @@ def _inside_sphere(x, h, r):
     return np.linalg.norm(x - h, axis=-1) < r - _BLEND
 
 
-def _inside_tube(x, a, d, length, r0, r1):
-    """x (P, ..., 3) inside the truncated cones from a (P, 3) along d over [0, length]."""
-    extra = (1,) * (x.ndim - 2)
-    a_ = a.reshape(a.shape[0], *extra, 3)
-    d_ = d.reshape(d.shape[0], *extra, 3)
-    rel = x - a_
-    t = np.einsum("...k,...k->...", rel, d_)
-    radial = np.linalg.norm(rel - t[..., None] * d_, axis=-1)
-    lf = np.reshape(length, (-1,) + extra)
-    f = np.clip(t / lf, 0.0, 1.0)
-    rad = np.reshape(r0, (-1,) + extra) * (1 - f) + np.reshape(r1, (-1,) + extra) * f
-    return (t > 0) & (t < lf) & (radial < rad - _BLEND)
+def _inside_tube(x, a, d, length, r0, r1, margin: float = -_BLEND):
+    """Whether x (P, ..., 3) lies inside the truncated cones from a (P, 3) along unit d (P, 3)
+    over [0, length (P,)], radii r0 (P,) to r1 (P,), by more than ``-margin``
+    (:func:`_core.inside_tubes`)."""
+    p = len(a)
+    flat = np.ascontiguousarray(x.reshape(-1, 3), dtype=np.float64)
+    inside = _core.inside_tubes(
+        flat,
+        len(flat) // p,
+        np.ascontiguousarray(a, dtype=np.float64),
+        np.ascontiguousarray(d, dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(length, (p,)), dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(r0, (p,)), dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(r1, (p,)), dtype=np.float64),
+        margin,
+    )
+    return inside.reshape(x.shape[:-1])
 
 
 class _Scorer:
@@ -361,16 +367,14 @@ class _Scorer:
         t = nl[:, None] * f[None, :]
         r = X[:, _RB][:, None] * (1 - f) + X[:, _RT][:, None] * f
         limb, axis = _tube_limbs(j, n, t, r, vd.source)
-        keep = np.ones(limb.shape[:-1], dtype=bool)
         c, d, rs = X[:, _C], X[:, _D], X[:, _RS]
-        rel = limb - c[:, None, None, :]
-        along = np.einsum("pltk,pk->plt", rel, d)
-        radial = np.linalg.norm(rel - along[..., None] * d[:, None, None, :], axis=-1)
-        # the shaft ends one radius proximal of the neck's foot (the trochanter region)
+        # the shaft ends one radius proximal of the neck's foot (the trochanter region):
+        # samples within _BLEND of the shaft's surface below that end are dropped (the
+        # shaft as a tube from that end down, longer than anything in view)
         foot = np.einsum("pk,pk->p", j - c, d)
         up = np.where(np.einsum("pk,pk->p", v, d) > 0, 1.0, -1.0)
-        above = up[:, None, None] * (along - foot[:, None, None]) > rs[:, None, None]
-        keep &= (radial > rs[:, None, None] + _BLEND) | above
+        top = c + (foot + up * rs)[:, None] * d
+        keep = ~_inside_tube(limb, top, -up[:, None] * d, _FAR, rs, rs, _BLEND)
         if head:
             keep &= ~_inside_sphere(limb, h[:, None, None, :], X[:, _RH][:, None, None])
         return vd.score(limb, axis, keep, sigma, self.sign)

@@ -585,7 +585,7 @@ fn triangulate<'py>(
     Ok(vec1_to_py(py, x.to_vec()))
 }
 
-fn rows3(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<[f64; 3]>> {
+fn rows3<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [[f64; 3]]> {
     if a.shape()[1] != 3 {
         return Err(err(format!(
             "Expected `{name}` to have shape (n, 3), got ({}, {})",
@@ -593,10 +593,8 @@ fn rows3(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<[f64; 3]>> {
             a.shape()[1]
         )));
     }
-    Ok(slice2(a, name)?
-        .chunks_exact(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect())
+    // (a C-contiguous (n, 3) array is n rows of 3: no copy)
+    Ok(slice2(a, name)?.as_chunks::<3>().0)
 }
 
 /// Edge agreement `(N,)` and weight `(N,)` of limb samples `limbs (N, 3)` (lines of
@@ -636,7 +634,7 @@ fn limb_agreement<'py>(
     let k = crate::conv::slice1(&keep, "keep")?;
     let v = &view.inner;
     let r = detached(py, || {
-        xray::limb_agreement(v, &field, &l, &c, k, samples, sign, max_weight)
+        xray::limb_agreement(v, &field, l, c, k, samples, sign, max_weight)
     })?;
     Ok((vec1_to_py(py, r.agreement), vec1_to_py(py, r.weight)))
 }
@@ -666,12 +664,41 @@ fn tube_limbs<'py>(
         )));
     }
     let (st, r) = (slice2(&stations, "stations")?, slice2(&radii, "radii")?);
-    let out = detached(py, || xray::tube_limbs(s, &a, &d, st, r, t))?;
+    let out = detached(py, || xray::tube_limbs(s, a, d, st, r, t))?;
     let n = out.limbs.len();
     Ok((
-        vec2_to_py(py, out.limbs.into_iter().flatten().collect(), n, 3)?,
-        vec2_to_py(py, out.axis.into_iter().flatten().collect(), n, 3)?,
+        vec2_to_py(py, out.limbs.into_flattened(), n, 3)?,
+        vec2_to_py(py, out.axis.into_flattened(), n, 3)?,
     ))
+}
+
+/// Whether each of `points (P·samples, 3)` lies inside its tube (point `k` in tube
+/// `k / samples`): truncated cones from `starts (P, 3)` along unit `directions (P, 3)` over
+/// `lengths (P,)`, radii `start_radii (P,)` to `end_radii (P,)` plus `margin`
+/// (`shapeatlas::xray::inside_tubes`).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn inside_tubes<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    samples: usize,
+    starts: PyReadonlyArray2<'py, f64>,
+    directions: PyReadonlyArray2<'py, f64>,
+    lengths: PyReadonlyArray1<'py, f64>,
+    start_radii: PyReadonlyArray1<'py, f64>,
+    end_radii: PyReadonlyArray1<'py, f64>,
+    margin: f64,
+) -> PyResult<Bound<'py, PyArray1<bool>>> {
+    // (shapes along the tubes and finiteness are the core's checks)
+    let x = rows3(&points, "points")?;
+    let (a, d) = (rows3(&starts, "starts")?, rows3(&directions, "directions")?);
+    let len = crate::conv::slice1(&lengths, "lengths")?;
+    let r0 = crate::conv::slice1(&start_radii, "start_radii")?;
+    let r1 = crate::conv::slice1(&end_radii, "end_radii")?;
+    let out = detached(py, || {
+        xray::inside_tubes(x, samples, a, d, len, r0, r1, margin)
+    })?;
+    Ok(vec1_to_py(py, out))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -687,5 +714,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mutual_information, m)?)?;
     m.add_function(wrap_pyfunction!(limb_agreement, m)?)?;
     m.add_function(wrap_pyfunction!(tube_limbs, m)?)?;
+    m.add_function(wrap_pyfunction!(inside_tubes, m)?)?;
     Ok(())
 }

@@ -222,19 +222,24 @@ fn score_line(
         };
         let tan = [uv[b][0] - uv[a][0], uv[b][1] - uv[a][1]];
         let ends = if k == 0 || k == t - 1 { 2.0 } else { 1.0 };
-        let length = 0.5 * (tan[0] * tan[0] + tan[1] * tan[1]).sqrt() * ends;
-        let c = pixel(view, inner[k]);
-        wt[k] = if front[k] && c.is_some() && keep[k] {
+        let tan_len = (tan[0] * tan[0] + tan[1] * tan[1]).sqrt();
+        let length = 0.5 * tan_len * ends;
+        // the inner point in homogeneous pixels (h₀, h₁, w): its side of the line needs no
+        // division (for w > 0, the sign of n·(uv − h/w) is that of n·(uv·w − h))
+        let [h0, h1, w] = view.project_homogeneous(inner[k]);
+        let h = [h0, h1];
+        let inner_seen = w > 0.0 && w.is_finite() && h0.is_finite() && h1.is_finite();
+        wt[k] = if front[k] && inner_seen && keep[k] {
             length.min(max_weight)
         } else {
             0.0
         };
-        let c = c.unwrap_or([0.0; 2]);
+        let (c, cw) = if inner_seen { (h, w) } else { ([0.0; 2], 1.0) };
         let mut nrm = [tan[1], -tan[0]];
-        if nrm[0] * (uv[k][0] - c[0]) + nrm[1] * (uv[k][1] - c[1]) < 0.0 {
+        if nrm[0] * (uv[k][0] * cw - c[0]) + nrm[1] * (uv[k][1] * cw - c[1]) < 0.0 {
             nrm = [-nrm[0], -nrm[1]];
         }
-        let len = (nrm[0] * nrm[0] + nrm[1] * nrm[1]).sqrt().max(1e-12);
+        let len = tan_len.max(1e-12);
         let (u, v) = (uv[k][0], uv[k][1]);
         agr[k] = if u >= 0.0 && u <= wf && v >= 0.0 && v <= hf {
             let [sx, sy] = field.sample(u, v);
@@ -243,7 +248,7 @@ fn score_line(
             if dot > 0.0 {
                 let mag = (sx * sx + sy * sy).sqrt();
                 let cos = dot / (len * mag.max(1e-12));
-                cos * cos * mag.tanh()
+                cos * cos * tanh_positive(mag)
             } else {
                 0.0
             }
@@ -253,9 +258,28 @@ fn score_line(
     }
 }
 
+/// `tanh(x)` for `x ≥ 0` from one `exp` (libm's `tanh` goes through `expm1` and was a third
+/// of the scoring): `(1 − e)/(1 + e)` with `e = exp(−2x)`, within 2⁻⁵² of `tanh(x)` in
+/// absolute terms (relative near 0 it is coarser, where the agreement is near 0 anyway).
+#[inline]
+fn tanh_positive(x: f64) -> f64 {
+    let e = (-2.0 * x).exp();
+    (1.0 - e) / (1.0 + e)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tanh_positive_is_tanh() {
+        for i in 0..=4000 {
+            let x = i as f64 * 0.01;
+            assert!((tanh_positive(x) - x.tanh()).abs() < 4e-16, "{x}");
+        }
+        assert_eq!(tanh_positive(1e3), 1.0);
+        assert_eq!(tanh_positive(0.0), 0.0);
+    }
 
     fn view() -> View {
         // source at z = −1000 looking along +z, 100 px focal length... a simple pinhole:

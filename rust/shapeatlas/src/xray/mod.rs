@@ -2,11 +2,13 @@
 //! correspondence (`silhouette.rs`), triangle-mask rasterization (`mask.rs`), digitally
 //! reconstructed radiographs (`drr.rs`), image similarity measures (`similarity.rs`), contour
 //! extraction (`contour_extraction.rs`), the edge agreement of primitives' limbs
-//! (`limb_agreement.rs`) and the limb lines of tubes (`tube_limbs.rs`), triangulation (`triangulate.rs`) and contour-based
-//! 2D/3D reconstruction (`reconstruct.rs`).
+//! (`limb_agreement.rs`), the limb lines of tubes (`tube_limbs.rs`) and which points lie
+//! inside tubes (`inside_tubes.rs`), triangulation (`triangulate.rs`) and contour-based 2D/3D
+//! reconstruction (`reconstruct.rs`).
 
 mod contour_extraction;
 mod drr;
+mod inside_tubes;
 mod limb_agreement;
 mod mask;
 mod reconstruct;
@@ -21,6 +23,7 @@ pub use contour_extraction::{
     Polarity,
 };
 pub use drr::{drr, Attenuation, DrrMethod, DrrOptions, MU_WATER};
+pub use inside_tubes::inside_tubes;
 pub use limb_agreement::{limb_agreement, GradientField, LimbScores};
 pub use mask::project_mask;
 pub use reconstruct::{reconstruct_from_contours, ReconstructOptions, XrayFit, XrayImage};

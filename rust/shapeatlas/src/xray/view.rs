@@ -240,10 +240,15 @@ impl View {
     /// Pixel `(u, v)` and depth `w` of a world point; `w ≤ 0` behind the source.
     #[inline]
     pub fn project_point(&self, x: P3) -> ([f64; 2], f64) {
+        let [h0, h1, w] = self.project_homogeneous(x);
+        ([h0 / w, h1 / w], w)
+    }
+
+    /// `P · (x, 1)`: a world point in homogeneous pixel coordinates `(u·w, v·w, w)`.
+    #[inline]
+    pub fn project_homogeneous(&self, x: P3) -> [f64; 3] {
         let p = &self.p;
-        let h = |r: usize| p[r][0] * x[0] + p[r][1] * x[1] + p[r][2] * x[2] + p[r][3];
-        let w = h(2);
-        ([h(0) / w, h(1) / w], w)
+        std::array::from_fn(|r| p[r][0] * x[0] + p[r][1] * x[1] + p[r][2] * x[2] + p[r][3])
     }
 
     /// The unit direction from the source through pixel `(u, v)`.
