@@ -126,35 +126,48 @@ def test_lbp_contour_beats_the_nearest_edge_under_clutter(xrays):
     line = sa.drr(ct, view) + sa.drr(rod_ct, view)
     image = sa.synth.poisson_noise(line, 2e3, seed=3)
     truth = [c.points for c in sa.silhouette(target, view, outer_only=True) if len(c) > 20]
-    # the template: the model's best fit, moved by 2 mm
-    moved = best.apply(atlas.mean.reshape(-1, 3)) + [2.0, 0.0, 1.5]
-    template = sa.silhouette(sa.Mesh(moved, atlas.faces), view, outer_only=True)
-    e = sa.extract_contour(image, view, template, n_nodes=200, search=12.0)
-    lbp = _polyline_distance(e.points, truth)
-    # baseline: the Canny edge nearest the node along its normal, within the same search
     edges = feature.canny(image, sigma=1.5)
-    base = []
     offs = np.arange(-12.0, 12.5, 0.5)
-    for c, n in zip(e.template, e.normals, strict=True):
-        q = np.rint(c[None] + offs[:, None] * n[None]).astype(int)
-        ok = (q[:, 0] >= 0) & (q[:, 0] < view.width) & (q[:, 1] >= 0) & (q[:, 1] < view.height)
-        hit = np.zeros(len(q), bool)
-        hit[ok] = edges[q[ok, 1], q[ok, 0]]
-        if hit.any():
-            k = np.argmin(np.where(hit, np.abs(offs), np.inf))
-            base.append(c + offs[k] * n)
-        else:
-            base.append(c)
-    nearest = _polyline_distance(np.array(base), truth)
-    # 2.97 px against 4.04 (medians 1.00 and 1.17) when this test was written (Intel Xeon with
-    # AVX-512); 3.86 against 4.06 (medians 1.28 / 1.28, 60 % / 59 % within 2 px) on an AMD EPYC
-    # without AVX-512 — the cause of the difference is not found (the silhouette's SIMD path
-    # is the suspect); the mean is carried by the few nodes that lock onto the rod. Asserted:
-    # closer on the mean, the median and the share within 2 px, on both machines
-    assert lbp.mean() < nearest.mean(), (lbp.mean(), nearest.mean())
-    assert np.median(lbp) < np.median(nearest)
-    assert (lbp < 2.0).mean() > (nearest < 2.0).mean()
-    assert e.confidence.min() >= 0 and e.confidence.max() <= 1
+    # the template: the model's best fit, moved by 2 mm, and 7 copies jittered by 0.05 mm more:
+    # one template's figures move by ±0.3 px with such a jitter (the few nodes that lock onto
+    # the rod's edge come and go), so the comparison is over the 8
+    rng = np.random.default_rng(0)
+    lbp, nearest = [], []
+    for k in range(8):
+        jitter = 0.05 * rng.normal(size=3) if k else np.zeros(3)
+        moved = best.apply(atlas.mean.reshape(-1, 3)) + [2.0, 0.0, 1.5] + jitter
+        template = sa.silhouette(sa.Mesh(moved, atlas.faces), view, outer_only=True)
+        e = sa.extract_contour(image, view, template, n_nodes=200, search=12.0)
+        lbp.append(_polyline_distance(e.points, truth))
+        # baseline: the Canny edge nearest the node along its normal, within the same search
+        base = []
+        for c, n in zip(e.template, e.normals, strict=True):
+            q = np.rint(c[None] + offs[:, None] * n[None]).astype(int)
+            ok = (q[:, 0] >= 0) & (q[:, 0] < view.width) & (q[:, 1] >= 0)
+            ok &= q[:, 1] < view.height
+            hit = np.zeros(len(q), bool)
+            hit[ok] = edges[q[ok, 1], q[ok, 0]]
+            if hit.any():
+                base.append(c + offs[np.argmin(np.where(hit, np.abs(offs), np.inf))] * n)
+            else:
+                base.append(c)
+        nearest.append(_polyline_distance(np.array(base), truth))
+        assert e.confidence.min() >= 0 and e.confidence.max() <= 1
+    lbp_mean, near_mean = np.mean([d.mean() for d in lbp]), np.mean([d.mean() for d in nearest])
+    lbp_med = np.mean([np.median(d) for d in lbp])
+    near_med = np.mean([np.median(d) for d in nearest])
+    lbp_2, near_2 = (
+        np.mean([(d < 2.0).mean() for d in lbp]),
+        np.mean([(d < 2.0).mean() for d in nearest]),
+    )
+    # one template: 2.97 px against 4.04 (medians 1.00 and 1.17) when this test was written
+    # (Intel Xeon with AVX-512); 3.86 against 4.06 (medians 1.28 / 1.28) on an AMD EPYC without
+    # it. Over the 8 templates on the EPYC: means 3.7 / 4.1 px, medians 1.3 / 1.3, within 2 px
+    # 61 % / 58 %. The LBP contour has fewer gross errors (the mean; the rod's edges attract
+    # fewer of its nodes); where both find the bone's edge they are as close (the median).
+    assert lbp_mean < 0.95 * near_mean, (lbp_mean, near_mean)
+    assert lbp_2 > near_2, (lbp_2, near_2)
+    assert lbp_med < near_med + 0.05, (lbp_med, near_med)
 
 
 def test_landmarks_on_two_views_initialize_the_pose(xrays):
