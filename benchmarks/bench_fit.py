@@ -12,7 +12,8 @@ left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
   to the completed surface), and the calibration of the result's uncertainty (fraction of
   vertices within 2 × ``FitResult.vertex_std`` of the true surface); and the body with the 10
   landmarks as constraints of the fit (``complete(..., landmarks=...)``: 7 of them lie on the
-  arch, so this is not the body alone);
+  arch, so this is not the body alone); the body alone again with the pose kept from the
+  landmark start (``pose=None``), and the mean shape placed by the landmarks for reference;
 - the 10 landmarks alone (posterior mean).
 Errors are mean symmetric surface distances (mm), by our BVH on both sides.
 
@@ -143,6 +144,13 @@ def main() -> None:
         r = sa.complete(atlas, v[seen], init=init)
         body = surface_distance(r.vertices, atlas.faces, target)
         body_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
+        # the same with the pose kept from the landmarks (``pose=None``): the body alone is
+        # near-symmetric about its axis and, left to set the pose, turns the arch with it
+        r = sa.complete(atlas, v[seen], init=init, pose=None)
+        body_kept = surface_distance(r.vertices, atlas.faces, target)
+        body_kept_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
+        # the reference: the mean shape placed by the landmarks
+        mean_placed = surface_distance(init.apply(atlas.mean.reshape(-1, 3)), atlas.faces, target)
         lv = atlas.landmark_vertices
         # the body and the 10 landmarks as constraints of the fit (7 of them are on the arch:
         # not the body alone, but what a surgeon with the exposed body and points digitized
@@ -156,11 +164,14 @@ def main() -> None:
         rows.append(
             (SUBJECTS[i], full, rbf, *halves, float(np.mean(calib)), lm_err, t_fit)
             + (*unseen, body, body_unseen, body_lm, body_lm_unseen)
+            + (body_kept, body_kept_unseen, mean_placed)
         )
         print(
             f"fold {SUBJECTS[i]}: full {full:.3f} mm, rbf {rbf:.3f}, half {np.round(halves, 3)} "
             f"(unobserved part {np.round(unseen, 3)}), body alone {body:.3f} (unobserved part "
-            f"{body_unseen:.3f}), body + landmarks {body_lm:.3f} (unobserved part "
+            f"{body_unseen:.3f}), body alone with the pose kept {body_kept:.3f} (unobserved "
+            f"part {body_kept_unseen:.3f}; the mean placed by the landmarks {mean_placed:.3f}), "
+            f"body + landmarks {body_lm:.3f} (unobserved part "
             f"{body_lm_unseen:.3f}), calibration {np.mean(calib):.2f}, landmarks {lm_err:.3f}, fit "
             f"{t_fit:.3f} s ({res.iterations} iterations)",
             flush=True,
@@ -202,6 +213,11 @@ def main() -> None:
         f"{a[:, 11].mean():.3f} (worst {a[:, 11].max():.3f}), its unobserved part "
         f"{a[:, 12].mean():.3f}; body + landmarks {a[:, 13].mean():.3f} (worst "
         f"{a[:, 13].max():.3f}), its unobserved part {a[:, 14].mean():.3f}"
+    )
+    print(
+        f"  body alone with the pose kept from the landmarks {a[:, 15].mean():.3f} (worst "
+        f"{a[:, 15].max():.3f}), its unobserved part {a[:, 16].mean():.3f}; the mean shape "
+        f"placed by the landmarks {a[:, 17].mean():.3f}"
     )
 
 
