@@ -2,7 +2,7 @@
 //! primitive's limb samples against the other primitives (`shapeatlas.femur_primitives`: a
 //! sample inside another part of the bone is not on the union's silhouette).
 
-use crate::error::{Error, Result};
+use crate::error::{check_finite_rows, Error, Result};
 use crate::mesh::P3;
 use rayon::prelude::*;
 
@@ -70,21 +70,13 @@ pub fn inside_tubes(
             });
         }
     }
-    let first_bad =
-        |x: &[f64], per_row: usize| x.iter().position(|v| !v.is_finite()).map(|i| i / per_row);
-    for (name, row) in [
-        ("points", first_bad(points.as_flattened(), 3)),
-        ("starts", first_bad(starts.as_flattened(), 3)),
-        ("directions", first_bad(directions.as_flattened(), 3)),
-        ("lengths", first_bad(lengths, 1)),
-        ("start_radii", first_bad(start_radii, 1)),
-        ("end_radii", first_bad(end_radii, 1)),
-        ("margin", first_bad(&[margin], 1)),
-    ] {
-        if let Some(row) = row {
-            return Err(Error::NonFinite { name, row });
-        }
-    }
+    check_finite_rows("points", points.as_flattened(), 3)?;
+    check_finite_rows("starts", starts.as_flattened(), 3)?;
+    check_finite_rows("directions", directions.as_flattened(), 3)?;
+    check_finite_rows("lengths", lengths, 1)?;
+    check_finite_rows("start_radii", start_radii, 1)?;
+    check_finite_rows("end_radii", end_radii, 1)?;
+    check_finite_rows("margin", &[margin], 1)?;
     let mut out = vec![false; points.len()];
     out.par_chunks_mut(samples)
         .zip(points.par_chunks(samples))

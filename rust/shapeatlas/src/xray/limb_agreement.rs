@@ -5,7 +5,7 @@
 //! saturating) times how well the edge's direction matches the silhouette's normal.
 
 use super::View;
-use crate::error::{Error, Result};
+use crate::error::{check_finite_rows, Error, Result};
 use crate::mesh::P3;
 use rayon::prelude::*;
 
@@ -114,14 +114,8 @@ pub fn limb_agreement(
             });
         }
     }
-    for (name, g) in [("gx", field.gx), ("gy", field.gy)] {
-        if let Some(i) = g.iter().position(|v| !v.is_finite()) {
-            return Err(Error::NonFinite {
-                name,
-                row: i / field.width,
-            });
-        }
-    }
+    check_finite_rows("gx", field.gx, field.width)?;
+    check_finite_rows("gy", field.gy, field.width)?;
     if !(sign == 1.0 || sign == -1.0) {
         return Err(Error::InvalidArgument {
             name: "sign",

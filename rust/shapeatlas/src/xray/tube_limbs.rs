@@ -3,7 +3,7 @@
 //! through the source — the silhouette generators of the femur initialization's neck and
 //! shaft (seed 002 §IV, `shapeatlas.femur_primitives`).
 
-use crate::error::{Error, Result};
+use crate::error::{check_finite_rows, Error, Result};
 use crate::mesh::P3;
 use rayon::prelude::*;
 
@@ -67,19 +67,11 @@ pub fn tube_limbs(
         }
     }
     // the first non-finite value of each argument, by its row (a tube)
-    let first_bad =
-        |x: &[f64], per_row: usize| x.iter().position(|v| !v.is_finite()).map(|i| i / per_row);
-    for (name, row) in [
-        ("source", first_bad(&source, 3)),
-        ("points", first_bad(points.as_flattened(), 3)),
-        ("directions", first_bad(directions.as_flattened(), 3)),
-        ("stations", first_bad(stations, samples)),
-        ("radii", first_bad(radii, samples)),
-    ] {
-        if let Some(row) = row {
-            return Err(Error::NonFinite { name, row });
-        }
-    }
+    check_finite_rows("source", &source, 3)?;
+    check_finite_rows("points", points.as_flattened(), 3)?;
+    check_finite_rows("directions", directions.as_flattened(), 3)?;
+    check_finite_rows("stations", stations, samples)?;
+    check_finite_rows("radii", radii, samples)?;
     let t = samples;
     let mut limbs = vec![[0.0; 3]; 2 * p * t];
     let mut axis = vec![[0.0; 3]; 2 * p * t];
