@@ -13,7 +13,8 @@ left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
   vertices within 2 × ``FitResult.vertex_std`` of the true surface); and the body with the 10
   landmarks as constraints of the fit (``complete(..., landmarks=...)``: 7 of them lie on the
   arch, so this is not the body alone); the body alone again with the pose kept from the
-  landmark start (``pose=None``), and the mean shape placed by the landmarks for reference;
+  landmark start (``pose=None``), as the halves, and the mean shape placed by the landmarks for
+  reference;
 - the 10 landmarks alone (posterior mean).
 Errors are mean symmetric surface distances (mm), by our BVH on both sides.
 
@@ -132,7 +133,7 @@ def main() -> None:
         v = target.vertices
         c = v.mean(axis=0)
         _, _, vt = np.linalg.svd(v - c, full_matrices=False)
-        halves, unseen, calib = [], [], []
+        halves, unseen, calib, halves_kept = [], [], [], []
         for axis in range(3):
             seen = (v - c) @ vt[axis] > 0
             r = sa.complete(atlas, v[seen], init=init)
@@ -140,6 +141,9 @@ def main() -> None:
             unseen.append(unobserved_error(r.vertices, atlas.faces, v[~seen]))
             d = target.closest_points(r.vertices).distance
             calib.append(float(np.mean(d < 2 * r.vertex_std)))
+            # the same with the landmarks' pose kept (``pose=None``)
+            r = sa.complete(atlas, v[seen], init=init, pose=None)
+            halves_kept.append(surface_distance(r.vertices, atlas.faces, target))
         seen = vertebral_body(v)
         r = sa.complete(atlas, v[seen], init=init)
         body = surface_distance(r.vertices, atlas.faces, target)
@@ -164,7 +168,7 @@ def main() -> None:
         rows.append(
             (SUBJECTS[i], full, rbf, *halves, float(np.mean(calib)), lm_err, t_fit)
             + (*unseen, body, body_unseen, body_lm, body_lm_unseen)
-            + (body_kept, body_kept_unseen, mean_placed)
+            + (body_kept, body_kept_unseen, mean_placed, *halves_kept)
         )
         print(
             f"fold {SUBJECTS[i]}: full {full:.3f} mm, rbf {rbf:.3f}, half {np.round(halves, 3)} "
@@ -217,7 +221,8 @@ def main() -> None:
     print(
         f"  body alone with the pose kept from the landmarks {a[:, 15].mean():.3f} (worst "
         f"{a[:, 15].max():.3f}), its unobserved part {a[:, 16].mean():.3f}; the mean shape "
-        f"placed by the landmarks {a[:, 17].mean():.3f}"
+        f"placed by the landmarks {a[:, 17].mean():.3f}; the halves with the pose kept "
+        f"{a[:, 18:21].mean(axis=0).round(3)}"
     )
 
 

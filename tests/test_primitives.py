@@ -233,6 +233,8 @@ def test_limb_agreement_matches_numpy(sign):
     r = np.broadcast_to(rng.uniform(5.0, 20.0, (p, 1)), t.shape)
     limb, axis = _tube_limbs(a, d, t, r, vd.source)
     limb[0, 0, :5] = vd.source - 100.0 * (centre - vd.source)  # behind the source
+    axis = axis.copy()
+    axis[1, 1, 3:9] = vd.source - 50.0 * (centre - vd.source)  # inner points behind it
     keep = rng.random(limb.shape[:-1]) > 0.2
     got = vd.score(limb, axis, keep, 2.0, sign)
     want = _score_numpy(vd, limb, axis, keep, 2.0, sign)
@@ -328,3 +330,34 @@ def test_inside_tube_matches_numpy(margin):
         np.testing.assert_array_equal(got, want)
     with pytest.raises(ValueError, match="`points`"):
         _inside_tube(np.full((p, 4, 3), np.nan), a, d, length, r0, r1, margin)
+
+
+def test_beside_shaft_matches_numpy():
+    """The neck's samples hidden by the shaft (a tube from the shaft's proximal end down, in
+    the core) are those of the numpy construction femur_primitives used before: within
+    _BLEND of the shaft's surface and not above one shaft radius proximal of the neck's foot,
+    for necks pointing either way along the shaft's direction."""
+    from shapeatlas.primitives import _BLEND, _C, _D, _H, _J, _RS, _beside_shaft
+
+    rng = np.random.default_rng(5)
+    p = 80
+    X = np.zeros((p, 16))
+    X[:, _C] = rng.normal(scale=10.0, size=(p, 3))
+    d = rng.normal(size=(p, 3))
+    X[:, _D] = d / np.linalg.norm(d, axis=1, keepdims=True)
+    X[:, _RS] = rng.uniform(8.0, 16.0, p)
+    X[:, _J] = X[:, _C] + rng.normal(scale=20.0, size=(p, 3))
+    X[:, _H] = X[:, _J] + rng.normal(scale=40.0, size=(p, 3))
+    x = X[:, None, None, _J] + rng.normal(scale=25.0, size=(p, 2, 30, 3))
+    got = _beside_shaft(x, X)
+    c, dd, rs, j, h = X[:, _C], X[:, _D], X[:, _RS], X[:, _J], X[:, _H]
+    rel = x - c[:, None, None, :]
+    along = np.einsum("pltk,pk->plt", rel, dd)
+    radial = np.linalg.norm(rel - along[..., None] * dd[:, None, None, :], axis=-1)
+    foot = np.einsum("pk,pk->p", j - c, dd)
+    up = np.where(np.einsum("pk,pk->p", h - j, dd) > 0, 1.0, -1.0)
+    above = up[:, None, None] * (along - foot[:, None, None]) > rs[:, None, None]
+    want = ~((radial > rs[:, None, None] + _BLEND) | above)
+    assert (up > 0).any() and (up < 0).any()
+    assert want.any() and not want.all()
+    np.testing.assert_array_equal(got, want)

@@ -128,9 +128,9 @@ def test_lbp_contour_beats_the_nearest_edge_under_clutter(xrays):
     truth = [c.points for c in sa.silhouette(target, view, outer_only=True) if len(c) > 20]
     edges = feature.canny(image, sigma=1.5)
     offs = np.arange(-12.0, 12.5, 0.5)
-    # the template: the model's best fit, moved by 2 mm, and 7 copies jittered by 0.05 mm more:
-    # one template's figures move by ±0.3 px with such a jitter (the few nodes that lock onto
-    # the rod's edge come and go), so the comparison is over the 8
+    # the template: the model's best fit, moved by 2 mm, and 7 copies moved by σ = 0.05 mm more
+    # per axis: one template's mean moves over 3.3-4.0 px with such a jitter (the few nodes
+    # that lock onto the rod's edge come and go), so the comparison is over the 8
     rng = np.random.default_rng(0)
     lbp, nearest = [], []
     for k in range(8):
@@ -163,8 +163,9 @@ def test_lbp_contour_beats_the_nearest_edge_under_clutter(xrays):
     # one template: 2.97 px against 4.04 (medians 1.00 and 1.17) when this test was written
     # (Intel Xeon with AVX-512); 3.86 against 4.06 (medians 1.28 / 1.28) on an AMD EPYC without
     # it. Over the 8 templates on the EPYC: means 3.7 / 4.1 px, medians 1.3 / 1.3, within 2 px
-    # 61 % / 58 %. The LBP contour has fewer gross errors (the mean; the rod's edges attract
-    # fewer of its nodes); where both find the bone's edge they are as close (the median).
+    # 61 % / 58 % (measured there only). The LBP contour has fewer gross errors (the mean: the
+    # rod's edges attract fewer of its nodes) and more nodes within 2 px; its median is
+    # asserted no more than 0.05 px worse (1.32 against 1.34 here: a tie).
     assert lbp_mean < 0.95 * near_mean, (lbp_mean, near_mean)
     assert lbp_2 > near_2, (lbp_2, near_2)
     assert lbp_med < near_med + 0.05, (lbp_med, near_med)

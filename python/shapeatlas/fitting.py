@@ -530,9 +530,8 @@ def complete(
         pose itself, given a reliable start (e.g. from landmarks). The VerSe vertebral body
         alone is near-symmetric about its axis and, refining the pose, turns the arch with
         it: 1.40 mm over the whole shape with the landmarks' pose kept, 1.77 mm refined
-        (10 leave-one-out folds, BENCHMARKS.md). Halves of the bone fix the pose better,
-        and the two are close there (0.94 / 0.92 / 0.84 mm refined, 1.12 / 0.75 / 0.79 kept,
-        for the three cuts).
+        (10 leave-one-out folds, BENCHMARKS.md). On halves of the bone it is mixed: 0.94 /
+        0.92 / 0.84 mm refined against 1.12 / 0.75 / 0.79 kept, for the three cuts.
     trim : float
         Fraction of the part's matches kept (drops outliers, e.g. from another structure).
     blend : bool

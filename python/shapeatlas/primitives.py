@@ -318,6 +318,19 @@ def _inside_tube(x, a, d, length, r0, r1, margin: float = -_BLEND):
     return inside.reshape(x.shape[:-1])
 
 
+def _beside_shaft(x, X):
+    """Whether the neck's samples x (P, ..., 3) of particles X are hidden by the shaft: the
+    shaft ends one radius proximal of the neck's foot (the trochanter region), and samples
+    within _BLEND of its surface below that end are dropped (the shaft as a tube from that
+    end down, longer than anything in view)."""
+    c, d, rs = X[:, _C], X[:, _D], X[:, _RS]
+    j, h = X[:, _J], X[:, _H]
+    foot = np.einsum("pk,pk->p", j - c, d)
+    up = np.where(np.einsum("pk,pk->p", h - j, d) > 0, 1.0, -1.0)
+    top = c + (foot + up * rs)[:, None] * d
+    return _inside_tube(x, top, -up[:, None] * d, _FAR, rs, rs, _BLEND)
+
+
 class _Scorer:
     def __init__(self, views: list[_ViewData], sign: float, extent: float):
         self.views = views
@@ -367,14 +380,7 @@ class _Scorer:
         t = nl[:, None] * f[None, :]
         r = X[:, _RB][:, None] * (1 - f) + X[:, _RT][:, None] * f
         limb, axis = _tube_limbs(j, n, t, r, vd.source)
-        c, d, rs = X[:, _C], X[:, _D], X[:, _RS]
-        # the shaft ends one radius proximal of the neck's foot (the trochanter region):
-        # samples within _BLEND of the shaft's surface below that end are dropped (the
-        # shaft as a tube from that end down, longer than anything in view)
-        foot = np.einsum("pk,pk->p", j - c, d)
-        up = np.where(np.einsum("pk,pk->p", v, d) > 0, 1.0, -1.0)
-        top = c + (foot + up * rs)[:, None] * d
-        keep = ~_inside_tube(limb, top, -up[:, None] * d, _FAR, rs, rs, _BLEND)
+        keep = ~_beside_shaft(limb, X)
         if head:
             keep &= ~_inside_sphere(limb, h[:, None, None, :], X[:, _RH][:, None, None])
         return vd.score(limb, axis, keep, sigma, self.sign)
