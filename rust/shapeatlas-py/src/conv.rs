@@ -170,6 +170,22 @@ pub fn points<const D: usize>(
     a: &PyReadonlyArray2<'_, f64>,
     name: &str,
 ) -> PyResult<Vec<[f64; D]>> {
+    let rows = rows::<D>(a, name)?;
+    if let Some(i) = rows.as_flattened().iter().position(|v| !v.is_finite()) {
+        return Err(err(format!(
+            "Expected `{name}` to contain only finite values, got a non-finite value in row {}",
+            i / D
+        )));
+    }
+    Ok(rows.to_vec())
+}
+
+/// A C-contiguous `(n, D)` array borrowed as `n` rows of `D`, without a copy (finiteness is
+/// left to the core).
+pub fn rows<'a, const D: usize>(
+    a: &'a PyReadonlyArray2<'_, f64>,
+    name: &str,
+) -> PyResult<&'a [[f64; D]]> {
     let sh = a.shape();
     if sh[1] != D {
         return Err(err(format!(
@@ -177,16 +193,7 @@ pub fn points<const D: usize>(
             sh[0], sh[1]
         )));
     }
-    let s = slice2(a, name)?;
-    if let Some(i) = s.iter().position(|v| !v.is_finite()) {
-        return Err(err(format!(
-            "Expected `{name}` to contain only finite values, got a non-finite value in row {}",
-            i / D
-        )));
-    }
-    Ok(s.chunks_exact(D)
-        .map(|c| std::array::from_fn(|j| c[j]))
-        .collect())
+    Ok(slice2(a, name)?.as_chunks::<D>().0)
 }
 
 /// A 3D float32 or float64 numpy array, C or Fortran order, borrowed for the core without a

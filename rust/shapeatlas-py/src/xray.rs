@@ -1,7 +1,7 @@
 //! Bindings of `shapeatlas::xray`.
 
 use crate::conv::{
-    detached, err, fixed1, fixed2, slice2, to_py_err, vec1_to_py, vec2_to_py, VolumeData,
+    detached, err, fixed1, fixed2, rows, slice2, to_py_err, vec1_to_py, vec2_to_py, VolumeData,
 };
 use crate::mesh::MeshCore;
 use crate::volume::GridCore;
@@ -585,18 +585,6 @@ fn triangulate<'py>(
     Ok(vec1_to_py(py, x.to_vec()))
 }
 
-fn rows3<'a>(a: &'a PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<&'a [[f64; 3]]> {
-    if a.shape()[1] != 3 {
-        return Err(err(format!(
-            "Expected `{name}` to have shape (n, 3), got ({}, {})",
-            a.shape()[0],
-            a.shape()[1]
-        )));
-    }
-    // (a C-contiguous (n, 3) array is n rows of 3: no copy)
-    Ok(slice2(a, name)?.as_chunks::<3>().0)
-}
-
 /// Edge agreement `(N,)` and weight `(N,)` of limb samples `limbs (N, 3)` (lines of
 /// `samples` points) against the gradient field `gx, gy (H, W)` seen in `view`; `inner
 /// (N, 3)` a point inside each sample, `keep (N,)` the samples on the union's surface
@@ -630,7 +618,7 @@ fn limb_agreement<'py>(
         width: w,
         height: h,
     };
-    let (l, c) = (rows3(&limbs, "limbs")?, rows3(&inner, "inner")?);
+    let (l, c) = (rows::<3>(&limbs, "limbs")?, rows::<3>(&inner, "inner")?);
     let k = crate::conv::slice1(&keep, "keep")?;
     let v = &view.inner;
     let r = detached(py, || {
@@ -653,7 +641,10 @@ fn tube_limbs<'py>(
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let s = fixed1::<3>(&source, "source")?;
     // (finiteness is the core's check)
-    let (a, d) = (rows3(&points, "points")?, rows3(&directions, "directions")?);
+    let (a, d) = (
+        rows::<3>(&points, "points")?,
+        rows::<3>(&directions, "directions")?,
+    );
     let t = stations.shape()[1];
     if radii.shape() != stations.shape() {
         return Err(err(format!(
@@ -690,8 +681,11 @@ fn inside_tubes<'py>(
     margin: f64,
 ) -> PyResult<Bound<'py, PyArray1<bool>>> {
     // (shapes along the tubes and finiteness are the core's checks)
-    let x = rows3(&points, "points")?;
-    let (a, d) = (rows3(&starts, "starts")?, rows3(&directions, "directions")?);
+    let x = rows::<3>(&points, "points")?;
+    let (a, d) = (
+        rows::<3>(&starts, "starts")?,
+        rows::<3>(&directions, "directions")?,
+    );
     let len = crate::conv::slice1(&lengths, "lengths")?;
     let r0 = crate::conv::slice1(&start_radii, "start_radii")?;
     let r1 = crate::conv::slice1(&end_radii, "end_radii")?;
