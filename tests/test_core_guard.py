@@ -1682,6 +1682,7 @@ def _base_fit() -> dict[str, Any]:
         "landmark_points": None,
         "n_modes": None,
         "pose": "similarity",
+        "pose_prior": None,
         "regularization": 1.0,
         "trim": None,
         "huber": None,
@@ -1768,6 +1769,16 @@ def _recipes_fit() -> dict[str, Recipe]:
         "pose_bad": Recipe(_val("pose", "affine"), RAISE),
         "pose_rigid": Recipe(_val("pose", "rigid"), OK),
         "pose_fixed": Recipe(_val("pose", "fixed"), OK),
+        "pose_prior_valid": Recipe(_val("pose_prior", (5.0, 2.0)), OK),
+        "pose_prior_fixed": Recipe(
+            _many(pose=lambda a: "fixed", pose_prior=lambda a: (5.0, 2.0)), OK
+        ),
+        "pose_prior_zero_rotation": Recipe(_val("pose_prior", (0.0, 2.0)), RAISE),
+        "pose_prior_negative_translation": Recipe(_val("pose_prior", (5.0, -1.0)), RAISE),
+        "pose_prior_nan": Recipe(_val("pose_prior", (np.nan, 2.0)), RAISE),
+        "pose_prior_inf": Recipe(_val("pose_prior", (5.0, np.inf)), RAISE),
+        "pose_prior_one_number": Recipe(_val("pose_prior", 5.0), RAISE),
+        "pose_prior_three_numbers": Recipe(_val("pose_prior", (5.0, 2.0, 1.0)), RAISE),
         "trim_and_huber": Recipe(_many(trim=lambda a: 0.9, huber=lambda a: 1.0), RAISE),
         "max_target_points_three": Recipe(_val("max_target_points", 3), RAISE),
     }

@@ -356,6 +356,7 @@ def fit(
     landmark_points: _F64 | None = None,
     n_modes: int | None = None,
     pose: str = "similarity",
+    pose_prior: tuple[float, float] | None = None,
     regularization: float | None = None,
     trim: float | None = None,
     huber: float | None = None,

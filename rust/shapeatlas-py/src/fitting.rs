@@ -6,7 +6,7 @@ use crate::pca::PyPcaModel;
 use numpy::{PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use shapeatlas::fitting::{fit as fit_core, FitOptions, FitTarget, Pose, Robust};
+use shapeatlas::fitting::{fit as fit_core, FitOptions, FitTarget, Pose, PosePrior, Robust};
 
 use crate::conv::p3s_to_py;
 
@@ -16,7 +16,7 @@ use crate::conv::p3s_to_py;
 /// `iterations`, `converged`, `correspondence_vertices`, `correspondence_points` (the
 /// distances of the result are the package's, computed when first read).
 #[pyfunction]
-#[pyo3(signature = (model, faces, *, target_mesh=None, target_points=None, init_rotation=None, init_scale=1.0, init_translation=None, landmark_vertices=None, landmark_points=None, n_modes=None, pose="similarity", regularization=None, trim=None, huber=None, max_distance=None, symmetric=None, landmark_weight=None, max_target_points=None, max_iterations=None, tolerance=None))]
+#[pyo3(signature = (model, faces, *, target_mesh=None, target_points=None, init_rotation=None, init_scale=1.0, init_translation=None, landmark_vertices=None, landmark_points=None, n_modes=None, pose="similarity", pose_prior=None, regularization=None, trim=None, huber=None, max_distance=None, symmetric=None, landmark_weight=None, max_target_points=None, max_iterations=None, tolerance=None))]
 #[allow(clippy::too_many_arguments)]
 fn fit<'py>(
     py: Python<'py>,
@@ -31,6 +31,7 @@ fn fit<'py>(
     landmark_points: Option<PyReadonlyArray2<'py, f64>>,
     n_modes: Option<usize>,
     pose: &str,
+    pose_prior: Option<(f64, f64)>,
     regularization: Option<f64>,
     trim: Option<f64>,
     huber: Option<f64>,
@@ -84,6 +85,10 @@ fn fit<'py>(
     let opts = FitOptions {
         n_modes,
         pose,
+        pose_prior: pose_prior.map(|(r, t)| PosePrior {
+            rotation_sd_deg: r,
+            translation_sd: t,
+        }),
         regularization: regularization.unwrap_or(d.regularization),
         robust,
         max_distance: max_distance.unwrap_or(d.max_distance),

@@ -20,14 +20,17 @@
 //! point-to-point term), until the objective stops decreasing.
 //!
 //! - `options.rs`: [`FitOptions`], [`Pose`], [`Robust`];
+//! - `pose_prior.rs`: [`PosePrior`], a Gaussian on the pose about the start;
 //! - `matches.rs`: correspondences in both directions and their robust weights;
 //! - `surface.rs`: closest points on the deforming model surface (k-d tree + one-rings).
 
 mod matches;
 mod options;
+mod pose_prior;
 mod surface;
 
 pub use options::{FitOptions, Pose, Robust};
+pub use pose_prior::PosePrior;
 
 use crate::error::{Error, Result};
 use crate::mesh::{TriMesh, P3};
@@ -143,6 +146,15 @@ pub fn fit(
     let mut last = f64::INFINITY;
     let sigma2 = options.regularization;
     let mut last_matches: Option<Matches> = None;
+    let prior = match options.pose_prior {
+        Some(p) if options.pose != Pose::Fixed => {
+            let centre = phi.mean.iter().fold([0.0; 3], |a, q| {
+                std::array::from_fn(|d| a[d] + q[d] / phi.mean.len() as f64)
+            });
+            Some(pose_prior::Anchored::new(p, init, centre))
+        }
+        _ => None,
+    };
     while iterations < options.max_iterations {
         iterations += 1;
         let x = phi.instance(&beta);
@@ -158,13 +170,25 @@ pub fn fit(
         }
         // the pose in closed form for the current shape (robust to large rotations), then a
         // joint Gauss–Newton step of pose and coefficients (they are coupled: translation
-        // and size trade off against the modes, and alternating alone converges slowly)
-        if options.pose != Pose::Fixed && iterations <= CLOSED_FORM_POSE_ITERATIONS {
+        // and size trade off against the modes, and alternating alone converges slowly); with
+        // a pose prior the start is trusted, and the closed form (which ignores it) skipped
+        if options.pose != Pose::Fixed
+            && prior.is_none()
+            && iterations <= CLOSED_FORM_POSE_ITERATIONS
+        {
             t = fit_pose(&x, &m.observations, options.pose)?;
         }
-        (t, beta) = phi.joint_step(&t, &beta, &m.observations, sigma2, options.pose)?;
+        (t, beta) = phi.joint_step(
+            &t,
+            &beta,
+            &m.observations,
+            sigma2,
+            options.pose,
+            prior.as_ref(),
+        )?;
         let x = phi.instance(&beta);
-        let j = objective(&t, &x, &m.observations, &beta, sigma2);
+        let j = objective(&t, &x, &m.observations, &beta, sigma2)
+            + prior.as_ref().map_or(0.0, |p| p.energy(&t));
         if !j.is_finite() {
             return Err(Error::Numerical {
                 what: "fit",
@@ -305,7 +329,7 @@ pub(crate) fn objective(
 
 /// The first `k` scaled modes `Φ = U diag(√λ)` and the mean, as `(V, 3)`-indexed rows.
 pub(crate) struct Phi {
-    mean: Vec<P3>,
+    pub(crate) mean: Vec<P3>,
     /// `(3V, k)` row-major
     rows: Vec<f64>,
     pub(crate) k: usize,
@@ -347,6 +371,7 @@ impl Phi {
     /// plus a small point-to-point term, [`residual2`]) in the pose
     /// (a rotation `ω` and a log-scale about the matched points' centroid, a translation) and
     /// the coefficients jointly; with the pose fixed it is the exact MAP update of `β`.
+    /// `prior` adds a Gaussian on the pose about the start ([`PosePrior`]).
     pub(crate) fn joint_step(
         &self,
         t: &Similarity,
@@ -354,6 +379,7 @@ impl Phi {
         obs: &[Observation],
         sigma2: f64,
         pose: Pose,
+        prior: Option<&pose_prior::Anchored>,
     ) -> Result<(Similarity, Vec<f64>)> {
         use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
         let k = self.k;
@@ -468,6 +494,9 @@ impl Phi {
         for cc in 0..k {
             a[(np + cc, np + cc)] += 1.0;
             g[np + cc] += beta[cc];
+        }
+        if let (Some(p), true) = (prior, np > 0) {
+            p.add_normal_equations(t, c, np, &mut a, &mut g);
         }
         let delta = a
             .cholesky()

@@ -1,5 +1,6 @@
 //! Options of [`super::fit`].
 
+use super::PosePrior;
 use crate::error::{Error, Result};
 
 /// Which pose the fit estimates with the shape.
@@ -31,6 +32,10 @@ pub struct FitOptions {
     pub n_modes: Option<usize>,
     /// Pose estimated with the shape.
     pub pose: Pose,
+    /// A Gaussian prior on the pose about the initial one (`None`: the data alone set it;
+    /// ignored for [`Pose::Fixed`]). With a prior the first iterations do not take the
+    /// pose in closed form: the start is trusted.
+    pub pose_prior: Option<PosePrior>,
     /// Observation noise variance `σ²` (squared world units) of the MAP update: larger
     /// values keep the shape closer to the mean.
     pub regularization: f64,
@@ -58,6 +63,7 @@ impl Default for FitOptions {
         Self {
             n_modes: None,
             pose: Pose::Similarity,
+            pose_prior: None,
             regularization: 1.0,
             robust: Robust::None,
             max_distance: f64::INFINITY,
@@ -90,6 +96,9 @@ impl FitOptions {
                 "a positive finite noise variance",
                 format!("{}", self.regularization),
             ));
+        }
+        if let Some(p) = &self.pose_prior {
+            p.check()?;
         }
         match self.robust {
             Robust::Trimmed(f) if !(f > 0.0 && f <= 1.0) => {

@@ -187,3 +187,57 @@ fn rejects_bad_inputs() {
     )
     .is_err());
 }
+
+/// A pose prior: far too wide, the fit is the free fit; very narrow, the pose stays the
+/// start's (as [`Pose::Fixed`]); in between, the pose lies between the two.
+#[test]
+fn pose_prior_moves_the_pose_between_free_and_fixed() {
+    let (m, faces) = ellipsoid_model();
+    let verts = instance(&m, &[0.8, -0.5, 0.3], &pose(0.12, [2.0, -1.0, 0.5], 1.0));
+    let half: Vec<P3> = verts.iter().copied().filter(|p| p[0] > 0.0).collect();
+    let start = pose(0.0, [0.0; 3], 1.0);
+    let run = |prior: Option<PosePrior>, p: Pose| {
+        fit(
+            &m,
+            &faces,
+            FitTarget::Points(&half),
+            &start,
+            &[],
+            &FitOptions {
+                pose: p,
+                pose_prior: prior,
+                regularization: 0.01,
+                ..Default::default()
+            },
+        )
+    };
+    let prior = |r: f64, t: f64| {
+        Some(PosePrior {
+            rotation_sd_deg: r,
+            translation_sd: t,
+        })
+    };
+    let angle = |s: &Similarity| s.rotation[(1, 0)].atan2(s.rotation[(0, 0)]);
+    let free = run(None, Pose::Rigid).unwrap();
+    let wide = run(prior(1e4, 1e5), Pose::Rigid).unwrap();
+    let narrow = run(prior(1e-4, 1e-4), Pose::Rigid).unwrap();
+    let mid = run(prior(2.0, 0.5), Pose::Rigid).unwrap();
+    assert!(
+        (angle(&free.transform) - 0.12).abs() < 0.02,
+        "{}",
+        angle(&free.transform)
+    );
+    assert!((angle(&wide.transform) - angle(&free.transform)).abs() < 2e-3);
+    assert!(angle(&narrow.transform).abs() < 1e-4);
+    let t_narrow = &narrow.transform.translation;
+    assert!(t_narrow.norm() < 1e-3, "{t_narrow}");
+    let a = angle(&mid.transform);
+    assert!(a > 1e-3 && a < angle(&free.transform) - 1e-3, "{a}");
+    // the history is the objective with the prior's term: it does not increase
+    assert!(mid.history.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-6)));
+    // a bad prior is an argument error (also with the pose fixed, where it is unused)
+    for p in [Pose::Rigid, Pose::Fixed] {
+        let bad = run(prior(-1.0, 1.0), p);
+        assert!(matches!(bad, Err(Error::InvalidArgument { .. })));
+    }
+}

@@ -573,7 +573,7 @@ impl Context<'_> {
                 {
                     relax = (relax * 0.5).max(1.0 / 16.0);
                 }
-                let (nt, nb) = phi.joint_step(&t, &beta, &obs, sigma2, options.pose)?;
+                let (nt, nb) = phi.joint_step(&t, &beta, &obs, sigma2, options.pose, None)?;
                 t = blend(&t, &nt, relax);
                 beta = beta
                     .iter()
