@@ -13,8 +13,11 @@ left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
   vertices within 2 × ``FitResult.vertex_std`` of the true surface); and the body with the 10
   landmarks as constraints of the fit (``complete(..., landmarks=...)``: 7 of them lie on the
   arch, so this is not the body alone); the body alone again with the pose kept from the
-  landmark start (``pose=None``), as the halves, and the mean shape placed by the landmarks for
-  reference;
+  landmark start (``pose=None``), as the halves, with a pose prior about the landmark start
+  (``pose_prior=(3, 2)``: 3° and 2 mm standard deviations), with ``fit``'s noise variance of
+  1 mm² instead of ``complete``'s default (``complete_noise_variance``, ~256 mm² here; 1 was
+  the former default), and the mean shape placed by the
+  landmarks for reference;
 - the 10 landmarks alone (posterior mean).
 Errors are mean symmetric surface distances (mm), by our BVH on both sides.
 
@@ -145,6 +148,7 @@ def main() -> None:
             r = sa.complete(atlas, v[seen], init=init, pose=None)
             halves_kept.append(surface_distance(r.vertices, atlas.faces, target))
         seen = vertebral_body(v)
+        noise = sa.fitting.complete_noise_variance(atlas)
         r = sa.complete(atlas, v[seen], init=init)
         body = surface_distance(r.vertices, atlas.faces, target)
         body_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
@@ -153,6 +157,12 @@ def main() -> None:
         r = sa.complete(atlas, v[seen], init=init, pose=None)
         body_kept = surface_distance(r.vertices, atlas.faces, target)
         body_kept_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
+        # held near the landmarks' pose by a prior (3°, 2 mm), and with fit's noise variance
+        r = sa.complete(atlas, v[seen], init=init, pose_prior=(3.0, 2.0))
+        body_prior = surface_distance(r.vertices, atlas.faces, target)
+        body_prior_unseen = unobserved_error(r.vertices, atlas.faces, v[~seen])
+        r = sa.complete(atlas, v[seen], init=init, regularization=1.0)
+        body_reg1 = surface_distance(r.vertices, atlas.faces, target)
         # the reference: the mean shape placed by the landmarks
         mean_placed = surface_distance(init.apply(atlas.mean.reshape(-1, 3)), atlas.faces, target)
         lv = atlas.landmark_vertices
@@ -169,12 +179,15 @@ def main() -> None:
             (SUBJECTS[i], full, rbf, *halves, float(np.mean(calib)), lm_err, t_fit)
             + (*unseen, body, body_unseen, body_lm, body_lm_unseen)
             + (body_kept, body_kept_unseen, mean_placed, *halves_kept)
+            + (body_prior, body_prior_unseen, body_reg1)
         )
         print(
             f"fold {SUBJECTS[i]}: full {full:.3f} mm, rbf {rbf:.3f}, half {np.round(halves, 3)} "
             f"(unobserved part {np.round(unseen, 3)}), body alone {body:.3f} (unobserved part "
             f"{body_unseen:.3f}), body alone with the pose kept {body_kept:.3f} (unobserved "
             f"part {body_kept_unseen:.3f}; the mean placed by the landmarks {mean_placed:.3f}), "
+            f"with the pose prior {body_prior:.3f} (unobserved part {body_prior_unseen:.3f}), "
+            f"with noise variance 1 {body_reg1:.3f} (the default {noise:.0f} mm²), "
             f"body + landmarks {body_lm:.3f} (unobserved part "
             f"{body_lm_unseen:.3f}), calibration {np.mean(calib):.2f}, landmarks {lm_err:.3f}, fit "
             f"{t_fit:.3f} s ({res.iterations} iterations)",
@@ -210,11 +223,13 @@ def main() -> None:
     print(
         f"mean over {len(rows)} folds: full {a[:, 0].mean():.3f} mm, rbf {a[:, 1].mean():.3f}, "
         f"half {a[:, 2:5].mean(axis=0).round(3)} (worst {a[:, 2:5].max():.3f}), calibration "
-        f"{a[:, 5].mean():.2f}, landmarks {a[:, 6].mean():.3f}, fit {a[:, 7].mean():.3f} s"
+        f"{a[:, 5].mean():.2f} (lowest fold {a[:, 5].min():.2f}, highest {a[:, 5].max():.2f}), "
+        f"landmarks {a[:, 6].mean():.3f}, fit {a[:, 7].mean():.3f} s"
     )
     print(
         f"  unobserved parts of the halves {a[:, 8:11].mean(axis=0).round(3)}; body alone "
-        f"{a[:, 11].mean():.3f} (worst {a[:, 11].max():.3f}), its unobserved part "
+        f"{a[:, 11].mean():.3f} (worst {a[:, 11].max():.3f}, {int((a[:, 11] > 1.5).sum())} "
+        f"folds above 1.5), its unobserved part "
         f"{a[:, 12].mean():.3f}; body + landmarks {a[:, 13].mean():.3f} (worst "
         f"{a[:, 13].max():.3f}), its unobserved part {a[:, 14].mean():.3f}"
     )
@@ -223,6 +238,12 @@ def main() -> None:
         f"{a[:, 15].max():.3f}), its unobserved part {a[:, 16].mean():.3f}; the mean shape "
         f"placed by the landmarks {a[:, 17].mean():.3f}; the halves with the pose kept "
         f"{a[:, 18:21].mean(axis=0).round(3)}"
+    )
+    print(
+        f"  body alone with the pose prior (3°, 2 mm) {a[:, 21].mean():.3f} (worst "
+        f"{a[:, 21].max():.3f}, {int((a[:, 21] > 1.5).sum())} folds above 1.5), its unobserved "
+        f"part {a[:, 22].mean():.3f}; with noise variance 1 (fit's) {a[:, 23].mean():.3f} (worst "
+        f"{a[:, 23].max():.3f})"
     )
 
 

@@ -54,10 +54,11 @@ def test_full_surface_model_only_and_refined(fold):
 
 def test_vertebral_body_alone_completion(fold):
     """The vertebral body alone observed (the anterior 40 % of the vertebra along LPS y, in
-    front of the canal): the whole shape within 2 mm on this fold (1.49 mm; the issue's
-    < 1.5 mm is not met over the folds, see BENCHMARKS.md), the unobserved arch within 3 mm
-    (2.63), the body followed within 0.3 mm; far from the data the completion is the model's
-    prediction, untouched by the local correction, and near it the correction applies."""
+    front of the canal): the whole shape within the issue's 1.5 mm on this fold (1.05 mm;
+    1.43 with ``fit``'s noise variance of 1 mm²; over the 10 folds the mean is 1.41, 4 folds
+    above 1.5, see BENCHMARKS.md), the unobserved arch within 2.2 mm (1.73), the body
+    followed within 0.3 mm; far from the data the completion is the model's prediction,
+    untouched by the local correction, and near it the correction applies."""
     from scipy.spatial import cKDTree
 
     from shapeatlas.fitting import BLEND_WIDTH
@@ -69,10 +70,10 @@ def test_vertebral_body_alone_completion(fold):
     init = sa.procrustes(atlas.mean[atlas.landmark_vertices], landmarks, scaling=False)
     res = sa.complete(atlas, v[seen], init=init)
     whole = _symmetric_distance(res.vertices, atlas.faces, target)
-    assert whole < 2.0, whole
+    assert whole < 1.5, whole
     fitted = trimesh.Trimesh(res.vertices, atlas.faces, process=False)
     unobserved = trimesh.proximity.closest_point(fitted, v[~seen])[1].mean()
-    assert unobserved < 3.0, unobserved
+    assert unobserved < 2.2, unobserved
     assert res.distance["target_to_model"]["mean"] < 0.3
     d = cKDTree(v[seen]).query(res.model_vertices)[0]
     width = BLEND_WIDTH * np.linalg.norm(np.ptp(res.model_vertices, axis=0))
@@ -114,10 +115,93 @@ CALIBRATION: list[float] = []
 
 def test_calibration_over_the_cuts():
     """80–99 % of the vertices within 2 × ``vertex_std`` of the true surface, over the three
-    half-surface cuts of this fold (each cut alone: 0.73–0.92)."""
+    half-surface cuts of this fold (each cut alone: 0.89–0.94)."""
     if len(CALIBRATION) != 3:
         pytest.skip("needs the three half-surface tests of this module")
     assert 0.8 <= float(np.mean(CALIBRATION)) <= 0.99, CALIBRATION
+
+
+def test_pose_prior_between_refined_and_kept(fold):
+    """The body alone with a pose prior about the landmarks' pose: a vanishing prior keeps
+    the start's pose (as ``pose=None``), a vast one is the refined fit, and 3° / 2 mm turns
+    the pose less than refining it does; the completion stays within 1.5 mm (1.00)."""
+    from scipy.spatial.transform import Rotation
+
+    atlas, target, landmarks = fold
+    v = target.vertices
+    part = v[v[:, 1] < v[:, 1].min() + 0.4 * np.ptp(v[:, 1])]
+    init = sa.procrustes(atlas.mean[atlas.landmark_vertices], landmarks, scaling=False)
+    centre = atlas.mean.reshape(-1, 3).mean(axis=0)
+
+    def moved(t):
+        angle = np.degrees(Rotation.from_matrix(t.rotation @ init.rotation.T).magnitude())
+        return angle, float(np.linalg.norm(t.apply(centre[None]) - init.apply(centre[None])))
+
+    fit = dict(n_modes=5, refine=None, regularization=256.0, robust="trimmed", trim=0.95)
+    free = sa.fit(atlas, part, init=init, pose="rigid", **fit)
+    kept = sa.fit(atlas, part, init=init, pose=None, **fit)
+    tight = sa.fit(atlas, part, init=init, pose="rigid", pose_prior=(1e-5, 1e-5), **fit)
+    vast = sa.fit(atlas, part, init=init, pose="rigid", pose_prior=(1e5, 1e6), **fit)
+    mid = sa.fit(atlas, part, init=init, pose="rigid", pose_prior=(3.0, 2.0), **fit)
+    a_tight, d_tight = moved(tight.transform)
+    assert a_tight < 1e-3 and d_tight < 1e-3, (a_tight, d_tight)
+    # (the same to the convergence tolerance: the two stop at different iterations)
+    gap = np.linalg.norm(tight.model_vertices - kept.model_vertices, axis=1)
+    assert gap.mean() < 0.01 and gap.max() < 0.06, (gap.mean(), gap.max())
+    a_free, d_free = moved(free.transform)
+    # (the free fit starts with closed-form poses, the prior's does not: close, not equal)
+    a_vast, d_vast = moved(vast.transform)
+    assert abs(a_vast - a_free) < 0.5 and abs(d_vast - d_free) < 0.5
+    a_mid, d_mid = moved(mid.transform)
+    assert a_mid < a_free and d_mid < d_free, (a_mid, a_free, d_mid, d_free)
+    assert mid.history[-1] <= mid.history[0]
+    res = sa.complete(atlas, part, init=init, pose_prior=(3.0, 2.0))
+    assert _symmetric_distance(res.vertices, atlas.faces, target) < 1.5
+
+
+def test_complete_noise_variance_from_the_model_error(fold):
+    """``complete``'s default noise variance: ``COMPLETE_NOISE_FACTOR`` × the atlas's mean
+    leave-one-out error variance (computed here by numpy from its training shapes), at least
+    1; the default call equals the call with that value."""
+    from shapeatlas.fitting import COMPLETE_NOISE_FACTOR, complete_noise_variance
+
+    atlas, target, landmarks = fold
+    shapes = atlas.aligned
+    err = []
+    for j in range(len(shapes)):
+        rest = sa.ShapeModel.build(np.delete(shapes, j, axis=0))
+        x = sa.procrustes(shapes[j], rest.mean, scaling=False).apply(shapes[j])
+        err.append(((rest.reconstruct(x) - x) ** 2).sum(axis=1).mean() / 3.0)
+    expected = COMPLETE_NOISE_FACTOR * float(np.mean(err))
+    assert complete_noise_variance(atlas) == pytest.approx(expected, rel=1e-9)
+    assert 100.0 < expected < 500.0, expected
+    exact = sa.ShapeModel.build(sa.synth.femur_population(6, seed=2).meshes)
+    assert complete_noise_variance(exact) == 1.0
+    v = target.vertices
+    half = v[v[:, 0] > v[:, 0].mean()]
+    init = sa.procrustes(atlas.mean[atlas.landmark_vertices], landmarks, scaling=False)
+    a = sa.complete(atlas, half, init=init, blend=False)
+    b = sa.complete(atlas, half, init=init, blend=False, regularization=expected)
+    np.testing.assert_allclose(a.vertices, b.vertices, rtol=0, atol=1e-6)
+
+
+def test_pose_prior_bad_arguments(fold):
+    atlas, target, _ = fold
+    pts = target.vertices[::20]
+    with pytest.raises(TypeError, match="pose_prior"):
+        sa.fit(atlas, pts, pose_prior=3.0)
+    with pytest.raises(TypeError, match="pose_prior"):
+        sa.fit(atlas, pts, pose_prior=(3.0, 2.0, 1.0))
+    with pytest.raises(TypeError, match="pose_prior"):
+        sa.fit(atlas, pts, pose_prior="3, 2")
+    with pytest.raises(ValueError, match="pose_prior rotation"):
+        sa.fit(atlas, pts, pose_prior=(0.0, 2.0))
+    with pytest.raises(ValueError, match="pose_prior translation"):
+        sa.fit(atlas, pts, pose_prior=(3.0, -2.0))
+    with pytest.raises(ValueError, match="pose_prior translation"):
+        sa.fit(atlas, pts, pose_prior=(3.0, np.nan))
+    with pytest.raises(ValueError, match="optimizer"):
+        sa.fit(atlas, pts, pose_prior=(3.0, 2.0), optimizer="powell")
 
 
 def test_landmarks_alone_posterior(fold):

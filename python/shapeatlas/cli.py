@@ -404,7 +404,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
         landmarks = (atlas.landmark_vertices, np.asarray(pts))
     t0 = time.perf_counter()
     if args.partial:
-        res = complete(atlas, v, landmarks=landmarks, regularization=args.regularization)
+        res = complete(
+            atlas,
+            v,
+            landmarks=landmarks,
+            regularization=args.regularization,
+        )
     else:
         res = fit(
             atlas,
@@ -412,7 +417,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
             landmarks=landmarks,
             refine=args.refine,
             n_modes=args.n_modes,
-            regularization=args.regularization,
+            regularization=1.0 if args.regularization is None else args.regularization,
         )
     seconds = time.perf_counter() - t0
     write_mesh(args.output, (res.vertices, res.faces))
@@ -481,7 +486,13 @@ def _fit_ct(args: argparse.Namespace, atlas: Any) -> int:
         )
     ct = Volume.from_nifti(args.target)
     t0 = time.perf_counter()
-    res = fit_to_volume(atlas, ct, init, n_modes=args.n_modes, noise_variance=args.regularization)
+    res = fit_to_volume(
+        atlas,
+        ct,
+        init,
+        n_modes=args.n_modes,
+        noise_variance=1.0 if args.regularization is None else args.regularization,
+    )
     seconds = time.perf_counter() - t0
     write_mesh(args.output, (res.vertices, res.faces))
     base = os.path.splitext(args.output)[0]
@@ -790,7 +801,11 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--refine", choices=["rbf", "nonrigid"], default=None, help="local refinement")
     ft.add_argument("--n-modes", type=int, default=None, help="fit at most this many modes")
     ft.add_argument(
-        "--regularization", type=float, default=1.0, help="noise variance, mm² (default: 1)"
+        "--regularization",
+        type=float,
+        default=None,
+        help="noise variance, mm² (default: 1; with --partial from the model's own error, "
+        "see shapeatlas.complete)",
     )
     ft.add_argument(
         "--init",

@@ -29,7 +29,7 @@ from .mesh import Mesh, MeshLike, as_mesh
 from .model import ShapeModel, check_surface_model
 from .procrustes import SimilarityTransform, procrustes
 
-__all__ = ["fit", "complete", "FitResult"]
+__all__ = ["fit", "complete", "complete_noise_variance", "FitResult"]
 
 #: ``{direction: {"mean" | "rms" | "hausdorff": value}}``
 Distances = dict[str, dict[str, float]]
@@ -223,6 +223,24 @@ def _landmarks_of(
     return idx.astype(np.uint32), pts
 
 
+def _pose_prior_of(pose_prior: Any) -> tuple[float, float]:
+    """``(rotation sd in degrees, translation sd)`` as two floats (the core checks their
+    domain)."""
+    try:
+        n = len(pose_prior)
+    except TypeError:
+        n = -1
+    if isinstance(pose_prior, (str, bytes)) or n != 2:
+        raise TypeError(
+            "Expected `pose_prior` to be (rotation sd in degrees, translation sd), got "
+            f"{pose_prior!r}"
+        )
+    return (
+        check_real(pose_prior[0], "pose_prior rotation"),
+        check_real(pose_prior[1], "pose_prior translation"),
+    )
+
+
 def _initial_pose(
     model: ShapeModel,
     target: Mesh | NDArray[np.float64],
@@ -249,6 +267,7 @@ def fit(
     landmarks: Any = None,
     init: SimilarityTransform | None = None,
     pose: str | None = "similarity",
+    pose_prior: tuple[float, float] | None = None,
     n_modes: int | None = None,
     regularization: float = 1.0,
     robust: str | None = None,
@@ -279,6 +298,16 @@ def fit(
         The initial model → target pose (default: from the landmarks, else centroids aligned).
     pose : {"similarity", "rigid", None}
         The pose fitted with the shape (None: ``init`` is kept).
+    pose_prior : (rotation degrees, translation world units), optional
+        A Gaussian prior on the pose about the start (``init``, or the landmarks' pose):
+        standard deviations of the rotation angle about each axis and of the model centre's
+        displacement along each axis. The objective gains ``‖φ‖²/σ_r² + ‖Δc‖²/σ_t²``
+        (``φ`` the rotation from the start, ``Δc`` how far the model mean's centroid moved);
+        the scale stays free. The middle between refining the pose from the data alone
+        (``None``, the default) and keeping it (``pose=None``), for a part that fixes its
+        pose poorly given a start of known accuracy. With a prior the first iterations do
+        not take the pose in closed form (the start is trusted), and only ``optimizer="icp"``
+        takes one.
     n_modes : int, optional
         Fit the first ``n_modes`` modes (default: all).
     regularization : float
@@ -345,6 +374,12 @@ def fit(
     if refine == "nonrigid" and not isinstance(tgt, Mesh):
         raise ShapeatlasError("Expected a surface `target` for refine='nonrigid' (points given)")
     lms = _landmarks_of(model, landmarks)
+    prior = None if pose_prior is None else _pose_prior_of(pose_prior)
+    if prior is not None and optimizer != "icp":
+        raise ShapeatlasError(
+            f"Expected `pose_prior` only with optimizer='icp' (a prior trusts the start; "
+            f"the searches are for starts far from the answer), got optimizer={optimizer!r}"
+        )
     t0 = _initial_pose(model, tgt, init, lms, pose)
     if n_modes is not None:
         n_modes = check_positive_int(n_modes, "n_modes")
@@ -388,6 +423,7 @@ def fit(
         landmark_points=None if lms is None else lms[1],
         n_modes=n_modes,
         pose="fixed" if pose is None else pose,
+        pose_prior=prior,
         regularization=check_real(regularization, "regularization"),
         trim=check_real(trim, "trim") if robust == "trimmed" else None,
         huber=h,
@@ -499,6 +535,30 @@ def _refine_rbf(
 #: VerSe folds among 0.05–0.4: halves and the vertebral body alone).
 BLEND_WIDTH = 0.2
 
+#: The default noise variance of :func:`complete` is this many times the model's own mean
+#: error variance (what its training shapes leave unexplained, as in ``vertex_std``), and at
+#: least :func:`fit`'s 1: the matches of an observed part are not independent observations
+#: (the model's error is smooth over the surface), so at 1 mm² the modes chase the part
+#: (standardized ``‖β‖`` of 8–12 on the VerSe vertebral body) and turn the prediction of
+#: the rest. Chosen on the 10 VerSe leave-one-out folds (BENCHMARKS.md: 215–283 mm² there).
+COMPLETE_NOISE_FACTOR = 160.0
+
+
+def complete_noise_variance(model: ShapeModel) -> float:
+    """The default noise variance of :func:`complete` for ``model`` (squared world units):
+    ``max(1, COMPLETE_NOISE_FACTOR × the model's mean error variance)``. A model that
+    represents its training shapes exactly (or has no training shapes and no noise variance)
+    gets 1.
+
+    Examples
+    --------
+    >>> import shapeatlas as sa
+    >>> pop = sa.synth.femur_population(10, seed=5)
+    >>> sa.fitting.complete_noise_variance(sa.ShapeModel.build(pop.meshes[1:]))
+    1.0
+    """
+    return max(1.0, COMPLETE_NOISE_FACTOR * float(_model_error_variance(model).mean()))
+
 
 def complete(
     model: ShapeModel,
@@ -507,7 +567,7 @@ def complete(
     landmarks: Any = None,
     init: SimilarityTransform | None = None,
     pose: str | None = "rigid",
-    regularization: float = 1.0,
+    regularization: float | None = None,
     trim: float = 0.95,
     blend: bool = True,
     **kwargs: Any,
@@ -524,14 +584,23 @@ def complete(
     model : ShapeModel
     partial : Mesh, trimesh.Trimesh or (M, 3) points
         The observed part (a mesh gives its vertices).
-    landmarks, init, pose, regularization
+    landmarks, init, pose
         As :func:`fit`; the pose is rigid by default (a part alone constrains size poorly).
-        ``pose=None`` keeps the pose of ``init``: use it for a part that does not fix the
-        pose itself, given a reliable start (e.g. from landmarks). The VerSe vertebral body
-        alone is near-symmetric about its axis and, refining the pose, turns the arch with
-        it: 1.40 mm over the whole shape with the landmarks' pose kept, 1.77 mm refined
-        (10 leave-one-out folds, BENCHMARKS.md). On halves of the bone it is mixed: 0.94 /
-        0.92 / 0.84 mm refined against 1.12 / 0.75 / 0.79 kept, for the three cuts.
+        ``pose=None`` keeps the pose of ``init``; ``pose_prior`` (passed to :func:`fit`)
+        holds it near ``init`` within given deviations: use either for a part that does not
+        fix the pose itself, given a reliable start (e.g. from landmarks). Over the 10 VerSe
+        leave-one-out folds, the vertebral body alone gives 1.41 mm over the whole shape
+        with the pose refined, 1.15 with ``pose_prior=(3, 2)`` about the 10 landmarks' pose
+        (BENCHMARKS.md).
+    regularization : float, optional
+        Noise variance of a matched point (mm², squared world units). The default,
+        :func:`complete_noise_variance`, is far above :func:`fit`'s 1 for a model with a
+        real error (an atlas of real bones): :data:`COMPLETE_NOISE_FACTOR` × the model's own
+        mean error variance, since the matches of one part are correlated, not independent,
+        and a small value lets the modes chase the part and turn the prediction of the rest
+        (VerSe: 215–283 mm²; the body alone 1.77 → 1.41 mm, the halves 0.90 → 0.83). The
+        blend makes the surface follow the part anyway. A model that represents its
+        training shapes exactly gets 1.
     trim : float
         Fraction of the part's matches kept (drops outliers, e.g. from another structure).
     blend : bool
@@ -557,6 +626,8 @@ def complete(
     """
     pts = partial.vertices if (isinstance(partial, Mesh) or is_mesh_like(partial)) else partial
     pts = as_points(pts, "partial", dim=3, min_points=4)
+    if regularization is None:
+        regularization = complete_noise_variance(model)
     return fit(
         model,
         pts,
