@@ -15,7 +15,7 @@ left-out raw mesh (its own tessellation, ~20,000 vertices, its own pose):
   arch, so this is not the body alone); the body alone again with the pose kept from the
   landmark start (``pose=None``), as the halves, with a pose prior about the landmark start
   (``pose_prior=(3, 2)``: 3° and 2 mm standard deviations), with ``fit``'s noise variance of
-  1 mm² instead of ``complete``'s default (``complete_noise_variance``, ~256 mm² here; 1 was
+  1 mm² instead of ``complete``'s default (``complete_noise_variance``, 215–283 mm² here; 1 was
   the former default), and the mean shape placed by the
   landmarks for reference;
 - the 10 landmarks alone (posterior mean).

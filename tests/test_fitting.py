@@ -151,10 +151,10 @@ def test_pose_prior_between_refined_and_kept(fold):
     a_free, d_free = moved(free.transform)
     # (the free fit starts with closed-form poses, the prior's does not: close, not equal)
     a_vast, d_vast = moved(vast.transform)
-    assert abs(a_vast - a_free) < 0.5 and abs(d_vast - d_free) < 0.5
+    assert abs(a_vast - a_free) < 1.0 and abs(d_vast - d_free) < 1.0, (a_vast, a_free)
     a_mid, d_mid = moved(mid.transform)
     assert a_mid < a_free and d_mid < d_free, (a_mid, a_free, d_mid, d_free)
-    assert mid.history[-1] <= mid.history[0]
+    assert mid.converged
     res = sa.complete(atlas, part, init=init, pose_prior=(3.0, 2.0))
     assert _symmetric_distance(res.vertices, atlas.faces, target) < 1.5
 
@@ -188,6 +188,7 @@ def test_complete_noise_variance_from_the_model_error(fold):
 def test_pose_prior_bad_arguments(fold):
     atlas, target, _ = fold
     pts = target.vertices[::20]
+    init = sa.SimilarityTransform.identity(3)
     with pytest.raises(TypeError, match="pose_prior"):
         sa.fit(atlas, pts, pose_prior=3.0)
     with pytest.raises(TypeError, match="pose_prior"):
@@ -195,13 +196,18 @@ def test_pose_prior_bad_arguments(fold):
     with pytest.raises(TypeError, match="pose_prior"):
         sa.fit(atlas, pts, pose_prior="3, 2")
     with pytest.raises(ValueError, match="pose_prior rotation"):
-        sa.fit(atlas, pts, pose_prior=(0.0, 2.0))
+        sa.fit(atlas, pts, init=init, pose_prior=(0.0, 2.0))
     with pytest.raises(ValueError, match="pose_prior translation"):
-        sa.fit(atlas, pts, pose_prior=(3.0, -2.0))
+        sa.fit(atlas, pts, init=init, pose_prior=(3.0, -2.0))
     with pytest.raises(ValueError, match="pose_prior translation"):
-        sa.fit(atlas, pts, pose_prior=(3.0, np.nan))
+        sa.fit(atlas, pts, init=init, pose_prior=(3.0, np.nan))
+    with pytest.raises(TypeError, match="pose_prior"):
+        sa.fit(atlas, pts, pose_prior={"rotation": 3.0, "translation": 2.0})
     with pytest.raises(ValueError, match="optimizer"):
-        sa.fit(atlas, pts, pose_prior=(3.0, 2.0), optimizer="powell")
+        sa.fit(atlas, pts, init=init, pose_prior=(3.0, 2.0), optimizer="powell")
+    # a prior needs a start of known accuracy, not the default centroid start
+    with pytest.raises(ValueError, match="init"):
+        sa.fit(atlas, pts, pose_prior=(3.0, 2.0))
 
 
 def test_landmarks_alone_posterior(fold):

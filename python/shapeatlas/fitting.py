@@ -68,7 +68,7 @@ class FitResult:
         training shapes where the model has them (an :class:`~shapeatlas.Atlas`), else its
         noise variance — since a model of a few shapes cannot represent a new one exactly.
     history : (n,) float64
-        The objective after each iteration.
+        The objective after each iteration (with the pose prior's term, if any).
     iterations : int
     converged : bool
     refine : str or None
@@ -226,11 +226,7 @@ def _landmarks_of(
 def _pose_prior_of(pose_prior: Any) -> tuple[float, float]:
     """``(rotation sd in degrees, translation sd)`` as two floats (the core checks their
     domain)."""
-    try:
-        n = len(pose_prior)
-    except TypeError:
-        n = -1
-    if isinstance(pose_prior, (str, bytes)) or n != 2:
+    if not isinstance(pose_prior, (tuple, list, np.ndarray)) or len(pose_prior) != 2:
         raise TypeError(
             "Expected `pose_prior` to be (rotation sd in degrees, translation sd), got "
             f"{pose_prior!r}"
@@ -298,16 +294,17 @@ def fit(
         The initial model → target pose (default: from the landmarks, else centroids aligned).
     pose : {"similarity", "rigid", None}
         The pose fitted with the shape (None: ``init`` is kept).
-    pose_prior : (rotation degrees, translation world units), optional
-        A Gaussian prior on the pose about the start (``init``, or the landmarks' pose):
-        standard deviations of the rotation angle about each axis and of the model centre's
-        displacement along each axis. The objective gains ``‖φ‖²/σ_r² + ‖Δc‖²/σ_t²``
+    pose_prior : tuple of (float, float), optional
+        A Gaussian prior on the pose about the start (``init``, or the landmarks' pose;
+        one of them is required): standard deviations of the rotation angle about each axis
+        (degrees) and of the model centre's displacement along each axis (world units).
+        The objective gains ``‖φ‖²/σ_r² + ‖Δc‖²/σ_t²``
         (``φ`` the rotation from the start, ``Δc`` how far the model mean's centroid moved);
         the scale stays free. The middle between refining the pose from the data alone
         (``None``, the default) and keeping it (``pose=None``), for a part that fixes its
         pose poorly given a start of known accuracy. With a prior the first iterations do
         not take the pose in closed form (the start is trusted), and only ``optimizer="icp"``
-        takes one.
+        takes one. Unused with ``pose=None``; ``history`` includes its term.
     n_modes : int, optional
         Fit the first ``n_modes`` modes (default: all).
     regularization : float
@@ -375,6 +372,12 @@ def fit(
         raise ShapeatlasError("Expected a surface `target` for refine='nonrigid' (points given)")
     lms = _landmarks_of(model, landmarks)
     prior = None if pose_prior is None else _pose_prior_of(pose_prior)
+    if prior is not None and init is None and (lms is None or len(lms[0]) < 3):
+        raise ShapeatlasError(
+            "Expected `init` or at least 3 `landmarks` with `pose_prior`: the prior holds the "
+            "pose near a start of known accuracy, and the default start (centroids aligned, "
+            "no rotation) is not one"
+        )
     if prior is not None and optimizer != "icp":
         raise ShapeatlasError(
             f"Expected `pose_prior` only with optimizer='icp' (a prior trusts the start; "
@@ -536,19 +539,21 @@ def _refine_rbf(
 BLEND_WIDTH = 0.2
 
 #: The default noise variance of :func:`complete` is this many times the model's own mean
-#: error variance (what its training shapes leave unexplained, as in ``vertex_std``), and at
-#: least :func:`fit`'s 1: the matches of an observed part are not independent observations
-#: (the model's error is smooth over the surface), so at 1 mm² the modes chase the part
-#: (standardized ``‖β‖`` of 8–12 on the VerSe vertebral body) and turn the prediction of
-#: the rest. Chosen on the 10 VerSe leave-one-out folds (BENCHMARKS.md: 215–283 mm² there).
+#: error variance (what its training shapes leave unexplained, as in ``vertex_std``; for a
+#: model with no error, :func:`fit`'s 1): the matches of an observed part are not
+#: independent observations (the model's error is smooth over the surface), so at 1 mm²
+#: the modes chase the part (standardized ``‖β‖`` of 8–12 on the VerSe vertebral body)
+#: and turn the prediction of the rest. Chosen on the 10 VerSe leave-one-out folds
+#: (BENCHMARKS.md: 215–283 mm² there).
 COMPLETE_NOISE_FACTOR = 160.0
 
 
 def complete_noise_variance(model: ShapeModel) -> float:
     """The default noise variance of :func:`complete` for ``model`` (squared world units):
-    ``max(1, COMPLETE_NOISE_FACTOR × the model's mean error variance)``. A model that
-    represents its training shapes exactly (or has no training shapes and no noise variance)
-    gets 1.
+    ``COMPLETE_NOISE_FACTOR × the model's mean error variance`` (in the model's units). A
+    model that represents its training shapes exactly (an error below 1e-9 of its mean
+    variance per coordinate) or has no training shapes and no noise variance gets
+    :func:`fit`'s 1. It costs one model build per training shape.
 
     Examples
     --------
@@ -557,7 +562,9 @@ def complete_noise_variance(model: ShapeModel) -> float:
     >>> sa.fitting.complete_noise_variance(sa.ShapeModel.build(pop.meshes[1:]))
     1.0
     """
-    return max(1.0, COMPLETE_NOISE_FACTOR * float(_model_error_variance(model).mean()))
+    err = float(_model_error_variance(model).mean())
+    spread = float(np.sum(model.variance)) / model.mean.size
+    return COMPLETE_NOISE_FACTOR * err if err > 1e-9 * spread else 1.0
 
 
 def complete(
@@ -591,7 +598,7 @@ def complete(
         fix the pose itself, given a reliable start (e.g. from landmarks). Over the 10 VerSe
         leave-one-out folds, the vertebral body alone gives 1.41 mm over the whole shape
         with the pose refined, 1.15 with ``pose_prior=(3, 2)`` about the 10 landmarks' pose
-        (BENCHMARKS.md).
+        and 1.09 with that pose kept (BENCHMARKS.md).
     regularization : float, optional
         Noise variance of a matched point (mm², squared world units). The default,
         :func:`complete_noise_variance`, is far above :func:`fit`'s 1 for a model with a

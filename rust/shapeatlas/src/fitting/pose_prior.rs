@@ -65,7 +65,8 @@ fn apply(t: &Similarity, p: Vector3<f64>) -> Vector3<f64> {
 
 /// The rotation vector of the rotation `r`, stable near the identity, where
 /// `acos((tr − 1) / 2)` meets rounding above 1: `θ = atan2(‖v‖, (tr − 1) / 2)` with `v` the
-/// skew part (`sin θ` times the axis).
+/// skew part (`sin θ` times the axis). Near a half turn, where `v` vanishes, the axis is the
+/// largest column of `(R + I) / 2 = a aᵀ` (at `θ = π`), signed by `v`.
 fn log_rotation(r: &Matrix3<f64>) -> Vector3<f64> {
     let v = Vector3::new(
         r[(2, 1)] - r[(1, 2)],
@@ -74,11 +75,18 @@ fn log_rotation(r: &Matrix3<f64>) -> Vector3<f64> {
     ) * 0.5;
     let s = v.norm();
     let c = (r.trace() - 1.0) * 0.5;
-    if s < 1e-9 && c < 0.0 {
-        // a half turn: the axis is not in the skew part
-        return Rotation3::from_matrix_unchecked(*r).scaled_axis();
-    }
     let theta = s.atan2(c);
+    if c < 0.0 && s < 1e-6 {
+        let b = (r + Matrix3::identity()) * 0.5;
+        let j = (0..3)
+            .max_by(|&i, &k| b[(i, i)].total_cmp(&b[(k, k)]))
+            .unwrap_or(0);
+        let mut a = b.column(j) / b[(j, j)].max(f64::MIN_POSITIVE).sqrt();
+        if a.dot(&v) < 0.0 {
+            a = -a;
+        }
+        return a.normalize() * theta;
+    }
     // θ / sin θ → 1 as θ → 0
     v * if s > 1e-300 { theta / s } else { 1.0 }
 }
@@ -208,6 +216,35 @@ mod tests {
         assert!(log_rotation(&r).norm() < 1e-12);
         let half = Rotation3::new(Vector3::new(0.0, std::f64::consts::PI, 0.0)).into_inner();
         assert!((log_rotation(&half).norm() - std::f64::consts::PI).abs() < 1e-9);
+        // exact half turns (no skew part at all) about each axis and a diagonal one
+        let pi = std::f64::consts::PI;
+        for (m, axis) in [
+            (
+                Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)),
+                [1.0, 0.0, 0.0],
+            ),
+            (
+                Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, -1.0)),
+                [0.0, 1.0, 0.0],
+            ),
+            (
+                Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0)),
+                [0.0, 0.0, 1.0],
+            ),
+        ] {
+            let w = log_rotation(&m);
+            let a = Vector3::new(axis[0], axis[1], axis[2]);
+            assert!((w.norm() - pi).abs() < 1e-12, "{w}");
+            assert!((w.normalize().dot(&a).abs() - 1.0).abs() < 1e-12, "{w}");
+        }
+        let d = Vector3::new(1.0, 1.0, 0.0).normalize();
+        let m = d * d.transpose() * 2.0 - Matrix3::identity();
+        let w = log_rotation(&m);
+        assert!((w.norm() - pi).abs() < 1e-12 && (w.normalize().dot(&d).abs() - 1.0).abs() < 1e-12);
+        // just short of a half turn: the axis keeps its sign
+        let w0 = Vector3::new(0.0, 0.0, pi - 1e-8);
+        let w = log_rotation(&Rotation3::new(w0).into_inner());
+        assert!((w - w0).norm() < 1e-6, "{w}");
     }
 
     #[test]

@@ -220,7 +220,7 @@ fn pose_prior_moves_the_pose_between_free_and_fixed() {
     let angle = |s: &Similarity| s.rotation[(1, 0)].atan2(s.rotation[(0, 0)]);
     let free = run(None, Pose::Rigid).unwrap();
     let wide = run(prior(1e4, 1e5), Pose::Rigid).unwrap();
-    let narrow = run(prior(1e-4, 1e-4), Pose::Rigid).unwrap();
+    let narrow = run(prior(1e-6, 1e-6), Pose::Rigid).unwrap();
     let mid = run(prior(2.0, 0.5), Pose::Rigid).unwrap();
     assert!(
         (angle(&free.transform) - 0.12).abs() < 0.02,
