@@ -12,7 +12,7 @@
 use crate::error::{Error, Result};
 use crate::mesh::P3;
 use crate::procrustes::Similarity;
-use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 /// Standard deviations of the pose about the initial one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,6 +168,7 @@ impl Anchored {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Rotation3;
 
     fn pose(axis: [f64; 3], t: [f64; 3], s: f64) -> Similarity {
         let r = Rotation3::new(Vector3::new(axis[0], axis[1], axis[2])).into_inner();
