@@ -60,6 +60,7 @@ def test_fit_to_ct_cli(ct_case, data_dir, tmp_path) -> None:
     assert cli.main(argv) == 0
     report = json.loads((tmp_path / "l2_fit.json").read_text())
     assert report["distance_mm"]["model_to_boundary"]["mean"] < 1.0
+    assert report["noise_variance_mm2"] == 1.0
     assert (tmp_path / "l2_fit.png").stat().st_size > 10_000
     fitted = sa.io.read_mesh(out)
     msd, dice = scores(

@@ -183,6 +183,11 @@ def test_complete_noise_variance_from_the_model_error(fold):
     a = sa.complete(atlas, half, init=init, blend=False)
     b = sa.complete(atlas, half, init=init, blend=False, regularization=expected)
     np.testing.assert_allclose(a.vertices, b.vertices, rtol=0, atol=1e-6)
+    assert a.extra["noise_variance"] == pytest.approx(expected, rel=1e-9)
+    # the default call hands its error variance to the result; the explicit one computes
+    # it on first access of vertex_std: the same uncertainty
+    assert a._error_variance is not None and b._error_variance is None
+    np.testing.assert_allclose(a.vertex_std, b.vertex_std, rtol=1e-6)
 
 
 def test_pose_prior_bad_arguments(fold):
@@ -326,6 +331,7 @@ def test_cli_fit_writes_mesh_report_and_png(tmp_path, capsys):
     assert np.asarray(fitted.vertices).shape == model.mean.shape
     report = json.loads((tmp_path / "fitted_fit.json").read_text())
     assert report["converged"] and report["refine"] == "rbf"
+    assert report["noise_variance_mm2"] == 1.0
     assert report["distance_mm"]["symmetric"]["mean"] < 0.1
     assert len(report["beta"]) == model.n_modes
     assert (tmp_path / "fitted_fit.png").read_bytes()[:4] == b"\x89PNG"
@@ -337,6 +343,8 @@ def test_cli_fit_writes_mesh_report_and_png(tmp_path, capsys):
     assert main(["fit", str(model_path), str(part), "-o", str(out2), "--partial"]) == 0
     rep2 = json.loads((tmp_path / "completed_fit.json").read_text())
     assert rep2["partial"] and rep2["distance_mm"]["target_to_model"]["mean"] < 0.5
+    # complete's default for an exact synthetic model (no error): fit's 1
+    assert rep2["noise_variance_mm2"] == sa.fitting.complete_noise_variance(model) == 1.0
     # a bad argument is an error message naming it, exit code 2
     assert main(["fit", str(model_path), str(scan), "-o", str(out), "--n-modes", "0"]) == 2
     assert "n_modes" in capsys.readouterr().err

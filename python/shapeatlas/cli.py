@@ -417,7 +417,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
             landmarks=landmarks,
             refine=args.refine,
             n_modes=args.n_modes,
-            regularization=1.0 if args.regularization is None else args.regularization,
+            regularization=_fit_noise_variance(args),
         )
     seconds = time.perf_counter() - t0
     write_mesh(args.output, (res.vertices, res.faces))
@@ -441,6 +441,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
         "transform": res.transform.matrix.tolist(),
         "iterations": res.iterations,
         "converged": res.converged,
+        "noise_variance_mm2": res.extra["noise_variance"],
         "seconds": seconds,
         "vertex_std_mm": {"mean": float(std.mean()), "max": float(std.max())},
     }
@@ -451,6 +452,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
         f"{d['mean']:.3f} mm; wrote {args.output}, {base}_fit.json and {png}"
     )
     return 0
+
+
+def _fit_noise_variance(args: argparse.Namespace) -> float:
+    """``--regularization``, or ``fit``'s and ``fit_to_volume``'s default of 1 mm² (a partial
+    surface gets ``complete``'s own default instead)."""
+    return 1.0 if args.regularization is None else float(args.regularization)
 
 
 def _init_matrix(path: str | None, what: str) -> Any:
@@ -491,7 +498,7 @@ def _fit_ct(args: argparse.Namespace, atlas: Any) -> int:
         ct,
         init,
         n_modes=args.n_modes,
-        noise_variance=1.0 if args.regularization is None else args.regularization,
+        noise_variance=_fit_noise_variance(args),
     )
     seconds = time.perf_counter() - t0
     write_mesh(args.output, (res.vertices, res.faces))
@@ -509,6 +516,7 @@ def _fit_ct(args: argparse.Namespace, atlas: Any) -> int:
         "iterations": res.iterations,
         "converged": res.converged,
         "boundary_strength": res.extra["boundary_strength"],
+        "noise_variance_mm2": _fit_noise_variance(args),
         "seconds": seconds,
         "vertex_std_mm": {"mean": float(std.mean()), "max": float(std.max())},
     }

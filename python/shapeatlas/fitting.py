@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property, partial
 from typing import Any
 
@@ -73,6 +73,12 @@ class FitResult:
     converged : bool
     refine : str or None
         The local refinement applied.
+    extra : dict
+        Further results of :func:`fit`: ``noise_variance`` (the matches' noise variance used,
+        squared world units: ``regularization``, or :func:`complete`'s default),
+        ``correspondence_vertices`` / ``correspondence_points`` (the final matches),
+        ``search`` (the global search's record, if any) and, with ``refine``,
+        ``model_distance`` (the model-only fit's distances).
     model : ShapeModel
         The model that was fitted.
     """
@@ -92,6 +98,9 @@ class FitResult:
     _posterior: ShapeModel | Callable[[], ShapeModel] | None = field(default=None, repr=False)
     #: the distance statistics, or a function of no arguments that computes them
     _distance: Distances | Callable[[], Distances] | None = field(default=None, repr=False)
+    #: the model's per-vertex error variance where already known (else computed on first
+    #: access of ``vertex_std``)
+    _error_variance: NDArray[np.float64] | None = field(default=None, repr=False)
 
     @cached_property
     def distance(self) -> Distances:
@@ -114,11 +123,12 @@ class FitResult:
     @cached_property
     def vertex_std(self) -> NDArray[np.float64]:
         """(V,) float64: the result's per-vertex uncertainty (computed on first access)."""
-        err = (
-            np.zeros(self.posterior.n_points)
-            if self.model is None
-            else _model_error_variance(self.model)
-        )
+        if self._error_variance is not None:
+            err = self._error_variance
+        elif self.model is None:
+            err = np.zeros(self.posterior.n_points)
+        else:
+            err = _model_error_variance(self.model)
         return np.sqrt(self.posterior.vertex_std() ** 2 + err) * self.transform.scale
 
     def mesh(self) -> Any:
@@ -237,6 +247,11 @@ def _pose_prior_of(pose_prior: Any) -> tuple[float, float]:
     )
 
 
+def _landmarks_pose(lms: tuple[NDArray[np.uint32], NDArray[np.float64]] | None) -> bool:
+    """Whether the landmarks give the start of the pose (at least 3 of them)."""
+    return lms is not None and len(lms[0]) >= 3
+
+
 def _initial_pose(
     model: ShapeModel,
     target: Mesh | NDArray[np.float64],
@@ -248,7 +263,8 @@ def _initial_pose(
         if not isinstance(init, SimilarityTransform) or init.dim != 3:
             raise TypeError("Expected `init` to be a 3D shapeatlas.SimilarityTransform")
         return init
-    if lms is not None and len(lms[0]) >= 3:
+    if _landmarks_pose(lms):
+        assert lms is not None
         return procrustes(model.mean[lms[0]], lms[1], scaling=pose == "similarity")
     pts = target.vertices if isinstance(target, Mesh) else target
     # centroids aligned (partial data: the observed part's centroid is not the bone's, so a
@@ -372,7 +388,7 @@ def fit(
         raise ShapeatlasError("Expected a surface `target` for refine='nonrigid' (points given)")
     lms = _landmarks_of(model, landmarks)
     prior = None if pose_prior is None else _pose_prior_of(pose_prior)
-    if prior is not None and init is None and (lms is None or len(lms[0]) < 3):
+    if prior is not None and init is None and not _landmarks_pose(lms):
         raise ShapeatlasError(
             "Expected `init` or at least 3 `landmarks` with `pose_prior`: the prior holds the "
             "pose near a start of known accuracy, and the default start (centroids aligned, "
@@ -479,6 +495,7 @@ def fit(
             "correspondence_vertices": cv,
             "correspondence_points": np.asarray(r["correspondence_points"]),
             "search": search,
+            "noise_variance": float(regularization),
         },
         model=model,
         _posterior=post,
@@ -562,7 +579,12 @@ def complete_noise_variance(model: ShapeModel) -> float:
     >>> sa.fitting.complete_noise_variance(sa.ShapeModel.build(pop.meshes[1:]))
     1.0
     """
-    err = float(_model_error_variance(model).mean())
+    return _noise_variance_of(model, _model_error_variance(model))
+
+
+def _noise_variance_of(model: ShapeModel, error_variance: NDArray[np.float64]) -> float:
+    """:func:`complete_noise_variance` from the model's per-vertex error variance."""
+    err = float(error_variance.mean())
     spread = float(np.sum(model.variance)) / model.mean.size
     return COMPLETE_NOISE_FACTOR * err if err > 1e-9 * spread else 1.0
 
@@ -633,9 +655,12 @@ def complete(
     """
     pts = partial.vertices if (isinstance(partial, Mesh) or is_mesh_like(partial)) else partial
     pts = as_points(pts, "partial", dim=3, min_points=4)
+    error_variance = None
     if regularization is None:
-        regularization = complete_noise_variance(model)
-    return fit(
+        # computed once: ``vertex_std`` needs it too
+        error_variance = _model_error_variance(model)
+        regularization = _noise_variance_of(model, error_variance)
+    res = fit(
         model,
         pts,
         landmarks=landmarks,
@@ -647,3 +672,6 @@ def complete(
         refine="rbf" if blend else None,
         **kwargs,
     )
+    if error_variance is None:
+        return res
+    return replace(res, _error_variance=error_variance)
