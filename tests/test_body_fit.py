@@ -256,6 +256,39 @@ def test_front_back_fit_of_the_posed_woman(front_back, posed):
     assert err < 0.012
 
 
+def test_coarse_levels_keep_the_errors(man, posed, front_back, sensor_joints):
+    """The default fit runs the re-initialization rounds and the stiff levels on the coarse
+    SMPL mesh; with ``coarse=False`` everything runs on the template: both meet the issue's
+    bounds, within 0.2 mm / 2 mm of each other."""
+    scan, fit = front_back
+    fine = sa.body.fit(man, scan, Skeleton.smpl(man), sensor_joints, coarse=False)
+    s0, c0 = _errors(fit.fitted, posed.mesh)
+    s1, c1 = _errors(fine.fitted, posed.mesh)
+    print(f"coarse levels: {s0:.2f} mm / {c0:.1f} mm; template only: {s1:.2f} mm / {c1:.1f} mm")
+    assert s1 < 2.42 and c1 < 15.0
+    assert abs(s0 - s1) < 0.2 and abs(c0 - c1) < 2.0
+    assert [s.name for s in fine.stages] == [s.name for s in fit.stages]
+
+
+def test_smpl_coarse_maps(man, woman):
+    """The coarse SMPL mesh: its vertices lie on any SMPL-topology surface (barycentric on its
+    faces), its faces index them, and carrying a mesh's coarse vertices back reproduces the
+    mesh within the decimation's error; a constant displacement is carried exactly."""
+    from shapeatlas.body.fit import _smpl_coarse
+
+    c = _smpl_coarse()
+    for body in (man, woman):
+        v = np.asarray(body.vertices)
+        cv = c.down(v)
+        assert cv.shape == (3002, 3) and c.faces.max() == len(cv) - 1
+        assert body.closest_points(cv).distance.max() < 1e-5
+        back = c.up(cv)
+        err = np.linalg.norm(back - v, axis=1)
+        assert err.mean() < 1e-3 and err.max() < 0.02, (err.mean(), err.max())
+    shift = np.full((3002, 3), [0.1, -0.2, 0.3])
+    np.testing.assert_allclose(c.up(shift), np.full((6890, 3), [0.1, -0.2, 0.3]), atol=1e-6)
+
+
 def test_front_back_fit_to_the_scan_points(man, posed, scans, sensor_joints):
     """The scan as points (no triangles: nearest points, normals estimated and turned away
     from the sensor skeleton's bones): close to the fit to the triangulated scan."""
@@ -435,6 +468,13 @@ def test_bad_input_names_the_argument(man, woman, scans, sensor_joints):
         sa.body.fit(man, scan, s, other)
     with pytest.raises(TypeError, match="triangulated scan"):
         sa.body.fit(man, "scan.ply", s, sensor_joints)
+    with pytest.raises(TypeError, match="coarse"):
+        sa.body.fit(man, scan, s, sensor_joints, coarse="yes")
+    with pytest.raises(ValueError, match="coarse=True"):
+        sa.body.fit(man, scan, s, sensor_joints, coarse=True, marker_weight=1.0)
+    fine = man.subdivide(1)
+    with pytest.raises(ValueError, match="6890 vertices.*got 27554"):
+        sa.body.fit(fine, scan, Skeleton.smpl(fine), sensor_joints, coarse=True)
     with pytest.raises(ValueError, match="valid"):
         cams[0].mesh(np.full(cams[0].shape, np.nan))
     with pytest.raises(ValueError, match="depth"):

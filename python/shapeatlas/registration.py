@@ -199,6 +199,27 @@ def _landmark_vertices(template: Mesh, landmarks: Any) -> NDArray[np.uint32]:
     return f[np.arange(len(f)), k].astype(np.uint32)
 
 
+def _schedule_of(stiffness: Any) -> NDArray[np.float64]:
+    """A non-rigid ICP schedule as an ``(L, 3)`` float64 array of ``(stiffness, landmark
+    weight, max iterations)`` rows, checked (at least one level, non-negative values).
+
+    Examples
+    --------
+    >>> from shapeatlas.registration import _schedule_of
+    >>> _schedule_of([(50, 5, 6), (2, 0, 6)]).shape
+    (2, 3)
+    """
+    steps = as_array(stiffness, "stiffness")
+    if steps.ndim != 2 or steps.shape[1] != 3 or steps.shape[0] == 0:
+        raise ShapeatlasError(
+            f"Expected `stiffness` to be a sequence of (stiffness, landmark weight, max "
+            f"iterations), got shape {steps.shape}"
+        )
+    if (steps < 0).any():
+        raise ShapeatlasError("Expected `stiffness` to hold non-negative values")
+    return steps.copy()
+
+
 def nonrigid_icp(
     template: MeshLike,
     target: MeshLike | ArrayLike,
@@ -323,15 +344,7 @@ def nonrigid_icp(
     else:
         lv = np.zeros(0, dtype=np.uint32)
         lp = np.zeros((0, 3))
-    steps = as_array(stiffness, "stiffness")
-    if steps.ndim != 2 or steps.shape[1] != 3 or steps.shape[0] == 0:
-        raise ShapeatlasError(
-            f"Expected `stiffness` to be a sequence of (stiffness, landmark weight, max "
-            f"iterations), got shape {steps.shape}"
-        )
-    if (steps < 0).any():
-        raise ShapeatlasError("Expected `stiffness` to hold non-negative values")
-    steps = steps.copy()
+    steps = _schedule_of(stiffness)
     if landmark_weight is not None:
         lw = check_real(landmark_weight, "landmark_weight")
         if lw < 0:

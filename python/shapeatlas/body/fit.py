@@ -6,6 +6,8 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -16,16 +18,47 @@ from .._checks import as_points, check_real
 from .._core import ShapeatlasError
 from ..mesh import Mesh, MeshLike, as_mesh, is_mesh_like
 from ..procrustes import procrustes
-from ..registration import DEFAULT_STIFFNESS, nonrigid_icp
+from ..registration import DEFAULT_STIFFNESS, _schedule_of, nonrigid_icp
 from ..spatial import estimate_normals
-from .skeleton import Skeleton, _as_skeleton
+from .skeleton import SMPL_N_VERTICES, Skeleton, _as_skeleton
 
-__all__ = ["REINITIALIZE_STIFFNESS", "BodyFit", "Stage", "fit"]
+__all__ = ["REINITIALIZE_STIFFNESS", "COARSE_STIFFNESS", "BodyFit", "Stage", "fit"]
 
 _COS_MATCH = float(np.cos(np.deg2rad(60.0)))
 
 REINITIALIZE_STIFFNESS = ((50.0, 0.0, 4), (20.0, 0.0, 4), (5.0, 0.0, 4))
 """The short non-rigid schedule of each re-initialization round of :func:`fit`."""
+
+#: With ``coarse``, the leading levels of the schedule with at least this stiffness (smooth
+#: deformations) run on the coarse template (never the last level).
+COARSE_STIFFNESS = 5.0
+
+
+class _Coarse:
+    """The coarse mesh of the SMPL topology (``smpl_coarse.npz``, made by
+    ``tools/make_smpl_coarse.py``): 3,002 vertices, each a barycentric combination of three
+    SMPL vertices, and the way back (each SMPL vertex from three coarse ones)."""
+
+    def __init__(self) -> None:
+        with np.load(Path(__file__).with_name("smpl_coarse.npz"), allow_pickle=False) as z:
+            self.faces = z["coarse_faces"].astype(np.int64)
+            self._down = (z["coarse_vertices"].astype(np.int64), z["coarse_weights"].astype(float))
+            self._up = (z["fine_vertices"].astype(np.int64), z["fine_weights"].astype(float))
+
+    def down(self, vertices: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(C, 3): the coarse vertices of a mesh with the SMPL topology, ``vertices (6890, 3)``."""
+        idx, w = self._down
+        return np.einsum("nk,nkd->nd", w, vertices[idx])
+
+    def up(self, displacement: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(6890, 3): the coarse vertices' ``displacement (C, 3)`` carried to the SMPL ones."""
+        idx, w = self._up
+        return np.einsum("nk,nkd->nd", w, displacement[idx])
+
+
+@lru_cache(maxsize=1)
+def _smpl_coarse() -> _Coarse:
+    return _Coarse()
 
 
 @dataclass(frozen=True)
@@ -207,6 +240,7 @@ def fit(
     normal_threshold: float | None = None,
     subdivide: int = 1,
     scan_normals: Any = None,
+    coarse: bool | None = None,
 ) -> BodyFit:
     """Fit a template body to a depth scan (seed 001, after Allen et al. 2003).
 
@@ -228,6 +262,13 @@ def fit(
        stiffness term), the stiffness schedule, and optionally the joints as markers (each
        joint's ring of template vertices pulled towards the joint, with the schedule's
        landmark weights times ``marker_weight``).
+       With ``coarse``, the re-initialization rounds and the leading schedule levels of
+       stiffness at least :data:`COARSE_STIFFNESS` run on a coarse mesh of the SMPL topology
+       (3,002 vertices, quadric decimation of the male template, shipped as barycentric
+       maps), whose displacements are carried back to the template's vertices; the other
+       levels run on the template itself. On issue 12's posed scan (2 cores): the whole fit
+       4.5–4.8 → 3.2–3.6 s, at nearly the same errors (surface 1.44 → 1.48 mm,
+       correspondence 13.3 → 13.5 mm; BENCHMARKS.md).
     3. **Loop subdivision** of the result, ``subdivide`` times (the seed raises the
        resolution of the fitted model; it uses Catmull–Clark, the triangle meshes here Loop).
 
@@ -265,6 +306,10 @@ def fit(
     scan_normals : (N, 3) array_like, optional
         Outward normals of a point scan (default: estimated from 10 neighbours and turned
         away from the nearest bone of ``scan_skeleton``).
+    coarse : bool, optional
+        Run the smooth levels on the coarse SMPL mesh (see step 2). Default: when the
+        template has the SMPL topology (6,890 vertices) and no markers are used; ``True``
+        requires that.
 
     Returns
     -------
@@ -295,13 +340,29 @@ def fit(
             raise ShapeatlasError(
                 f"Expected `distance_threshold` to be positive, got {distance_threshold}"
             )
+    smpl = len(m.vertices) == SMPL_N_VERTICES
+    if coarse is not None and not isinstance(coarse, (bool, np.bool_)):
+        raise TypeError(f"Expected `coarse` to be a bool or None, got {type(coarse).__name__}")
+    if coarse and not (smpl and mw == 0):
+        raise ShapeatlasError(
+            f"Expected a template with the SMPL topology ({SMPL_N_VERTICES} vertices) and no "
+            f"markers (marker_weight=0) for coarse=True, got {len(m.vertices)} vertices and "
+            f"marker_weight={marker_weight}"
+        )
+    use_coarse = bool(smpl and mw == 0) if coarse is None else bool(coarse)
     stages = []
 
-    def nonrigid(start: Mesh, joints: Skeleton, schedule: Any) -> Mesh:
+    def nonrigid(
+        start: Mesh, joints: Skeleton, schedule: Any, on_coarse: bool = False, affine: bool = True
+    ) -> Mesh:
         idx, pts = _markers(ts, joints, start)
         use_markers = mw > 0 and len(idx) > 0
+        mesh = start
+        if on_coarse:
+            c = _smpl_coarse()
+            mesh = Mesh(c.down(np.asarray(start.vertices)), c.faces)
         res = nonrigid_icp(
-            start,
+            mesh,
             s.target,
             idx if use_markers else None,
             pts if use_markers else None,
@@ -311,9 +372,12 @@ def fit(
             normal_threshold=normal_threshold,
             align=False,
             symmetric=True,
-            affine_iterations=0 if initialize else None,
+            affine_iterations=None if (affine and not initialize) else 0,
             target_normals=s.normals,
         )
+        if on_coarse:
+            moved = np.asarray(res.vertices) - np.asarray(mesh.vertices)
+            return Mesh(np.asarray(start.vertices) + c.up(moved), m.faces)
         return Mesh(res.vertices, m.faces)
 
     t0 = time.perf_counter()
@@ -330,14 +394,22 @@ def fit(
         t0 = time.perf_counter()
         joints = ss
         for _ in range(rounds):
-            joints = ts.at(nonrigid(start, joints, REINITIALIZE_STIFFNESS))
+            joints = ts.at(nonrigid(start, joints, REINITIALIZE_STIFFNESS, use_coarse))
             start = ts.deform(m, joints, weights=w)
         stages.append(_stage("reinitialized", t0, start, s, dt))
     else:
         joints = ss
 
     t0 = time.perf_counter()
-    fitted = nonrigid(start, joints, stiffness)
+    schedule = _schedule_of(stiffness)
+    n_coarse = 0
+    if use_coarse:
+        while n_coarse < len(schedule) - 1 and schedule[n_coarse][0] >= COARSE_STIFFNESS:
+            n_coarse += 1
+    fitted = start
+    if n_coarse:
+        fitted = nonrigid(fitted, joints, schedule[:n_coarse], True)
+    fitted = nonrigid(fitted, joints, schedule[n_coarse:], affine=n_coarse == 0)
     stages.append(_stage("nonrigid", t0, fitted, s, dt))
 
     final = fitted
