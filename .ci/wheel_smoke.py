@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from importlib.resources import files
 
 import numpy as np
 
@@ -33,4 +34,7 @@ view = sa.View.from_c_arm(1000.0, 600.0, 1.0, (32, 32))
 vol = sa.voxelize(model.mesh(), shape=(40, 40, 80), spacing=2.0, origin=(-40.0, -40.0, -80.0))
 img = sa.drr(vol, view)
 assert img.shape == (32, 32) and img.max() > 0
+# the package data files are in the wheel
+for name in ("smpl_skeleton.json", "smpl_coarse.npz"):
+    assert files("shapeatlas.body").joinpath(name).is_file(), f"{name} is not in the wheel"
 print(f"wheel OK: shapeatlas {sa.__version__} from {os.path.dirname(sa.__file__)}")

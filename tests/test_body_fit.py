@@ -267,7 +267,8 @@ def test_coarse_levels_keep_the_errors(man, posed, front_back, sensor_joints):
     print(f"coarse levels: {s0:.2f} mm / {c0:.1f} mm; template only: {s1:.2f} mm / {c1:.1f} mm")
     assert s1 < 2.42 and c1 < 15.0
     assert abs(s0 - s1) < 0.2 and abs(c0 - c1) < 2.0
-    assert [s.name for s in fine.stages] == [s.name for s in fit.stages]
+    # the default did take the coarse levels: another fit
+    assert np.abs(np.asarray(fit.fitted.vertices) - fine.fitted.vertices).max() > 1e-3
 
 
 def test_smpl_coarse_maps(man, woman):
@@ -281,6 +282,8 @@ def test_smpl_coarse_maps(man, woman):
         v = np.asarray(body.vertices)
         cv = c.down(v)
         assert cv.shape == (3002, 3) and c.faces.max() == len(cv) - 1
+        assert sa.Mesh(cv, c.faces).is_watertight
+        assert c.fits(np.asarray(body.faces))
         assert body.closest_points(cv).distance.max() < 1e-5
         back = c.up(cv)
         err = np.linalg.norm(back - v, axis=1)
@@ -475,6 +478,16 @@ def test_bad_input_names_the_argument(man, woman, scans, sensor_joints):
     fine = man.subdivide(1)
     with pytest.raises(ValueError, match="6890 vertices.*got 27554"):
         sa.body.fit(fine, scan, Skeleton.smpl(fine), sensor_joints, coarse=True)
+    # 6,890 vertices, other triangles: not the SMPL topology (faces reordered within each
+    # triangle are the same triangles)
+    from shapeatlas.body.fit import _smpl_coarse
+
+    f = np.asarray(man.faces)
+    assert _smpl_coarse().fits(f[:, [1, 2, 0]])
+    assert not _smpl_coarse().fits(np.roll(f, 1, axis=0) + [0, 0, 1])
+    other = sa.Mesh(man.vertices, (f + 1) % len(man.vertices))
+    with pytest.raises(ValueError, match="13776 triangles"):
+        sa.body.fit(other, scan, s, sensor_joints, coarse=True)
     with pytest.raises(ValueError, match="valid"):
         cams[0].mesh(np.full(cams[0].shape, np.nan))
     with pytest.raises(ValueError, match="depth"):

@@ -516,7 +516,7 @@ def _fit_ct(args: argparse.Namespace, atlas: Any) -> int:
         "iterations": res.iterations,
         "converged": res.converged,
         "boundary_strength": res.extra["boundary_strength"],
-        "noise_variance_mm2": _fit_noise_variance(args),
+        "noise_variance_mm2": res.extra["noise_variance"],
         "seconds": seconds,
         "vertex_std_mm": {"mean": float(std.mean()), "max": float(std.max())},
     }

@@ -265,6 +265,7 @@ def fit_to_volume(
             "boundary_offset": off,
             "boundary_kept": kept,
             "starts": len(offsets),
+            "noise_variance": nv,
         },
         model=model,
         _distance=dist,

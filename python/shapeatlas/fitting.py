@@ -74,8 +74,9 @@ class FitResult:
     refine : str or None
         The local refinement applied.
     extra : dict
-        Further results of :func:`fit`: ``noise_variance`` (the matches' noise variance used,
-        squared world units: ``regularization``, or :func:`complete`'s default),
+        Further results. Of :func:`fit` (and ``fit_to_volume``: ``noise_variance``, with its
+        own keys): ``noise_variance`` (the matches' noise variance used, squared world units:
+        ``regularization``, or :func:`complete`'s default),
         ``correspondence_vertices`` / ``correspondence_points`` (the final matches),
         ``search`` (the global search's record, if any) and, with ``refine``,
         ``model_distance`` (the model-only fit's distances).

@@ -32,6 +32,8 @@ REINITIALIZE_STIFFNESS = ((50.0, 0.0, 4), (20.0, 0.0, 4), (5.0, 0.0, 4))
 #: With ``coarse``, the leading levels of the schedule with at least this stiffness (smooth
 #: deformations) run on the coarse template (never the last level).
 COARSE_STIFFNESS = 5.0
+#: Triangles of the SMPL template.
+SMPL_N_FACES = 13776
 
 
 class _Coarse:
@@ -44,6 +46,15 @@ class _Coarse:
             self.faces = z["coarse_faces"].astype(np.int64)
             self._down = (z["coarse_vertices"].astype(np.int64), z["coarse_weights"].astype(float))
             self._up = (z["fine_vertices"].astype(np.int64), z["fine_weights"].astype(float))
+
+    def fits(self, faces: NDArray[np.int64]) -> bool:
+        """Whether ``faces`` (F, 3) are the SMPL template's: their count, and every triangle the
+        coarse vertices are placed on is one of them."""
+        if len(faces) != SMPL_N_FACES:
+            return False
+        have = {tuple(f) for f in np.sort(np.asarray(faces), axis=1).tolist()}
+        used = np.unique(np.sort(self._down[0], axis=1), axis=0).tolist()
+        return all(tuple(f) in have for f in used)
 
     def down(self, vertices: NDArray[np.float64]) -> NDArray[np.float64]:
         """(C, 3): the coarse vertices of a mesh with the SMPL topology, ``vertices (6890, 3)``."""
@@ -262,7 +273,8 @@ def fit(
        stiffness term), the stiffness schedule, and optionally the joints as markers (each
        joint's ring of template vertices pulled towards the joint, with the schedule's
        landmark weights times ``marker_weight``).
-       With ``coarse``, the re-initialization rounds and the leading schedule levels of
+       By default for an SMPL template without markers (``coarse``), the
+       re-initialization rounds and the leading schedule levels of
        stiffness at least :data:`COARSE_STIFFNESS` run on a coarse mesh of the SMPL topology
        (3,002 vertices, quadric decimation of the male template, shipped as barycentric
        maps), whose displacements are carried back to the template's vertices; the other
@@ -308,8 +320,8 @@ def fit(
         away from the nearest bone of ``scan_skeleton``).
     coarse : bool, optional
         Run the smooth levels on the coarse SMPL mesh (see step 2). Default: when the
-        template has the SMPL topology (6,890 vertices) and no markers are used; ``True``
-        requires that.
+        template is the SMPL template's topology (its 6,890 vertices and 13,776 triangles, not
+        subdivided) and no markers are used; ``True`` requires that.
 
     Returns
     -------
@@ -340,16 +352,22 @@ def fit(
             raise ShapeatlasError(
                 f"Expected `distance_threshold` to be positive, got {distance_threshold}"
             )
-    smpl = len(m.vertices) == SMPL_N_VERTICES
+    schedule = _schedule_of(stiffness)
     if coarse is not None and not isinstance(coarse, (bool, np.bool_)):
         raise TypeError(f"Expected `coarse` to be a bool or None, got {type(coarse).__name__}")
+    smpl = (
+        coarse is not False
+        and len(m.vertices) == SMPL_N_VERTICES
+        and _smpl_coarse().fits(np.asarray(m.faces))
+    )
     if coarse and not (smpl and mw == 0):
         raise ShapeatlasError(
-            f"Expected a template with the SMPL topology ({SMPL_N_VERTICES} vertices) and no "
-            f"markers (marker_weight=0) for coarse=True, got {len(m.vertices)} vertices and "
-            f"marker_weight={marker_weight}"
+            f"Expected a `template` with the SMPL template's topology ({SMPL_N_VERTICES} "
+            f"vertices and {SMPL_N_FACES} triangles, not subdivided) and no markers "
+            f"(marker_weight=0) for coarse=True, got {len(m.vertices)} vertices, "
+            f"{len(m.faces)} triangles and marker_weight={marker_weight}"
         )
-    use_coarse = bool(smpl and mw == 0) if coarse is None else bool(coarse)
+    use_coarse = bool(smpl and mw == 0)
     stages = []
 
     def nonrigid(
@@ -357,10 +375,8 @@ def fit(
     ) -> Mesh:
         idx, pts = _markers(ts, joints, start)
         use_markers = mw > 0 and len(idx) > 0
-        mesh = start
-        if on_coarse:
-            c = _smpl_coarse()
-            mesh = Mesh(c.down(np.asarray(start.vertices)), c.faces)
+        c = _smpl_coarse() if on_coarse else None
+        mesh = start if c is None else Mesh(c.down(np.asarray(start.vertices)), c.faces)
         res = nonrigid_icp(
             mesh,
             s.target,
@@ -375,7 +391,7 @@ def fit(
             affine_iterations=None if (affine and not initialize) else 0,
             target_normals=s.normals,
         )
-        if on_coarse:
+        if c is not None:
             moved = np.asarray(res.vertices) - np.asarray(mesh.vertices)
             return Mesh(np.asarray(start.vertices) + c.up(moved), m.faces)
         return Mesh(res.vertices, m.faces)
@@ -394,21 +410,20 @@ def fit(
         t0 = time.perf_counter()
         joints = ss
         for _ in range(rounds):
-            joints = ts.at(nonrigid(start, joints, REINITIALIZE_STIFFNESS, use_coarse))
+            joints = ts.at(nonrigid(start, joints, REINITIALIZE_STIFFNESS, on_coarse=use_coarse))
             start = ts.deform(m, joints, weights=w)
         stages.append(_stage("reinitialized", t0, start, s, dt))
     else:
         joints = ss
 
     t0 = time.perf_counter()
-    schedule = _schedule_of(stiffness)
     n_coarse = 0
     if use_coarse:
         while n_coarse < len(schedule) - 1 and schedule[n_coarse][0] >= COARSE_STIFFNESS:
             n_coarse += 1
     fitted = start
     if n_coarse:
-        fitted = nonrigid(fitted, joints, schedule[:n_coarse], True)
+        fitted = nonrigid(fitted, joints, schedule[:n_coarse], on_coarse=True)
     fitted = nonrigid(fitted, joints, schedule[n_coarse:], affine=n_coarse == 0)
     stages.append(_stage("nonrigid", t0, fitted, s, dt))
 
