@@ -52,9 +52,13 @@ class _Coarse:
         coarse vertices are placed on is one of them."""
         if len(faces) != SMPL_N_FACES:
             return False
-        have = {tuple(f) for f in np.sort(np.asarray(faces), axis=1).tolist()}
-        used = np.unique(np.sort(self._down[0], axis=1), axis=0).tolist()
-        return all(tuple(f) in have for f in used)
+
+        def keys(tri: NDArray[np.int64]) -> NDArray[np.int64]:
+            # each triangle as one integer, its vertex indices sorted
+            t = np.sort(np.asarray(tri, dtype=np.int64), axis=1)
+            return (t[:, 0] * SMPL_N_VERTICES + t[:, 1]) * SMPL_N_VERTICES + t[:, 2]
+
+        return bool(np.isin(keys(self._down[0]), keys(faces)).all())
 
     def down(self, vertices: NDArray[np.float64]) -> NDArray[np.float64]:
         """(C, 3): the coarse vertices of a mesh with the SMPL topology, ``vertices (6890, 3)``."""
