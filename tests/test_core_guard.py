@@ -690,6 +690,12 @@ def _check_mesh_new(m: Any, a: dict[str, Any]) -> None:
     _finite(float(m.area), "area")
 
 
+def _check_with_vertices(m: Any, a: dict[str, Any]) -> None:
+    nv = _rows(a, "vertices", 3)
+    assert (m.n_vertices, m.n_faces) == (nv, a["self"].n_faces)
+    _finite(float(m.area), "area")
+
+
 def _check_closest(out: Any, a: dict[str, Any]) -> None:
     m = _rows(a, "points", 3)
     p, dist, face, bary = out
@@ -2831,6 +2837,20 @@ SPECS: dict[str, Spec] = {
             ("signed_distance", np.float64),
         ]
     },
+    "MeshCore.with_vertices": Spec(
+        lambda: {"self": _mesh(), "vertices": _femur()[0] * 1.1},
+        _check_with_vertices,
+        {
+            **_points_recipes("vertices"),
+            "vertices_one_fewer": Recipe(
+                _mod("vertices", lambda a: np.ascontiguousarray(a[:-1])), RAISE
+            ),
+            "vertices_collapsed": Recipe(_mod("vertices", lambda a: np.ones_like(a)), RAISE),
+            **_self_recipes(),
+            **_extra_arg(),
+        },
+        _mesh_fp,
+    ),
     "MeshCore.ray_cast": Spec(_base_rays, _check_ray_cast, _recipes_rays()),
     "MeshCore.ray_cast_all": Spec(_base_rays, _check_ray_cast_all, _recipes_rays()),
     **{

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import require
 
 import shapeatlas as sa
 
@@ -227,3 +228,100 @@ def test_subdivide_iterations():
         MESH.subdivide(-1)
     with pytest.raises(TypeError, match=r"`iterations`"):
         MESH.subdivide(1.5)
+
+
+# ---------------------------------------------------------------- the caller's arrays, new vertices
+def test_mesh_leaves_the_callers_array_alone():
+    v = V.copy()
+    m = sa.Mesh(v, F)
+    assert v.flags.writeable  # not frozen by the mesh
+    v[0] += 1.0  # and its changes do not show through
+    np.testing.assert_array_equal(m.vertices, V)
+    w = V * 2.0
+    big = m.with_vertices(w)
+    assert w.flags.writeable
+    w[0] = 0.0
+    np.testing.assert_array_equal(big.vertices, V * 2.0)
+    with pytest.raises(ValueError, match="read-only"):
+        big.vertices[0, 0] = 1.0
+
+
+def _deformed(v: np.ndarray, amp: float) -> np.ndarray:
+    c = v.mean(axis=0)
+    u = (v - c) / np.abs(v - c).max()
+    k = 1.0 + amp * np.sin(3.0 * u[:, 0]) * np.cos(2.0 * u[:, 1])
+    return c + (v - c) * k[:, None] + [0.0, 0.0, 5.0 * amp]
+
+
+def _same_mesh(a: sa.Mesh, b: sa.Mesh, view: sa.View, q: np.ndarray) -> None:
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.faces, b.faces)
+    np.testing.assert_array_equal(a.face_normals, b.face_normals)
+    np.testing.assert_allclose(a.vertex_normals, b.vertex_normals, atol=1e-12)
+    assert a.volume == pytest.approx(b.volume, rel=1e-12)
+    assert a.area == pytest.approx(b.area, rel=1e-12)
+    assert a.is_watertight == b.is_watertight
+    ca, cb = a.closest_points(q), b.closest_points(q)
+    np.testing.assert_allclose(ca.distance, cb.distance, atol=1e-12)
+    np.testing.assert_array_equal(a.contains(q), b.contains(q))
+    # the silhouette: the same contour edges, contours and points (the grouping of faces
+    # the moved mesh reuses only changes the order chains are found in)
+    sa_, sb = sa.silhouette(a, view), sa.silhouette(b, view)
+    edges = [{tuple(sorted(e)) for e in s.mesh_edges.tolist()} for s in (sa_, sb)]
+    assert edges[0] == edges[1]
+    assert (len(sa_), len(sa_.points)) == (len(sb), len(sb.points))
+    assert set(sa_.vertices.tolist()) == set(sb.vertices.tolist())
+
+
+def test_with_vertices_is_the_mesh_built_afresh(data_dir):
+    """On a real VerSe vertebra (its own marching-cubes tessellation), deformed ever more:
+    the moved mesh answers every query as ``Mesh(vertices, faces)`` does."""
+    tm = trimesh.load(
+        require(data_dir / "verse-l1-vertebrae" / "raw" / "sub-verse013_segment_20.ply"),
+        process=False,
+    )
+    base = sa.Mesh.from_trimesh(tm)
+    view = sa.View.from_c_arm(1000, 700, 0.5, (256, 256), isocenter=tm.vertices.mean(axis=0))
+    sa.silhouette(base, view)  # its grouping of faces built, so the moved meshes reuse it
+    rng = np.random.default_rng(3)
+    q = tm.vertices.mean(axis=0) + rng.normal(scale=20.0, size=(200, 3))
+    moved = base
+    for amp in (0.0, 0.02, 0.1, 0.3):
+        v = _deformed(np.asarray(tm.vertices), amp)
+        moved = moved.with_vertices(v)  # chained: each made from the last
+        _same_mesh(moved, sa.Mesh(v, tm.faces), view, q)
+        # and the core's meshes agree with trimesh's normals
+        np.testing.assert_allclose(
+            moved.face_normals,
+            trimesh.Trimesh(v, tm.faces, process=False).face_normals,
+            atol=1e-9,
+        )
+
+
+def test_with_vertices_validates():
+    with pytest.raises(
+        ValueError, match=r"Expected `vertices` to have shape \(42, 3\), got \(41, 3\)"
+    ):
+        MESH.with_vertices(V[:-1])
+    with pytest.raises(
+        ValueError, match=r"Expected `vertices` to have shape \(42, 3\), got \(42, 2\)"
+    ):
+        MESH.with_vertices(V[:, :2])
+    bad = V.copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(ValueError, match="`vertices` to contain only finite values.*row 5"):
+        MESH.with_vertices(bad)
+    with pytest.raises(ValueError, match="zero area"):
+        MESH.with_vertices(np.ones_like(V))
+    with pytest.raises(TypeError, match="`vertices`"):
+        MESH.with_vertices("vertices")
+
+
+def test_with_vertices_pickles_and_accepts_a_trimesh():
+    import pickle
+
+    tm = trimesh.Trimesh(V * 3.0, F, process=False)
+    m = MESH.with_vertices(tm)  # a mesh-like gives its vertices
+    back = pickle.loads(pickle.dumps(m))
+    np.testing.assert_array_equal(back.vertices, V * 3.0)
+    assert back.area == pytest.approx(9.0 * MESH.area)

@@ -41,7 +41,9 @@ class _Search:
 
         self.model, self.volume, self.step, self.sign, self.trim = model, volume, step, sign, trim
         self.faces = np.asarray(model.faces)
-        adj = Mesh(model.mean, self.faces).adjacency()
+        # the model's faces on its mean: every iterate is made from it (the topology shared)
+        self._base = Mesh(model.mean, self.faces)
+        adj = self._base.adjacency()
         deg = np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1.0)
         self.average = sparse.diags(1.0 / deg) @ adj
 
@@ -50,7 +52,7 @@ class _Search:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
         """``(offsets (V,), normals (V, 3), strength (V,), kept (V,))``: the best boundary
         along each vertex normal within ``±length / 2``."""
-        mesh = Mesh(vertices, self.faces)
+        mesh = self._base.with_vertices(vertices)
         n = int(round(length / self.step)) + 1
         prof, off = sample_profiles(self.volume, mesh, length, max(n, 3), fill=np.nan)
         grad = -self.sign * np.gradient(prof, off, axis=1)
@@ -65,7 +67,7 @@ class _Search:
     def quality(self, vertices: NDArray[np.float64]) -> float:
         """Mean edge strength within ±1.5 mm of the surface (a fit on the bone's boundary
         scores higher than one beside it)."""
-        mesh = Mesh(vertices, self.faces)
+        mesh = self._base.with_vertices(vertices)
         prof, off = sample_profiles(self.volume, mesh, 3.0, 7, fill=np.nan)
         g = np.nan_to_num(-self.sign * np.gradient(prof, off, axis=1), nan=0.0)
         return float(np.maximum(g, 0.0).max(axis=1).mean())

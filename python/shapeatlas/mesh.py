@@ -1,7 +1,8 @@
 """Triangle meshes with a BVH: closest points, rays, inside tests, signed distances, topology.
 
-``Mesh`` is built once (the BVH and the topology are computed at construction) and queried
-many times; it is immutable. Every function that takes a mesh also accepts a
+``Mesh`` is built once (the topology is computed at construction, the BVH on the first query
+that needs it) and queried many times; it is immutable (:meth:`Mesh.with_vertices` makes the
+same faces on new vertices, sharing the topology). Every function that takes a mesh also accepts a
 ``trimesh.Trimesh`` (or anything with ``vertices`` and ``faces``), converted on the fly — build
 a ``Mesh`` once when you query the same surface repeatedly.
 """
@@ -52,6 +53,13 @@ def _faces_array(faces: Any, n_vertices: int, name: str = "faces") -> NDArray[np
     return contiguous(f, np.uint32)
 
 
+def _own(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A copy of ``v`` (converted from the caller's argument): a mesh's vertices are made
+    read-only, and neither may the caller's array be frozen nor may its later changes show
+    through (the conversion may have returned the caller's own array, or a view of it)."""
+    return v.copy()
+
+
 class Mesh:
     """An immutable triangle mesh with its BVH (parry3d-f64), float64 throughout.
 
@@ -73,7 +81,7 @@ class Mesh:
     __slots__ = ("_core", "_vertices", "_faces")
 
     def __init__(self, vertices: Any, faces: Any) -> None:
-        v = as_points(vertices, "vertices", dim=3, min_points=3)
+        v = _own(as_points(vertices, "vertices", dim=3, min_points=3))
         f = _faces_array(faces, v.shape[0])
         self._core = _core.MeshCore(v, f)
         v.setflags(write=False)
@@ -81,6 +89,42 @@ class Mesh:
         f64 = f.astype(np.int64)
         f64.setflags(write=False)
         self._faces = f64
+
+    def with_vertices(self, vertices: Any) -> Mesh:
+        """The same faces on new vertices: a deformed instance of this mesh (a model instance
+        in a fitting loop, a registration's iterate).
+
+        The topology is shared rather than recomputed, and so is the grouping of faces used
+        by :func:`shapeatlas.silhouette` (only its normal cones are recomputed); the BVH is
+        built on the first query that needs it. On an 81,920-face sphere this is ~1.6 ms
+        against ~14 ms for ``Mesh(vertices, faces)`` (2 cores). Every query answers as on
+        ``Mesh(vertices, faces)``, except that a silhouette's chains (the same edges and
+        points) may be found in another order or start at another vertex of a loop.
+
+        Parameters
+        ----------
+        vertices : (V, 3) float64
+            As many as this mesh has; no face may have zero area on them.
+
+        Returns
+        -------
+        Mesh
+
+        Examples
+        --------
+        >>> import trimesh, shapeatlas as sa
+        >>> m = sa.Mesh.from_trimesh(trimesh.creation.icosphere(3, radius=10.0))
+        >>> big = m.with_vertices(2.0 * m.vertices)
+        >>> round(big.area / m.area, 6), bool((big.faces == m.faces).all())
+        (4.0, True)
+        """
+        v = _own(as_points(vertices, "vertices", dim=3, n=len(self._vertices)))
+        out = object.__new__(Mesh)
+        out._core = self._core.with_vertices(v)
+        v.setflags(write=False)
+        out._vertices = v
+        out._faces = self._faces
+        return out
 
     def __reduce__(self) -> Any:
         # picklable (for Dask and multiprocessing) by its arrays: the BVH is rebuilt

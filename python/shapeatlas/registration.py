@@ -357,7 +357,7 @@ def nonrigid_icp(
     work = tm
     if align and len(lv) >= 3:
         t = procrustes(tm.vertices[lv], lp, scaling=True)
-        work = Mesh(t.apply(tm.vertices), tm.faces)
+        work = tm.with_vertices(t.apply(tm.vertices))
     dist = np.inf if distance_threshold is None else float(distance_threshold)
     if not dist > 0:
         raise ShapeatlasError(

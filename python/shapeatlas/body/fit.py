@@ -46,6 +46,15 @@ class _Coarse:
             self.faces = z["coarse_faces"].astype(np.int64)
             self._down = (z["coarse_vertices"].astype(np.int64), z["coarse_weights"].astype(float))
             self._up = (z["fine_vertices"].astype(np.int64), z["fine_weights"].astype(float))
+        # the coarse faces on the first vertices given: later meshes share its topology
+        self._base: Mesh | None = None
+
+    def mesh(self, vertices: NDArray[np.float64]) -> Mesh:
+        """The coarse mesh on ``vertices (C, 3)``."""
+        if self._base is None:
+            self._base = Mesh(vertices, self.faces)
+            return self._base
+        return self._base.with_vertices(vertices)
 
     def fits(self, faces: NDArray[np.int64]) -> bool:
         """Whether ``faces`` (F, 3) are the SMPL template's: their count, and every triangle the
@@ -380,7 +389,7 @@ def fit(
         idx, pts = _markers(ts, joints, start)
         use_markers = mw > 0 and len(idx) > 0
         c = _smpl_coarse() if on_coarse else None
-        mesh = start if c is None else Mesh(c.down(np.asarray(start.vertices)), c.faces)
+        mesh = start if c is None else c.mesh(c.down(np.asarray(start.vertices)))
         res = nonrigid_icp(
             mesh,
             s.target,
@@ -397,8 +406,8 @@ def fit(
         )
         if c is not None:
             moved = np.asarray(res.vertices) - np.asarray(mesh.vertices)
-            return Mesh(np.asarray(start.vertices) + c.up(moved), m.faces)
-        return Mesh(res.vertices, m.faces)
+            return m.with_vertices(np.asarray(start.vertices) + c.up(moved))
+        return m.with_vertices(res.vertices)
 
     t0 = time.perf_counter()
     if initialize:
@@ -406,7 +415,7 @@ def fit(
         start = ts.deform(m, ss, weights=w)
     else:
         sim = procrustes(ts.joints, ss.joints)
-        start = Mesh(sim.apply(m.vertices), m.faces)
+        start = m.with_vertices(sim.apply(m.vertices))
     stages.append(_stage("initial", t0, start, s, dt))
 
     rounds = reinitialize if (initialize and ts.rings is not None) else 0

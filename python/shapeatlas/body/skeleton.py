@@ -432,7 +432,7 @@ class Skeleton:
         for i in range(len(self)):
             f = g[self.parents[i]] if self.parents[i] >= 0 else g[i]
             joints[i] = f[:, :3] @ self.joints[i] + f[:, 3]
-        return PosedBody(Mesh(v, m.faces), self.with_joints(joints))
+        return PosedBody(m.with_vertices(v), self.with_joints(joints))
 
     def _check_weights(self, weights: Any, mesh: Mesh) -> NDArray[np.float64]:
         w = np.ascontiguousarray(as_array(weights, "weights"))
@@ -509,7 +509,7 @@ class Skeleton:
         m = as_mesh(mesh)
         w = self.weights(m) if weights is None else self._check_weights(weights, m)
         t = self.bone_transforms(target)
-        return Mesh(_core.blend_skinning(np.ascontiguousarray(m.vertices), w, t), m.faces)
+        return m.with_vertices(_core.blend_skinning(np.ascontiguousarray(m.vertices), w, t))
 
     def body_frame(self) -> NDArray[np.float64]:
         """(3, 3) the body's axes as columns — left, up, forward — from ``hip_right →

@@ -51,6 +51,14 @@ impl MeshCore {
         Ok(Self { inner })
     }
 
+    /// The same faces on new `vertices (V, 3)` float64 (the topology shared, the BVH built on
+    /// first use).
+    fn with_vertices(&self, py: Python<'_>, vertices: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
+        let v = crate::conv::rows::<3>(&vertices, "vertices")?.to_vec();
+        let inner = detached(py, || self.inner.with_vertices(v))?;
+        Ok(Self { inner })
+    }
+
     /// `(closest (M, 3), distance (M,), face (M,), barycentric (M, 3))`.
     fn closest_points<'py>(
         &self,

@@ -62,7 +62,9 @@ impl TriMesh {
     #[inline]
     pub(crate) fn closest_point(&self, p: P3) -> (P3, f64, u32, P3) {
         let pt = Point::new(p[0], p[1], p[2]);
-        let (proj, (face, loc)) = self.bvh.project_local_point_and_get_location(&pt, false);
+        let (proj, (face, loc)) = self
+            .parry()
+            .project_local_point_and_get_location(&pt, false);
         let c = [proj.point.x, proj.point.y, proj.point.z];
         let bary = loc.barycentric_coordinates().unwrap_or_else(|| {
             // interior of a solid: not used with solid = false; fall back to the projection

@@ -28,17 +28,22 @@ use crate::error::{shape_str, Error, Result};
 use faer::MatRef;
 use parry3d_f64::math::Point;
 use parry3d_f64::shape::TriMesh as ParryTriMesh;
+use std::sync::Arc;
 
 pub use crate::vec3::P3;
 pub(crate) use crate::vec3::{cross, dot, norm, sub};
 
 /// An immutable triangle mesh with its BVH and topology.
+///
+/// The BVH is built on first use (closest points, rays); the topology is computed once and
+/// shared by the meshes made from this one with [`with_vertices`](Self::with_vertices).
 #[derive(Clone)]
 pub struct TriMesh {
     vertices: Vec<P3>,
     faces: Vec<[u32; 3]>,
-    bvh: ParryTriMesh,
-    topology: Topology,
+    /// built on first use by the closest-point and ray queries
+    bvh: std::sync::OnceLock<ParryTriMesh>,
+    topology: Arc<Topology>,
     face_normals: Vec<P3>,
     /// `[n, n · v₀]` per face: the plane of each face
     face_planes: Vec<[f64; 4]>,
@@ -46,6 +51,9 @@ pub struct TriMesh {
     columns: std::sync::OnceLock<contains::ColumnIndex>,
     /// built on first use by the silhouettes
     patches: std::sync::OnceLock<patches::FacePatches>,
+    /// the grouping of faces and edges into patches of the mesh this one was made from
+    /// (combinatorial, so it holds for new vertices; its cones are recomputed)
+    patch_layout: Option<Arc<patches::PatchLayout>>,
 }
 
 impl std::fmt::Debug for TriMesh {
@@ -60,7 +68,8 @@ impl std::fmt::Debug for TriMesh {
 }
 
 impl TriMesh {
-    /// Builds a mesh (and its BVH) from `vertices (V, 3)` and `faces (F, 3)` vertex indices.
+    /// Builds a mesh from `vertices (V, 3)` and `faces (F, 3)` vertex indices (its BVH is built
+    /// on the first query that needs it).
     ///
     /// # Errors
     /// [`Error::Shape`] if `vertices` does not have 3 columns, [`Error::TooFew`] for an empty
@@ -95,16 +104,7 @@ impl TriMesh {
                 got: nv,
             });
         }
-        if let Some(i) = vertices
-            .iter()
-            .position(|v| !v.iter().all(|c| c.is_finite()))
-        {
-            return Err(Error::NonFinite {
-                name: "vertices",
-                row: i,
-            });
-        }
-        check_magnitude("vertices", &vertices)?;
+        check_vertex_values(&vertices)?;
         check_faces(&faces, nv)?;
         for (fi, f) in faces.iter().enumerate() {
             if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
@@ -115,47 +115,59 @@ impl TriMesh {
                 });
             }
         }
-        let mut face_normals = Vec::with_capacity(faces.len());
-        for (fi, f) in faces.iter().enumerate() {
-            let [a, b, c] = f.map(|i| vertices[i as usize]);
-            let n = cross(sub(b, a), sub(c, a));
-            let len = norm(n);
-            let scale = norm(sub(b, a)).max(norm(sub(c, a))).max(f64::MIN_POSITIVE);
-            if !(len > 1e-14 * scale * scale) {
-                return Err(Error::InvalidArgument {
-                    name: "faces",
-                    expected: "faces of non-zero area (remove degenerate faces first, e.g. \
-                               trimesh's `update_faces(mesh.nondegenerate_faces())`)"
-                        .into(),
-                    got: format!("face {fi} = {f:?} with zero area"),
-                });
-            }
-            face_normals.push([n[0] / len, n[1] / len, n[2] / len]);
-        }
-        let pts: Vec<Point<f64>> = vertices
-            .iter()
-            .map(|v| Point::new(v[0], v[1], v[2]))
-            .collect();
-        let bvh = ParryTriMesh::new(pts, faces.clone()).map_err(|e| Error::InvalidArgument {
-            name: "faces",
-            expected: "a valid triangle mesh".into(),
-            got: format!("{e:?}"),
-        })?;
-        let topology = Topology::new(nv, &faces);
-        let face_planes = faces
-            .iter()
-            .zip(&face_normals)
-            .map(|(f, n)| [n[0], n[1], n[2], dot(*n, vertices[f[0] as usize])])
-            .collect();
+        let (face_normals, face_planes) = face_geometry(&vertices, &faces, "faces")?;
+        let topology = Arc::new(Topology::new(nv, &faces));
         Ok(Self {
             vertices,
             faces,
-            bvh,
+            bvh: std::sync::OnceLock::new(),
             topology,
             face_normals,
             face_planes,
             columns: std::sync::OnceLock::new(),
             patches: std::sync::OnceLock::new(),
+            patch_layout: None,
+        })
+    }
+
+    /// The same faces on new vertices: a deformed instance of this mesh (a model instance in
+    /// a fitting loop, a registration's iterate). The topology is shared, not recomputed,
+    /// and so is the grouping of faces into patches for silhouettes (only their normal cones
+    /// are recomputed); the BVH is built on first use. Several times cheaper than
+    /// [`from_vec`](Self::from_vec) (the faces were checked when this mesh was built). Every
+    /// query answers as on a mesh built afresh, except that a silhouette's chains (the same
+    /// edges and points) may come in another order or start at another vertex of a loop.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] naming `vertices` when their count is not this mesh's,
+    /// [`Error::NonFinite`] for NaN or infinite vertices, [`Error::InvalidArgument`] for
+    /// coordinates beyond [`MAX_COORDINATE`] or a face of zero area on the new vertices.
+    pub fn with_vertices(&self, vertices: Vec<P3>) -> Result<Self> {
+        let nv = self.vertices.len();
+        if vertices.len() != nv {
+            return Err(Error::Shape {
+                name: "vertices",
+                expected: format!("({nv}, 3), the mesh's vertex count"),
+                got: shape_str(&[vertices.len(), 3]),
+            });
+        }
+        check_vertex_values(&vertices)?;
+        let (face_normals, face_planes) = face_geometry(&vertices, &self.faces, "vertices")?;
+        let patch_layout = self
+            .patches
+            .get()
+            .map(|p| p.layout().clone())
+            .or_else(|| self.patch_layout.clone());
+        Ok(Self {
+            vertices,
+            faces: self.faces.clone(),
+            bvh: std::sync::OnceLock::new(),
+            topology: self.topology.clone(),
+            face_normals,
+            face_planes,
+            columns: std::sync::OnceLock::new(),
+            patches: std::sync::OnceLock::new(),
+            patch_layout,
         })
     }
 
@@ -187,11 +199,31 @@ impl TriMesh {
     }
     /// Face patches with normal cones (built on first use).
     pub(crate) fn face_patches(&self) -> &patches::FacePatches {
-        self.patches.get_or_init(|| patches::FacePatches::new(self))
+        if let Some(p) = self.patches.get() {
+            return p;
+        }
+        // built outside the cell (its cones use rayon: a worker waiting inside `get_or_init`
+        // could steal a task that asks for the same cell); two threads may both build it,
+        // and the first one set is kept
+        let built = match &self.patch_layout {
+            Some(layout) => patches::FacePatches::with_layout(self, layout.clone()),
+            None => patches::FacePatches::new(self),
+        };
+        let _ = self.patches.set(built);
+        self.patches.get().expect("set just above")
     }
-    /// The parry mesh (with its BVH).
+    /// The parry mesh (with its BVH), built on first use.
     pub fn parry(&self) -> &ParryTriMesh {
-        &self.bvh
+        self.bvh.get_or_init(|| {
+            let pts: Vec<Point<f64>> = self
+                .vertices
+                .iter()
+                .map(|v| Point::new(v[0], v[1], v[2]))
+                .collect();
+            // parry refuses only an empty index buffer (no flags asked for), and a mesh has
+            // at least one face (checked when it was built)
+            ParryTriMesh::new(pts, self.faces.clone()).expect("a mesh has at least one face")
+        })
     }
     /// Axis-aligned bounds `(min, max)`.
     pub fn bounds(&self) -> (P3, P3) {
@@ -225,6 +257,80 @@ impl TriMesh {
             })
             .sum()
     }
+}
+
+/// Checks that `vertices` are finite and within [`MAX_COORDINATE`].
+///
+/// # Errors
+/// [`Error::NonFinite`] or [`Error::InvalidArgument`], naming `vertices`.
+fn check_vertex_values(vertices: &[P3]) -> Result<()> {
+    if let Some(i) = vertices
+        .iter()
+        .position(|v| !v.iter().all(|c| c.is_finite()))
+    {
+        return Err(Error::NonFinite {
+            name: "vertices",
+            row: i,
+        });
+    }
+    check_magnitude("vertices", vertices)
+}
+
+/// Unit normals and planes `[n, n · v₀]` of the faces.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] naming `name` for a face of zero area.
+fn face_geometry(
+    vertices: &[P3],
+    faces: &[[u32; 3]],
+    name: &'static str,
+) -> Result<(Vec<P3>, Vec<[f64; 4]>)> {
+    use rayon::prelude::*;
+    // the unit normal and plane of a face, or None for zero area: |n| ≤ 1e-14 · s², with
+    // s the longer of its two edges from the first vertex (compared as squares: one square
+    // root per face)
+    let geometry = |f: &[u32; 3]| -> Option<(P3, [f64; 4])> {
+        let [a, b, c] = f.map(|i| vertices[i as usize]);
+        let (u, w) = (sub(b, a), sub(c, a));
+        let n = cross(u, w);
+        let len_sq = dot(n, n);
+        let s_sq = dot(u, u).max(dot(w, w));
+        // len² > 1e-28 s⁴, divided by s² so that large coordinates do not overflow
+        if !(len_sq / s_sq.max(f64::MIN_POSITIVE) > 1e-28 * s_sq) || !(len_sq > 0.0) {
+            return None;
+        }
+        let len = len_sq.sqrt();
+        let n = [n[0] / len, n[1] / len, n[2] / len];
+        Some((n, [n[0], n[1], n[2], dot(n, a)]))
+    };
+    // NaN rows mark the faces of zero area (found after, in face order)
+    let mut normals = vec![[0.0; 3]; faces.len()];
+    let mut planes = vec![[0.0; 4]; faces.len()];
+    let fill = |(f, (n, p)): (&[u32; 3], (&mut P3, &mut [f64; 4]))| {
+        (*n, *p) = geometry(f).unwrap_or(([f64::NAN; 3], [f64::NAN; 4]));
+    };
+    if faces.len() >= 8192 {
+        faces
+            .par_iter()
+            .zip(normals.par_iter_mut().zip(planes.par_iter_mut()))
+            .with_min_len(4096)
+            .for_each(fill);
+    } else {
+        faces
+            .iter()
+            .zip(normals.iter_mut().zip(planes.iter_mut()))
+            .for_each(fill);
+    }
+    if let Some(fi) = normals.iter().position(|n| n[0].is_nan()) {
+        return Err(Error::InvalidArgument {
+            name,
+            expected: "faces of non-zero area (remove degenerate faces first, e.g. \
+                       trimesh's `update_faces(mesh.nondegenerate_faces())`)"
+                .into(),
+            got: format!("face {fi} = {:?} with zero area", faces[fi]),
+        });
+    }
+    Ok((normals, planes))
 }
 
 /// Checks that there is at least one face and that every vertex index of `faces` is below
@@ -384,6 +490,109 @@ pub(crate) mod test_meshes {
         assert!(matches!(
             TriMesh::from_vec(nan, vec![[0, 1, 2]]),
             Err(Error::NonFinite { row: 1, .. })
+        ));
+    }
+
+    /// A sphere's vertices pushed about by a smooth field (a deformed instance).
+    fn wobbled(m: &TriMesh, amp: f64) -> Vec<P3> {
+        m.vertices()
+            .iter()
+            .map(|v| {
+                let k = 1.0 + amp * (3.0 * v[0]).sin() * (2.0 * v[1]).cos();
+                [v[0] * k, v[1] * k, v[2] * (1.0 + 0.5 * amp)]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn with_vertices_is_the_mesh_built_afresh() {
+        let base = sphere(2.0, 3);
+        // the base's patches built first, so the new mesh reuses their layout
+        let view = crate::xray::View::from_intrinsics(
+            [[800.0, 0.0, 64.0], [0.0, 800.0, 64.0], [0.0, 0.0, 1.0]],
+            [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]],
+            [0.0, 0.0, 30.0],
+            128,
+            128,
+        )
+        .unwrap();
+        crate::xray::silhouette_packed(&base, &view, false).unwrap();
+        for amp in [0.0, 0.05, 0.3] {
+            let v = wobbled(&base, amp);
+            let moved = base.with_vertices(v.clone()).unwrap();
+            let fresh = TriMesh::from_vec(v, base.faces().to_vec()).unwrap();
+            assert!(std::sync::Arc::ptr_eq(&moved.topology, &base.topology));
+            assert!(moved.patch_layout.is_some());
+            assert_eq!(moved.face_normals(), fresh.face_normals());
+            assert_eq!(moved.face_planes(), fresh.face_planes());
+            assert_eq!(moved.is_watertight(), fresh.is_watertight());
+            assert!((moved.volume() - fresh.volume()).abs() < 1e-12);
+            // queries that use the BVH (built on first use) and the patches
+            for q in [[0.3, 2.5, -0.2], [-3.0, 0.1, 0.4], [0.0, 0.0, 0.1]] {
+                let (a, b) = (moved.closest_point(q), fresh.closest_point(q));
+                assert!((a.1 - b.1).abs() < 1e-12, "amp {amp}: {a:?} vs {b:?}");
+            }
+            let (a, b) = (
+                crate::xray::silhouette_packed(&moved, &view, false).unwrap(),
+                crate::xray::silhouette_packed(&fresh, &view, false).unwrap(),
+            );
+            let edges = |p: &crate::xray::PackedSilhouette| {
+                let mut e: Vec<[u32; 2]> = p
+                    .mesh_edges
+                    .iter()
+                    .map(|e| [e[0].min(e[1]), e[0].max(e[1])])
+                    .collect();
+                e.sort_unstable();
+                e.dedup();
+                e
+            };
+            assert_eq!(edges(&a), edges(&b), "amp {amp}");
+            // a mesh made from the moved one keeps the layout too
+            let again = moved.with_vertices(wobbled(&base, amp / 2.0)).unwrap();
+            assert!(again.patch_layout.is_some());
+        }
+    }
+
+    #[test]
+    fn with_vertices_validates() {
+        let c = cube([0.0; 3], [1.0; 3]);
+        let v = c.vertices().to_vec();
+        assert!(matches!(
+            c.with_vertices(v[..7].to_vec()),
+            Err(Error::Shape {
+                name: "vertices",
+                ..
+            })
+        ));
+        let mut nan = v.clone();
+        nan[3][1] = f64::NAN;
+        assert!(matches!(
+            c.with_vertices(nan),
+            Err(Error::NonFinite {
+                name: "vertices",
+                row: 3
+            })
+        ));
+        // every vertex on one point: faces of zero area
+        let e = c.with_vertices(vec![[1.0, 2.0, 3.0]; 8]).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::InvalidArgument {
+                    name: "vertices",
+                    ..
+                }
+            ) && e.to_string().contains("zero area"),
+            "{e}"
+        );
+        let mut huge = v.clone();
+        huge[2][0] = 1e300;
+        assert!(matches!(
+            c.with_vertices(huge),
+            Err(Error::InvalidArgument {
+                name: "vertices",
+                ..
+            })
         ));
     }
 }

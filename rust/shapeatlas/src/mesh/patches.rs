@@ -4,6 +4,7 @@
 
 use super::{dot, norm, sub, TriMesh, NO_FACE, P3};
 use std::ops::Range;
+use std::sync::Arc;
 
 /// Faces per patch (64 was faster than 16, 32 and 128 on the VerSe vertebrae).
 pub(crate) const PATCH: usize = 64;
@@ -19,23 +20,16 @@ pub(crate) enum PatchFacing {
     Mixed,
 }
 
-#[derive(Debug, Clone)]
-pub(crate) struct FacePatches {
+/// The combinatorial part of [`FacePatches`]: which faces form each patch and how the edges
+/// are grouped by patch. It depends on the geometry it was made from (faces in Morton order
+/// within classes of normals) but holds for any vertices on the same faces, so a deformed
+/// instance of a mesh reuses it and recomputes only the cones.
+#[derive(Debug)]
+pub(crate) struct PatchLayout {
     /// number of faces
     n_faces: usize,
-    /// face planes `n · x = d` in patch order, one column per coefficient: patch `p` holds
-    /// positions `64 p .. 64 (p + 1)`; the last patch is padded with planes that no point
-    /// faces (`n = 0`, `d = +∞`)
-    nx: Vec<f64>,
-    ny: Vec<f64>,
-    nz: Vec<f64>,
-    d: Vec<f64>,
-    /// per patch: centre, unit cone axis, cone half-angle, min and max of `n·c − d` over its faces
-    centre: Vec<P3>,
-    axis: Vec<P3>,
-    /// cosine and sine of the cone half-angle (`cos = -1`: no cone)
-    cone: Vec<[f64; 2]>,
-    e_range: Vec<[f64; 2]>,
+    /// the faces in patch order: patch `p` holds `order[64 p .. 64 (p + 1)]`
+    order: Vec<u32>,
     /// per patch, the edges assigned to it (those whose first face is in it): internal edges
     /// (both faces in the patch) `ptr[p]..split[p]`, then the others up to `ptr[p + 1]`
     /// grouped by the patch of their other face (`groups[gptr[p]..gptr[p + 1]]`: `(patch, end)`)
@@ -52,21 +46,11 @@ pub(crate) struct FacePatches {
     groups: Vec<(u32, u32)>,
 }
 
-impl FacePatches {
-    pub(crate) fn new(mesh: &TriMesh) -> Self {
+impl PatchLayout {
+    fn new(mesh: &TriMesh) -> Self {
         let faces = mesh.faces();
         let verts = mesh.vertices();
-        let centroids: Vec<P3> = faces
-            .iter()
-            .map(|f| {
-                let [a, b, c] = f.map(|i| verts[i as usize]);
-                [
-                    (a[0] + b[0] + c[0]) / 3.0,
-                    (a[1] + b[1] + c[1]) / 3.0,
-                    (a[2] + b[2] + c[2]) / 3.0,
-                ]
-            })
-            .collect();
+        let centroids: Vec<P3> = faces.iter().map(|f| centroid(verts, f)).collect();
         // faces in Morton order within six classes of normals (the dominant axis and its
         // sign): a patch's normal cone stays narrow on meshes whose neighbouring faces turn
         // sharply (marching-cubes staircases), so more patches are decided as a whole — a
@@ -88,57 +72,10 @@ impl FacePatches {
         order.sort_by_key(|&f| class(f));
         let n_p = faces.len().div_ceil(PATCH);
         let mut face_patch = vec![0u32; faces.len()];
-        let mut centre = Vec::with_capacity(n_p);
-        let mut axis = Vec::with_capacity(n_p);
-        let mut cone = Vec::with_capacity(n_p);
-        let mut e_range = Vec::with_capacity(n_p);
         let mut face_pos = vec![0u32; faces.len()];
         for (k, &f) in order.iter().enumerate() {
             face_pos[f as usize] = k as u32;
-        }
-        for (p, chunk) in order.chunks(PATCH).enumerate() {
-            let mut c = [0.0; 3];
-            let mut a = [0.0; 3];
-            for &f in chunk {
-                face_patch[f as usize] = p as u32;
-                for d in 0..3 {
-                    c[d] += centroids[f as usize][d] / chunk.len() as f64;
-                    a[d] += planes[f as usize][d];
-                }
-            }
-            let l = norm(a);
-            let (ax, al) = if l > 1e-12 {
-                let ax = [a[0] / l, a[1] / l, a[2] / l];
-                let min_cos = chunk
-                    .iter()
-                    .map(|&f| {
-                        let pl = planes[f as usize];
-                        dot(ax, [pl[0], pl[1], pl[2]])
-                    })
-                    .fold(1.0f64, f64::min);
-                let al = min_cos.clamp(-1.0, 1.0).acos() + 1e-9;
-                (
-                    ax,
-                    if al < std::f64::consts::PI {
-                        [al.cos(), al.sin()]
-                    } else {
-                        [-1.0, 0.0]
-                    },
-                )
-            } else {
-                ([0.0, 0.0, 1.0], [-1.0, 0.0])
-            };
-            let mut er = [f64::INFINITY, f64::NEG_INFINITY];
-            for &f in chunk {
-                let pl = planes[f as usize];
-                let e = pl[0] * c[0] + pl[1] * c[1] + pl[2] * c[2] - pl[3];
-                er[0] = er[0].min(e);
-                er[1] = er[1].max(e);
-            }
-            centre.push(c);
-            axis.push(ax);
-            cone.push(al);
-            e_range.push(er);
+            face_patch[f as usize] = (k / PATCH) as u32;
         }
         // edges by patch; the external ones grouped by the patch of their other face
         let pairs = mesh.topology().edge_face_pairs();
@@ -196,17 +133,127 @@ impl FacePatches {
             ptr.push(edges.len() as u32);
             gptr.push(groups.len() as u32);
         }
+        debug_assert!(edges
+            .iter()
+            .all(|e| e.0[0] <= sentinel && e.0[1] <= sentinel));
+        Self {
+            n_faces: faces.len(),
+            order,
+            ptr,
+            split,
+            edge_faces: edges.iter().map(|e| e.0).collect(),
+            edge_verts: edges.iter().map(|e| e.1).collect(),
+            gptr,
+            groups,
+        }
+    }
+}
+
+fn centroid(verts: &[P3], f: &[u32; 3]) -> P3 {
+    let [a, b, c] = f.map(|i| verts[i as usize]);
+    [
+        (a[0] + b[0] + c[0]) / 3.0,
+        (a[1] + b[1] + c[1]) / 3.0,
+        (a[2] + b[2] + c[2]) / 3.0,
+    ]
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct FacePatches {
+    /// which faces and edges belong to each patch
+    layout: Arc<PatchLayout>,
+    /// face planes `n · x = d` in patch order, one column per coefficient: patch `p` holds
+    /// positions `64 p .. 64 (p + 1)`; the last patch is padded with planes that no point
+    /// faces (`n = 0`, `d = +∞`)
+    nx: Vec<f64>,
+    ny: Vec<f64>,
+    nz: Vec<f64>,
+    d: Vec<f64>,
+    /// per patch: centre, unit cone axis, cone half-angle, min and max of `n·c − d` over its faces
+    centre: Vec<P3>,
+    axis: Vec<P3>,
+    /// cosine and sine of the cone half-angle (`cos = -1`: no cone)
+    cone: Vec<[f64; 2]>,
+    e_range: Vec<[f64; 2]>,
+}
+
+impl FacePatches {
+    pub(crate) fn new(mesh: &TriMesh) -> Self {
+        Self::with_layout(mesh, Arc::new(PatchLayout::new(mesh)))
+    }
+
+    /// The patches of `layout` (made from a mesh with the same faces) with the cones and
+    /// planes of `mesh`'s vertices.
+    pub(crate) fn with_layout(mesh: &TriMesh, layout: Arc<PatchLayout>) -> Self {
+        debug_assert_eq!(layout.n_faces, mesh.faces().len());
+        let faces = mesh.faces();
+        let verts = mesh.vertices();
+        let planes = mesh.face_planes();
+        let order = &layout.order;
+        let n_p = faces.len().div_ceil(PATCH);
+        // per patch: centre, cone axis, cone (cos, sin), range of n·c − d
+        let cone_of = |chunk: &[u32]| -> (P3, P3, [f64; 2], [f64; 2]) {
+            let mut c = [0.0; 3];
+            let mut a = [0.0; 3];
+            for &f in chunk {
+                let m = centroid(verts, &faces[f as usize]);
+                for d in 0..3 {
+                    c[d] += m[d] / chunk.len() as f64;
+                    a[d] += planes[f as usize][d];
+                }
+            }
+            let l = norm(a);
+            let (ax, al) = if l > 1e-12 {
+                let ax = [a[0] / l, a[1] / l, a[2] / l];
+                let min_cos = chunk
+                    .iter()
+                    .map(|&f| {
+                        let pl = planes[f as usize];
+                        dot(ax, [pl[0], pl[1], pl[2]])
+                    })
+                    .fold(1.0f64, f64::min);
+                let al = min_cos.clamp(-1.0, 1.0).acos() + 1e-9;
+                (
+                    ax,
+                    if al < std::f64::consts::PI {
+                        [al.cos(), al.sin()]
+                    } else {
+                        [-1.0, 0.0]
+                    },
+                )
+            } else {
+                ([0.0, 0.0, 1.0], [-1.0, 0.0])
+            };
+            let mut er = [f64::INFINITY, f64::NEG_INFINITY];
+            for &f in chunk {
+                let pl = planes[f as usize];
+                let e = pl[0] * c[0] + pl[1] * c[1] + pl[2] * c[2] - pl[3];
+                er[0] = er[0].min(e);
+                er[1] = er[1].max(e);
+            }
+            (c, ax, al, er)
+        };
+        let cones: Vec<(P3, P3, [f64; 2], [f64; 2])> = if n_p >= 128 {
+            use rayon::prelude::*;
+            order
+                .par_chunks(PATCH)
+                .with_min_len(64)
+                .map(cone_of)
+                .collect()
+        } else {
+            order.chunks(PATCH).map(cone_of).collect()
+        };
+        let centre = cones.iter().map(|x| x.0).collect();
+        let axis = cones.iter().map(|x| x.1).collect();
+        let cone = cones.iter().map(|x| x.2).collect();
+        let e_range = cones.iter().map(|x| x.3).collect();
         let padded = n_p * PATCH;
         let column = |k: usize, pad: f64| -> Vec<f64> {
             let mut c: Vec<f64> = order.iter().map(|&f| planes[f as usize][k]).collect();
             c.resize(padded, pad);
             c
         };
-        debug_assert!(edges
-            .iter()
-            .all(|e| e.0[0] <= sentinel && e.0[1] <= sentinel));
         Self {
-            n_faces: faces.len(),
             nx: column(0, 0.0),
             ny: column(1, 0.0),
             nz: column(2, 0.0),
@@ -215,13 +262,13 @@ impl FacePatches {
             axis,
             cone,
             e_range,
-            ptr,
-            split,
-            edge_faces: edges.iter().map(|e| e.0).collect(),
-            edge_verts: edges.iter().map(|e| e.1).collect(),
-            gptr,
-            groups,
+            layout,
         }
+    }
+
+    /// The face and edge grouping (shared by meshes with the same faces).
+    pub(crate) fn layout(&self) -> &Arc<PatchLayout> {
+        &self.layout
     }
 
     /// Number of patches.
@@ -269,7 +316,7 @@ impl FacePatches {
     /// Number of faces in patch `p`.
     #[inline]
     pub(crate) fn patch_len(&self, p: usize) -> usize {
-        ((p + 1) * PATCH).min(self.n_faces) - p * PATCH
+        ((p + 1) * PATCH).min(self.layout.n_faces) - p * PATCH
     }
 
     /// Length of the facing array of [`facing`](Self::facing): whole patches. Also the
@@ -302,7 +349,7 @@ impl FacePatches {
     /// [`edge_faces`](Self::edge_faces).
     #[inline]
     pub(crate) fn patch_range(&self, p: usize) -> Range<usize> {
-        self.ptr[p] as usize..self.ptr[p + 1] as usize
+        self.layout.ptr[p] as usize..self.layout.ptr[p + 1] as usize
     }
 
     /// The edges of patch `p` shared with other patches, grouped by the patch of their other
@@ -311,8 +358,9 @@ impl FacePatches {
     /// edges come first in [`patch_range`](Self::patch_range)).
     #[inline]
     pub(crate) fn patch_groups(&self, p: usize) -> impl Iterator<Item = (u32, Range<usize>)> + '_ {
-        let gs = &self.groups[self.gptr[p] as usize..self.gptr[p + 1] as usize];
-        let mut start = self.split[p] as usize;
+        let l = &self.layout;
+        let gs = &l.groups[l.gptr[p] as usize..l.gptr[p + 1] as usize];
+        let mut start = l.split[p] as usize;
         gs.iter().map(move |&(q, end)| {
             let r = start..end as usize;
             start = end as usize;
@@ -325,7 +373,7 @@ impl FacePatches {
     /// for a non-manifold edge).
     #[inline]
     pub(crate) fn edge_faces(&self) -> &[[u32; 2]] {
-        &self.edge_faces
+        &self.layout.edge_faces
     }
 
     /// Appends to `out` the edges of `range` (of [`edge_faces`](Self::edge_faces)) whose two
@@ -336,7 +384,7 @@ impl FacePatches {
     /// If `facing.len() != self.padded_len() + 1 + FACING_SLACK`.
     pub(crate) fn differing(&self, facing: &[u8], range: Range<usize>, out: &mut Vec<u32>) {
         assert_eq!(facing.len(), self.padded_len() + 1 + FACING_SLACK);
-        let ef = &self.edge_faces[range.clone()];
+        let ef = &self.layout.edge_faces[range.clone()];
         #[cfg(target_arch = "x86_64")]
         if crate::simd::avx512_available() && facing.len() < i32::MAX as usize {
             // SAFETY: the CPU has AVX-512F; every position in `edge_faces` is at most the
@@ -355,7 +403,7 @@ impl FacePatches {
     /// Per edge (in the order of [`patch_range`](Self::patch_range)): its two vertices.
     #[inline]
     pub(crate) fn edge_verts(&self) -> &[[u32; 2]] {
-        &self.edge_verts
+        &self.layout.edge_verts
     }
 }
 

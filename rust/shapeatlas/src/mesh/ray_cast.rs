@@ -103,7 +103,7 @@ impl TriMesh {
         max_distance: f64,
     ) -> Result<(Vec<f64>, Vec<u32>)> {
         let r = rays(origins, directions, max_distance)?;
-        let shape = CompositeShapeRef(&self.bvh);
+        let shape = CompositeShapeRef(self.parry());
         let hits: Vec<(f64, u32)> = r
             .par_iter()
             .with_min_len(64)
@@ -136,7 +136,7 @@ impl TriMesh {
             .map(|(o, d)| {
                 let ray = Ray::new(Point::new(o[0], o[1], o[2]), Vector::new(d[0], d[1], d[2]));
                 let mut hits: Vec<(f64, u32)> = self
-                    .bvh
+                    .parry()
                     .bvh()
                     .leaves(|node| node.cast_ray(&ray, max_distance) < f64::MAX)
                     .filter_map(|f| {

@@ -11,8 +11,10 @@ pub struct Topology {
     n_vertices: usize,
     /// unique undirected edges `(a < b)`, sorted
     edges: Vec<[u32; 2]>,
-    /// for each edge, the faces that contain it (usually 1 or 2)
-    edge_faces: Vec<Vec<u32>>,
+    /// for each edge, the faces that contain it (usually 1 or 2), in face order (CSR: edge
+    /// `e` has `ef[ef_ptr[e]..ef_ptr[e + 1]]`)
+    ef_ptr: Vec<u32>,
+    ef: Vec<u32>,
     /// for each edge, how many faces traverse it `a → b` and `b → a`
     edge_dirs: Vec<[u32; 2]>,
     /// for each edge, its two faces (`NO_FACE` where missing; both for non-manifold edges)
@@ -27,31 +29,46 @@ pub struct Topology {
 
 impl Topology {
     /// The topology of `faces` over `n_vertices` vertices.
+    ///
+    /// # Panics
+    /// With 1.4e9 faces or more (the edge-face offsets are `u32`).
     pub fn new(n_vertices: usize, faces: &[[u32; 3]]) -> Self {
-        let mut map: HashMap<(u32, u32), usize> = HashMap::with_capacity(faces.len() * 2);
-        let mut edges: Vec<[u32; 2]> = Vec::with_capacity(faces.len() * 3 / 2 + 3);
-        let mut edge_faces: Vec<Vec<u32>> = Vec::new();
-        let mut edge_dirs: Vec<[u32; 2]> = Vec::new();
+        // every face side as (undirected edge key, face and direction), sorted: the sides of
+        // an edge are then adjacent, edges in (a, b) order and their faces in face order
+        // face indices are u32 with a direction bit, and the edge-face offsets u32
+        assert!(
+            3 * faces.len() < u32::MAX as usize,
+            "at most 1.4e9 faces (got {})",
+            faces.len()
+        );
+        let mut sides: Vec<(u64, u32)> = Vec::with_capacity(3 * faces.len());
         for (fi, f) in faces.iter().enumerate() {
             for k in 0..3 {
                 let (a, b) = (f[k], f[(k + 1) % 3]);
-                let key = (a.min(b), a.max(b));
-                let e = *map.entry(key).or_insert_with(|| {
-                    edges.push([key.0, key.1]);
-                    edge_faces.push(Vec::with_capacity(2));
-                    edge_dirs.push([0, 0]);
-                    edges.len() - 1
-                });
-                edge_faces[e].push(fi as u32);
-                edge_dirs[e][usize::from(a > b)] += 1;
+                let key = (u64::from(a.min(b)) << 32) | u64::from(a.max(b));
+                sides.push((key, ((fi as u32) << 1) | u32::from(a > b)));
             }
         }
-        // sort edges for a deterministic order
-        let mut order: Vec<usize> = (0..edges.len()).collect();
-        order.sort_unstable_by_key(|&e| edges[e]);
-        let edges: Vec<[u32; 2]> = order.iter().map(|&e| edges[e]).collect();
-        let edge_faces: Vec<Vec<u32>> = order.iter().map(|&e| edge_faces[e].clone()).collect();
-        let edge_dirs: Vec<[u32; 2]> = order.iter().map(|&e| edge_dirs[e]).collect();
+        sides.sort_unstable();
+        let mut edges: Vec<[u32; 2]> = Vec::with_capacity(faces.len() * 3 / 2 + 3);
+        let mut ef_ptr: Vec<u32> = Vec::with_capacity(faces.len() * 3 / 2 + 4);
+        let mut ef: Vec<u32> = Vec::with_capacity(sides.len());
+        let mut edge_dirs: Vec<[u32; 2]> = Vec::with_capacity(faces.len() * 3 / 2 + 3);
+        ef_ptr.push(0);
+        let mut i = 0;
+        while i < sides.len() {
+            let key = sides[i].0;
+            let mut dirs = [0u32; 2];
+            while i < sides.len() && sides[i].0 == key {
+                ef.push(sides[i].1 >> 1);
+                dirs[(sides[i].1 & 1) as usize] += 1;
+                i += 1;
+            }
+            edges.push([(key >> 32) as u32, key as u32]);
+            edge_dirs.push(dirs);
+            ef_ptr.push(ef.len() as u32);
+        }
+        drop(sides);
 
         let mut deg = vec![0usize; n_vertices];
         for e in &edges {
@@ -82,18 +99,22 @@ impl Topology {
                 fill[v as usize] += 1;
             }
         }
-        let face_pairs = edge_faces
-            .iter()
-            .map(|f| match f.len() {
-                1 => [f[0], NO_FACE],
-                2 => [f[0], f[1]],
-                _ => [NO_FACE, NO_FACE],
+        let face_pairs = ef_ptr
+            .windows(2)
+            .map(|w| {
+                let f = &ef[w[0] as usize..w[1] as usize];
+                match f.len() {
+                    1 => [f[0], NO_FACE],
+                    2 => [f[0], f[1]],
+                    _ => [NO_FACE, NO_FACE],
+                }
             })
             .collect();
         Self {
             n_vertices,
             edges,
-            edge_faces,
+            ef_ptr,
+            ef,
             edge_dirs,
             face_pairs,
             adj_ptr,
@@ -107,9 +128,18 @@ impl Topology {
     pub fn edges(&self) -> &[[u32; 2]] {
         &self.edges
     }
-    /// The faces on each edge (same order as [`edges`](Self::edges)).
-    pub fn edge_faces(&self) -> &[Vec<u32>] {
-        &self.edge_faces
+    /// The faces on each edge, in face order (same order as [`edges`](Self::edges)).
+    pub fn edge_faces(&self) -> impl ExactSizeIterator<Item = &[u32]> + '_ {
+        self.ef_ptr
+            .windows(2)
+            .map(|w| &self.ef[w[0] as usize..w[1] as usize])
+    }
+    /// The faces on edge `e`, in face order.
+    ///
+    /// # Panics
+    /// If `e` is not an edge index.
+    pub fn faces_of_edge(&self, e: usize) -> &[u32] {
+        &self.ef[self.ef_ptr[e] as usize..self.ef_ptr[e + 1] as usize]
     }
     /// The faces of each edge as a flat pair: `[f, NO_FACE]` on the boundary, `[NO_FACE,
     /// NO_FACE]` for a non-manifold edge (more than two faces).
@@ -130,24 +160,24 @@ impl Topology {
     }
     /// Whether every edge has exactly two faces.
     pub fn is_closed(&self) -> bool {
-        self.edge_faces.iter().all(|f| f.len() == 2)
+        self.edge_faces().all(|f| f.len() == 2)
     }
     /// Whether every edge shared by two faces is traversed once in each direction.
     pub fn is_consistently_oriented(&self) -> bool {
         self.edge_dirs
             .iter()
-            .zip(&self.edge_faces)
+            .zip(self.edge_faces())
             .all(|(d, f)| f.len() != 2 || (d[0] == 1 && d[1] == 1))
     }
     /// Whether every edge has one or two faces (a manifold surface, possibly with boundary).
     pub fn is_edge_manifold(&self) -> bool {
-        self.edge_faces.iter().all(|f| f.len() <= 2)
+        self.edge_faces().all(|f| f.len() <= 2)
     }
     /// Edges with exactly one face.
     pub fn boundary_edges(&self) -> Vec<[u32; 2]> {
         self.edges
             .iter()
-            .zip(&self.edge_faces)
+            .zip(self.edge_faces())
             .filter(|(_, f)| f.len() == 1)
             .map(|(e, _)| *e)
             .collect()
@@ -168,7 +198,7 @@ impl Topology {
         // directed boundary edges as the single face traverses them
         let mut next: HashMap<u32, Vec<u32>> = HashMap::new();
         let mut count = 0usize;
-        for (e, f) in self.edges.iter().zip(&self.edge_faces) {
+        for (e, f) in self.edges.iter().zip(self.edge_faces()) {
             if f.len() != 1 {
                 continue;
             }

@@ -114,6 +114,8 @@ pub fn silhouette_packed(
         .filter(|(e, _)| in_front(e[0]) && in_front(e[1]))
         .collect();
     if outer_only && !edges.is_empty() {
+        // the BVH built once here, not by the first of the parallel ray casts
+        mesh.parry();
         let keep: Vec<bool> = edges
             .par_iter()
             .map(|(e, _)| on_outer_boundary(mesh, view, *e))
