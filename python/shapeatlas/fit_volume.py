@@ -40,9 +40,8 @@ class _Search:
         from scipy import sparse
 
         self.model, self.volume, self.step, self.sign, self.trim = model, volume, step, sign, trim
-        self.faces = np.asarray(model.faces)
         # the model's faces on its mean: every iterate is made from it (the topology shared)
-        self._base = Mesh(model.mean, self.faces)
+        self._base = Mesh(model.mean, np.asarray(model.faces))
         adj = self._base.adjacency()
         deg = np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1.0)
         self.average = sparse.diags(1.0 / deg) @ adj

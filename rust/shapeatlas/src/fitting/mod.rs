@@ -32,7 +32,7 @@ mod surface;
 pub use options::{FitOptions, Pose, Robust};
 pub use pose_prior::PosePrior;
 
-use crate::error::{Error, Result};
+use crate::error::{check_finite_rows, Error, Result};
 use crate::mesh::{TriMesh, P3};
 use crate::pca::PcaModel;
 use crate::procrustes::{fit_similarity, ProcrustesOptions, Similarity};
@@ -127,15 +127,7 @@ pub fn fit(
             got: target_points.len(),
         });
     }
-    if let Some(i) = target_points
-        .iter()
-        .position(|q| !q.iter().all(|c| c.is_finite()))
-    {
-        return Err(Error::NonFinite {
-            name: "target",
-            row: i,
-        });
-    }
+    check_finite_rows("target", target_points.as_flattened(), 3)?;
     let mut backward = matches::Backward::new(&target_points, options.max_target_points);
     let rings = surface::OneRings::new(v, faces);
     let mut t = init.clone();

@@ -24,7 +24,7 @@ pub use normals::vertex_normals_of;
 pub use ray_cast::RayHits;
 pub use topology::{Topology, NO_FACE};
 
-use crate::error::{shape_str, Error, Result};
+use crate::error::{check_finite_rows, shape_str, Error, Result};
 use faer::MatRef;
 use parry3d_f64::math::Point;
 use parry3d_f64::shape::TriMesh as ParryTriMesh;
@@ -264,15 +264,7 @@ impl TriMesh {
 /// # Errors
 /// [`Error::NonFinite`] or [`Error::InvalidArgument`], naming `vertices`.
 fn check_vertex_values(vertices: &[P3]) -> Result<()> {
-    if let Some(i) = vertices
-        .iter()
-        .position(|v| !v.iter().all(|c| c.is_finite()))
-    {
-        return Err(Error::NonFinite {
-            name: "vertices",
-            row: i,
-        });
-    }
+    check_finite_rows("vertices", vertices.as_flattened(), 3)?;
     check_magnitude("vertices", vertices)
 }
 
