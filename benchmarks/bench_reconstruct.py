@@ -12,11 +12,13 @@ model's best pose (its fit to the true surface):
 - AP alone (rigid pose; depth and the shape along the beam come from the prior);
 - with ``--chest``: AP + lateral of the vertebra placed inside the real LIDC chest CT
   (``synth.ct_phantom(..., into=chest)``, 60 mm right of and 30 mm off the CT's centre, over
-  the ribs, heart and lung, the real spine in the lateral view): real anatomy as clutter.
+  the ribs, heart and lung, the real spine in the lateral view): real anatomy as clutter;
+- with ``--intensity``: each of these also with ``method="intensity"`` (the pose refined by
+  the DRR of the voxelized instance, the contours fitted again) from the same starts.
 Errors: mean symmetric surface distance (mm) to the true raw mesh, by our BVH. Next to it:
 the model's own limit on the fold (its fit to the whole true surface). 2 cores.
 
-    python benchmarks/bench_reconstruct.py [--quick] [--chest]
+    python benchmarks/bench_reconstruct.py [--quick] [--chest] [--intensity]
 """
 
 from __future__ import annotations
@@ -66,9 +68,18 @@ def main() -> None:
     chest = None
     if "--chest" in sys.argv:
         chest = sa.Volume.from_nifti(os.path.join(DATA, "lidc-chest-ct-diffdrr", "cxr.nii.gz"))
-        setups = {"AP+lateral in the chest CT": (0.0, 90.0)}
+        setups = {"AP+lateral in the chest CT": ((0.0, 90.0), {})}
     else:
-        setups = {"AP+lateral": (0.0, 90.0), "30 deg pair": (0.0, 30.0), "AP only": (0.0,)}
+        setups = {
+            "AP+lateral": ((0.0, 90.0), {}),
+            "30 deg pair": ((0.0, 30.0), {}),
+            "AP only": ((0.0,), {}),
+        }
+    if "--intensity" in sys.argv:
+        setups = {
+            **setups,
+            **{f"{k}, intensity": (a, {"method": "intensity"}) for k, (a, _) in setups.items()},
+        }
     rows: dict[str, list[float]] = {k: [] for k in setups}
     times: dict[str, list[float]] = {k: [] for k in setups}
     limits = []
@@ -97,7 +108,7 @@ def main() -> None:
         iso = target.vertices.mean(axis=0)
         centre = best.transform.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
         line = f"fold {SUBJECTS[i]}: model limit {limit:.2f} mm"
-        for name, angles in setups.items():
+        for name, (angles, options) in setups.items():
             views = [
                 sa.View.from_c_arm(1000.0, 700.0, 0.5, (256, 256), primary_angle=a, isocenter=iso)
                 for a in angles
@@ -110,7 +121,12 @@ def main() -> None:
                 init = perturb(best.transform, centre, 100 * i + s)
                 t = time.perf_counter()
                 res = sa.reconstruct_from_xrays(
-                    atlas, images, views, init, pose="rigid" if len(views) == 1 else "similarity"
+                    atlas,
+                    images,
+                    views,
+                    init,
+                    pose="rigid" if len(views) == 1 else "similarity",
+                    **options,
                 )
                 times[name].append(time.perf_counter() - t)
                 errs.append(surface_distance(res.vertices, atlas.faces, target))

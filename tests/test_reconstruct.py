@@ -40,10 +40,9 @@ def perturb(t: sa.SimilarityTransform, centre, seed: int, mm=10.0, deg=10.0):
     )
 
 
-@pytest.fixture(scope="module")
-def xrays(verse_fold0):
-    atlas, target, landmarks = verse_fold0
-    best = sa.fit(atlas, target).transform  # the model's best pose for this vertebra
+def _ap_lateral(target: sa.Mesh):
+    """The vertebra voxelized into a CT phantom, seen AP and lateral from a C-arm centred on
+    it (256², 0.5 mm pixels): ``(views, noisy DRRs)``."""
     ct = sa.synth.ct_phantom(target, spacing=0.75)
     centre = target.vertices.mean(axis=0)
     views = [
@@ -51,6 +50,14 @@ def xrays(verse_fold0):
         for a in (0.0, 90.0)
     ]
     images = [sa.synth.poisson_noise(sa.drr(ct, v), 1e4, seed=i) for i, v in enumerate(views)]
+    return views, images
+
+
+@pytest.fixture(scope="module")
+def xrays(verse_fold0):
+    atlas, target, landmarks = verse_fold0
+    best = sa.fit(atlas, target).transform  # the model's best pose for this vertebra
+    views, images = _ap_lateral(target)
     return atlas, target, landmarks, best, views, images
 
 
@@ -77,6 +84,75 @@ def test_two_views_from_a_perturbed_start(xrays, seed):
     report = res.report()
     assert report["converged"] and len(report["views"]) == 2
     np.testing.assert_allclose(res.mesh.vertices, res.vertices)
+
+
+def test_intensity_method_keeps_a_good_contour_fit(xrays):
+    """method="intensity" on a start the contours already fit (fold 0): the DRR of the
+    voxelized instance moves the pose a little and the contour fit again stays under the
+    threshold; every round's registration is in the result."""
+    atlas, target, _, best, views, images = xrays
+    centre = best.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
+    res = sa.reconstruct_from_xrays(
+        atlas, images, views, perturb(best, centre, 0), method="intensity"
+    )
+    first = res.extra["contour_only"]
+    (reg,) = res.extra["registrations"]
+    assert _symmetric_distance(res.vertices, atlas.faces, target) < 1.5
+    assert _symmetric_distance(first.vertices, atlas.faces, target) < 1.5
+    # a correction of a few mm / degrees at most, from a start already near
+    assert abs(np.degrees(np.arccos((np.trace(reg.transform.rotation) - 1) / 2))) < 5.0
+    assert np.linalg.norm(reg.transform.apply(first.vertices) - first.vertices, axis=1).max() < 5
+    assert res.extra["init"] is first.extra["init"]
+    (entry,) = res.report()["registrations"]
+    assert entry["evaluations"] == reg.evaluations and entry["rotation_deg"] < 5.0
+    assert first.report()["registrations"] == []
+    assert not res.extra["refused"] and not res.report()["correction_refused"]
+    # a correction larger than max_correction is refused, with a warning: the contour fit
+    with pytest.warns(UserWarning, match="max_correction"):
+        small = sa.reconstruct_from_xrays(
+            atlas, images, views, perturb(best, centre, 0), method="intensity", max_correction=1e-6
+        )
+    assert small.extra["refused"] and small.report()["correction_refused"]
+    np.testing.assert_array_equal(small.vertices, small.extra["contour_only"].vertices)
+    np.testing.assert_array_equal(small.vertices, first.vertices)
+
+
+@pytest.fixture(scope="module")
+def verse_fold041(data_dir):
+    """Leave-one-out fold 041 of the VerSe vertebrae (the atlas of the other 9) with its
+    AP + lateral DRRs, as ``xrays`` for fold 0: the fold where a start turned about the axis
+    both views are square to ends in a wrong pose for the contour method."""
+    from conftest import VERSE_SUBJECTS, require
+
+    folder = data_dir / "verse-l1-vertebrae"
+    meshes = [require(folder / "raw" / f"sub-verse{s}_segment_20.ply") for s in VERSE_SUBJECTS]
+    atlas = sa.build_atlas(
+        meshes[:-1],
+        require(folder / "ref_20.ply"),
+        require(folder / "ref_20.json"),
+        [m.with_suffix(".json") for m in meshes[:-1]],
+        progress=False,
+    )
+    raw = trimesh.load(meshes[-1], process=False)
+    target = sa.Mesh(raw.vertices, raw.faces)
+    best = sa.fit(atlas, target).transform
+    views, images = _ap_lateral(target)
+    return atlas, target, best, views, images
+
+
+def test_intensity_method_mends_a_turn_the_outlines_miss(verse_fold041):
+    """Fold 041, the benchmark's start 1 (seed 901): the contour fit ends turned ~13° about
+    the vertical axis (2.8 mm on this machine; the outlines in AP and lateral barely change
+    with that turn); the DRR of the voxelized instance sees the pedicles and processes, and
+    the contour fit from the corrected pose is under the issue's threshold."""
+    atlas, target, best, views, images = verse_fold041
+    centre = best.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
+    init = perturb(best, centre, 901)
+    res = sa.reconstruct_from_xrays(atlas, images, views, init, method="intensity")
+    contour = _symmetric_distance(res.extra["contour_only"].vertices, atlas.faces, target)
+    d = _symmetric_distance(res.vertices, atlas.faces, target)
+    assert d < 1.5, (contour, d)
+    assert d < contour + 0.1, (contour, d)
 
 
 def test_one_view_fits_its_own_projection(xrays):
@@ -236,7 +312,23 @@ def test_errors_name_the_argument(small):
     with pytest.raises(ValueError, match="`init`.*sees the model"):
         sa.reconstruct_from_xrays(model, images, views, far)
     with pytest.raises(ValueError, match="method"):
-        sa.reconstruct_from_xrays(model, images, views, method="intensity")
+        sa.reconstruct_from_xrays(model, images, views, method="drr")
+    with pytest.raises(ValueError, match="`pose`.*method='intensity'"):
+        sa.reconstruct_from_xrays(model, images, views, method="intensity", pose=None)
+    with pytest.raises(ValueError, match="similarity"):
+        sa.reconstruct_from_xrays(model, images, views, method="intensity", similarity="mi")
+    with pytest.raises(ValueError, match="levels"):
+        sa.reconstruct_from_xrays(model, images, views, method="intensity", levels=())
+    with pytest.raises(ValueError, match="rounds"):
+        sa.reconstruct_from_xrays(model, images, views, method="intensity", rounds=0)
+    with pytest.raises(ValueError, match="density"):
+        sa.reconstruct_from_xrays(model, images, views, method="intensity", density=(1.0, 2.0))
+    with pytest.raises(ValueError, match="max_correction"):
+        sa.reconstruct_from_xrays(model, images, views, method="intensity", max_correction=0.0)
+    with pytest.raises(ValueError, match="density.*thickness"):
+        sa.reconstruct_from_xrays(
+            model, images, views, method="intensity", density=(1000.0, 300.0, 0.0)
+        )
     with pytest.raises(ValueError, match="polarity"):
         sa.reconstruct_from_xrays(model, images, views, polarity="up")
     with pytest.raises(ValueError, match="search"):
@@ -313,6 +405,13 @@ def test_cli_reconstruct_writes_mesh_report_and_overlays(tmp_path, capsys):
     assert report["converged"] and len(report["views"]) == 2
     assert (tmp_path / "bone_ap.png").stat().st_size > 0
     assert (tmp_path / "bone_lat.png").stat().st_size > 0
+    mesh = trimesh.load(out, process=False)
+    d = sa.Mesh(truth.vertices, truth.faces).closest_points(mesh.vertices).distance
+    assert d.mean() < 1.0
+    # the pose refined by the DRR of the voxelized instance, then the contours again
+    assert main([*args, "-o", str(out), "--method", "intensity"]) == 0
+    report = json.loads((tmp_path / "bone_reconstruct.json").read_text())
+    assert len(report["registrations"]) == 1 and report["registrations"][0]["evaluations"]
     mesh = trimesh.load(out, process=False)
     d = sa.Mesh(truth.vertices, truth.faces).closest_points(mesh.vertices).distance
     assert d.mean() < 1.0

@@ -557,6 +557,7 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
         regularization=args.regularization,
         search=args.search,
         polarity=args.polarity,
+        method=args.method,
     )
     seconds = time.perf_counter() - t0
     write_mesh(args.output, (res.vertices, res.faces))
@@ -848,6 +849,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["bright", "dark", "any"],
         default="bright",
         help="bone brighter (default, DRRs and displayed radiographs) or darker than around it",
+    )
+    r.add_argument(
+        "--method",
+        choices=["contour", "intensity"],
+        default="contour",
+        help="contours only (default), or then the pose refined by the DRR of the voxelized "
+        "instance and the contours fitted again (images as line integrals)",
     )
     r.set_defaults(func=cmd_reconstruct)
 

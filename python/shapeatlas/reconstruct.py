@@ -24,7 +24,7 @@ from ._core import ShapeatlasError
 from .mesh import Mesh
 from .model import ShapeModel, check_surface_model
 from .procrustes import SimilarityTransform, procrustes
-from .xray import Contour, View
+from .xray import Contour, View, project_mask
 
 __all__ = [
     "ExtractedContour",
@@ -339,7 +339,11 @@ class XrayReconstruction:
         not, :func:`reconstruct_from_xrays` also warns.
     extra : dict
         ``init`` (the start), ``start`` (which of the multi-start was kept, 0 = ``init``) and
-        ``start_scores`` (each start's final mean ray distance, None where it failed).
+        ``start_scores`` (each start's final mean ray distance, None where it failed); with
+        ``method="intensity"`` also ``registrations`` (the :class:`VolumeRegistration` of
+        each round: the rigid correction, model instance → world), ``contour_only`` (the
+        :class:`XrayReconstruction` of the first contour fit) and ``refused`` (whether a
+        correction was larger than ``max_correction`` and not applied).
     """
 
     vertices: NDArray[np.float64]
@@ -363,7 +367,9 @@ class XrayReconstruction:
 
     def report(self) -> dict[str, Any]:
         """A JSON-ready summary: iterations, convergence, and per view the number of nodes,
-        how many were used, and the mean/max residuals of those (pixels and world units)."""
+        how many were used, and the mean/max residuals of those (pixels and world units);
+        with ``method="intensity"``, each round's pose correction (``registrations``: its
+        rotation in degrees, translation, final similarity, DRR sets rendered, seconds)."""
         views = []
         for c, rp, rm, u in zip(
             self.contours, self.residuals_px, self.residuals_mm, self.used, strict=True
@@ -397,7 +403,43 @@ class XrayReconstruction:
             "start_scores": self.extra.get("start_scores"),
             "views": views,
             "history": self.history.tolist(),
+            "registrations": [
+                {
+                    "rotation_deg": float(
+                        np.degrees(
+                            np.arccos(np.clip((np.trace(g.transform.rotation) - 1) / 2, -1, 1))
+                        )
+                    ),
+                    "translation": g.transform.translation.tolist(),
+                    "similarity": g.similarity,
+                    "evaluations": g.evaluations,
+                    "seconds": g.seconds,
+                }
+                for g in self.extra.get("registrations", [])
+            ],
+            "correction_refused": self.extra.get("refused", False),
         }
+
+
+def _around(
+    mesh: Mesh, images: list[NDArray[np.float64]], views: list[View], margin: float = 0.25
+) -> tuple[list[NDArray[np.float64]], list[View]]:
+    """Each image cropped to the bounding box of ``mesh``'s projection, grown by ``margin`` of
+    its size on every side, and the view of the crop (its pixels shifted)."""
+    crops, out = [], []
+    for i, (im, v) in enumerate(zip(images, views, strict=True)):
+        rows, cols = np.nonzero(project_mask(mesh, v))
+        if not len(rows):
+            raise ShapeatlasError(
+                f"Expected view {i} to see the reconstructed instance, got no pixel of it"
+            )
+        pad = int(np.ceil(margin * max(np.ptp(rows), np.ptp(cols)))) + 2
+        r0, r1 = max(rows.min() - pad, 0), min(rows.max() + pad + 1, v.height)
+        c0, c1 = max(cols.min() - pad, 0), min(cols.max() + pad + 1, v.width)
+        shift = np.array([[1.0, 0.0, -c0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
+        crops.append(np.ascontiguousarray(im[r0:r1, c0:c1]))
+        out.append(View(shift @ v.matrix, int(c1 - c0), int(r1 - r0)))
+    return crops, out
 
 
 def _default_init(model: ShapeModel, views: list[View]) -> SimilarityTransform:
@@ -437,6 +479,11 @@ def reconstruct_from_xrays(
     min_confidence: float = 0.05,
     n_starts: int = 1,
     start_spread: tuple[float, float] = (6.0, 4.0),
+    similarity: str = "ncc",
+    levels: tuple[int, ...] = (4, 2),
+    rounds: int = 1,
+    density: tuple[float, float, float] = (1000.0, 300.0, 1.0),
+    max_correction: float = 10.0,
 ) -> XrayReconstruction:
     """Reconstruct a bone from calibrated X-ray images with its shape model.
 
@@ -457,8 +504,19 @@ def reconstruct_from_xrays(
     init : SimilarityTransform, optional
         Model → world start (e.g. :func:`initialize_from_landmarks`). Default: the model's
         mean, unrotated, centred where the views' central rays meet (two views or more).
-    method : {"contour"}
-        Silhouette-based registration (the only method implemented).
+    method : {"contour", "intensity"}
+        ``"contour"``: silhouette-based registration alone. ``"intensity"``: then, for
+        ``rounds`` rounds, the pose refined by the images' intensities and the contour fit
+        run again from it (the shape re-fitted): the instance is voxelized with a bone density
+        (``density``; air around it), and its rigid pose registered to the images by its DRRs
+        (:func:`register_volume` on each image cropped to the instance's projection and a
+        margin: CMA-ES steps of 5 mm and 10° about the contour fit's pose, then Powell;
+        ``levels``, ``similarity``). The DRR shows what the outline does not,
+        such as a vertebra's pedicles and processes: a turn about the axis both views are
+        square to, which the outlines barely change, is seen there. The mode weights are
+        fitted to the contours only. The images must be line integrals (bone bright: DRRs,
+        or radiographs as ``-log(I / I0)``), and the model in mm. About 5 s more on 2 cores
+        for a vertebra in two 256² views.
     n_modes : int, optional
         Fit the first ``n_modes`` modes (default: all).
     pose : {"similarity", "rigid", None}
@@ -482,6 +540,22 @@ def reconstruct_from_xrays(
     start_spread : (float, float)
         The jitter of the extra starts: degrees about a random axis through the model's
         centre, and mm.
+    similarity : {"gc", "ncc"}
+        ``method="intensity"``: the DRR similarity, NCC or gradient correlation. NCC by
+        default: on the VerSe folds where the contours end in a wrong pose, gradient
+        correlation moved some good fits away (BENCHMARKS.md).
+    levels : tuple of int
+        ``method="intensity"``: the image downsampling factors of the pose registration.
+    rounds : int
+        ``method="intensity"``: intensity pose refinements, each followed by a contour fit.
+    density : (float, float, float)
+        ``method="intensity"``: the instance's cortical HU, cancellous HU and cortical
+        thickness (world units).
+    max_correction : float
+        ``method="intensity"``: a pose correction that moves the instance's vertices by more
+        than this on average (world units) is refused, with a warning, and the contour fit
+        before it returned (``extra["refused"]``): the registration was drawn to something
+        else than the bone.
 
     Returns
     -------
@@ -502,13 +576,15 @@ def reconstruct_from_xrays(
     True
     """
     check_surface_model(model)
-    if method != "contour":
-        raise ShapeatlasError(
-            f"Expected `method` to be 'contour' (intensity-based reconstruction is not "
-            f"implemented yet), got {method!r}"
-        )
+    if method not in ("contour", "intensity"):
+        raise ShapeatlasError(f"Expected `method` to be 'contour' or 'intensity', got {method!r}")
     if pose not in ("similarity", "rigid", None):
         raise ShapeatlasError(f"Expected `pose` to be 'similarity', 'rigid' or None, got {pose!r}")
+    if method == "intensity" and pose is None:
+        raise ShapeatlasError(
+            "Expected `pose` to be 'similarity' or 'rigid' with method='intensity' (it refines "
+            "the pose), got None"
+        )
     vs = _views(views)
     if isinstance(images, np.ndarray) and images.ndim == 2:
         images = [images]
@@ -534,52 +610,131 @@ def reconstruct_from_xrays(
     if n_modes is not None:
         n_modes = check_positive_int(n_modes, "n_modes")
     min_confidence = check_real(min_confidence, "min_confidence")
-    r = _core.reconstruct_from_contours(
-        model._core,
-        np.ascontiguousarray(model.faces, dtype=np.uint32),
-        pix,
-        [v._core for v in vs],
-        init_rotation=np.ascontiguousarray(t0.rotation),
-        init_scale=float(t0.scale),
-        init_translation=np.ascontiguousarray(t0.translation),
-        n_modes=n_modes,
-        pose="fixed" if pose is None else pose,
-        regularization=check_real(regularization, "regularization"),
-        pose_iterations=check_positive_int(pose_iterations, "pose_iterations", minimum=0),
-        max_iterations=check_positive_int(max_iter, "max_iter"),
-        tolerance=check_real(tolerance, "tolerance"),
-        sigma=check_real(sigma, "sigma"),
-        min_confidence=min_confidence,
+    options = {
+        "n_modes": n_modes,
+        "pose": "fixed" if pose is None else pose,
+        "regularization": check_real(regularization, "regularization"),
+        "pose_iterations": check_positive_int(pose_iterations, "pose_iterations", minimum=0),
+        "max_iterations": check_positive_int(max_iter, "max_iter"),
+        "tolerance": check_real(tolerance, "tolerance"),
+        "sigma": check_real(sigma, "sigma"),
+        "min_confidence": min_confidence,
         **_extract_kwargs(n_nodes, search, step, smoothness, polarity, sweeps),
-        n_starts=check_positive_int(n_starts, "n_starts"),
-        start_spread=(
+        "n_starts": check_positive_int(n_starts, "n_starts"),
+        "start_spread": (
             check_real(start_spread[0], "start_spread"),
             check_real(start_spread[1], "start_spread"),
         ),
-    )
-    if not r["converged"]:
+    }
+    if method == "intensity":
+        rounds = check_positive_int(rounds, "rounds")
+        if similarity not in ("gc", "ncc"):
+            raise ShapeatlasError(f"Expected `similarity` to be 'gc' or 'ncc', got {similarity!r}")
+        levels = tuple(check_positive_int(x, "levels") for x in levels)
+        if not levels:
+            raise ShapeatlasError("Expected `levels` to hold at least one factor, got none")
+        if len(density) != 3:
+            raise ShapeatlasError(
+                f"Expected `density` to be (cortical HU, cancellous HU, thickness), got {density!r}"
+            )
+        cortical, cancellous, shell = (check_real(x, "density") for x in density)
+        if not shell > 0:
+            raise ShapeatlasError(f"Expected the `density` thickness to be positive, got {shell}")
+        max_correction = check_real(max_correction, "max_correction")
+        if not max_correction > 0:
+            raise ShapeatlasError(f"Expected `max_correction` to be positive, got {max_correction}")
+    faces32 = np.ascontiguousarray(model.faces, dtype=np.uint32)
+    cores = [v._core for v in vs]
+
+    def contour_fit(start: SimilarityTransform) -> XrayReconstruction:
+        r = _core.reconstruct_from_contours(
+            model._core,
+            faces32,
+            pix,
+            cores,
+            init_rotation=np.ascontiguousarray(start.rotation),
+            init_scale=float(start.scale),
+            init_translation=np.ascontiguousarray(start.translation),
+            **options,
+        )
+        return XrayReconstruction(
+            vertices=np.ascontiguousarray(r["vertices"]),
+            faces=np.asarray(model.faces, dtype=np.int64),
+            transform=SimilarityTransform(r["rotation"], r["scale"], r["translation"]),
+            beta=np.asarray(r["beta"]),
+            model_points=np.ascontiguousarray(r["model_points"]),
+            contours=[_extracted(c) for c in r["contours"]],
+            residuals_px=[np.asarray(x) for x in r["residuals_px"]],
+            residuals_mm=[np.asarray(x) for x in r["residuals_mm"]],
+            used=[np.asarray(c["confidence"]) >= min_confidence for c in r["contours"]],
+            history=np.asarray(r["history"]),
+            iterations=int(r["iterations"]),
+            converged=bool(r["converged"]),
+            extra={
+                "init": start,
+                "start": int(r["start"]),
+                "start_scores": list(r["start_scores"]),
+            },
+        )
+
+    res = contour_fit(t0)
+    if method == "intensity":
+        from .intensity import register_volume
+        from .synth import ct_phantom
+
+        first, registrations, refused = res, [], None
+        extent = float(np.ptp(res.vertices, axis=0).max())
+        for _ in range(rounds):
+            instance = Mesh(res.vertices, model.faces)
+            # the instance as a CT: its bone density, air around it (-1000 HU: nothing drawn)
+            ct = ct_phantom(
+                instance,
+                spacing=extent / 100.0,
+                margin=3.0 * shell,
+                cortical_hu=cortical,
+                cancellous_hu=cancellous,
+                shell=shell,
+                tissue_hu=-1000.0,
+            )
+            crops, crop_views = _around(instance, pix, vs)
+            reg = register_volume(
+                ct, crops, crop_views, levels=levels, search=(5.0, 10.0), similarity=similarity
+            )
+            registrations.append(reg)
+            shift = float(
+                np.linalg.norm(reg.transform.apply(res.vertices) - res.vertices, axis=1).mean()
+            )
+            if shift > max_correction:
+                refused = shift
+                break
+            r_, t_ = reg.transform.rotation, reg.transform.translation
+            t = res.transform
+            res = contour_fit(
+                SimilarityTransform(r_ @ t.rotation, t.scale, r_ @ t.translation + t_)
+            )
+        if refused is not None:
+            warnings.warn(
+                f"the intensity registration moved the instance by {refused:.3g} mm on average "
+                f"(more than `max_correction` = {max_correction:g}): it was refused and the "
+                "contour fit before it is returned (clutter around the bone in the images?)",
+                UserWarning,
+                stacklevel=2,
+            )
+        res.extra.update(
+            init=t0,
+            registrations=registrations,
+            contour_only=first,
+            refused=refused is not None,
+        )
+    if not res.converged:
         warnings.warn(
-            f"the reconstruction did not converge in {r['iterations']} iterations (the contours "
-            f"still moved; mean ray distance {r['history'][-1]:.3g} mm): raise `max_iter`, or "
+            f"the reconstruction did not converge in {res.iterations} iterations (the contours "
+            f"still moved; mean ray distance {res.history[-1]:.3g} mm): raise `max_iter`, or "
             "check the start and the overlays",
             UserWarning,
             stacklevel=2,
         )
-    return XrayReconstruction(
-        vertices=np.ascontiguousarray(r["vertices"]),
-        faces=np.asarray(model.faces, dtype=np.int64),
-        transform=SimilarityTransform(r["rotation"], r["scale"], r["translation"]),
-        beta=np.asarray(r["beta"]),
-        model_points=np.ascontiguousarray(r["model_points"]),
-        contours=[_extracted(c) for c in r["contours"]],
-        residuals_px=[np.asarray(x) for x in r["residuals_px"]],
-        residuals_mm=[np.asarray(x) for x in r["residuals_mm"]],
-        used=[np.asarray(c["confidence"]) >= min_confidence for c in r["contours"]],
-        history=np.asarray(r["history"]),
-        iterations=int(r["iterations"]),
-        converged=bool(r["converged"]),
-        extra={"init": t0, "start": int(r["start"]), "start_scores": list(r["start_scores"])},
-    )
+    return res
 
 
 def read_image(path: Any) -> NDArray[np.float64]:
