@@ -85,3 +85,24 @@ def test_bad_input_names_the_argument(chest, pair):
         register_volume(chest, images, views, init=np.eye(3))
     with pytest.raises(TypeError, match="volume"):
         register_volume(images[0], images, views)
+
+
+def test_mirrored_views_register_as_their_standard_twins():
+    """Views whose P gives pixels as (row, column) (mirrored, as a DLT calibration may give
+    them) and the transposed images: the same registration as the standard views. The
+    downsampled levels used to rebuild each view as a standard one, so every pose rendered
+    nothing and the result drifted ~60 mm."""
+    femur = sa.synth.femur_population(2, seed=1).meshes[0]
+    ct = sa.synth.ct_phantom(femur, spacing=1.5, margin=10.0)
+    c = femur.vertices.mean(axis=0)
+    views = [sa.View.from_c_arm(1000, 700, 1.0, (128, 128), a, isocenter=c) for a in (0.0, 90.0)]
+    images = [sa.drr(ct, v) for v in views]
+    mirrored = [sa.View(v.matrix[[1, 0, 2]], v.height, v.width, front=c) for v in views]
+    assert all(w.mirrored for w in mirrored)
+    start = sa.SimilarityTransform(np.eye(3), 1.0, [3.0, -2.0, 1.0])
+    a = register_volume(ct, images, views, init=start)
+    b = register_volume(ct, [im.T for im in images], mirrored, init=start)
+    for reg in (a, b):
+        moved = reg.transform.apply(femur.vertices) - femur.vertices
+        assert np.linalg.norm(moved, axis=1).max() < 2.0
+    np.testing.assert_allclose(b.transform.matrix, a.transform.matrix, atol=1e-6)

@@ -100,6 +100,7 @@ def _level_cost(
     volume: Volume,
     labels: Volume | None,
     mats: list[NDArray[np.float64]],
+    mirrored: list[bool],
     sizes: list[tuple[int, int]],
     targets: list[NDArray[np.float64]],
     score: Any,
@@ -111,9 +112,9 @@ def _level_cost(
         counter[0] += 1
         m = pose(np.asarray(x, dtype=np.float64))
         s = 0.0
-        for p, (w, h), target in zip(mats, sizes, targets, strict=True):
+        for p, flip, (w, h), target in zip(mats, mirrored, sizes, targets, strict=True):
             try:
-                img = drr(volume, View(p @ m, w, h), labels=labels)
+                img = drr(volume, View(p @ m, w, h, mirrored=flip), labels=labels)
             except ShapeatlasError:
                 return 1.0  # the CT behind the source: the worst score
             s += score(img, target)
@@ -265,7 +266,8 @@ def register_volume(
         mats = [_downsample_view(v, f) for v in views]
         sizes = [(t.shape[1], t.shape[0]) for t in targets]
         counter = [0]
-        cost = _level_cost(pose, vol_l, lab_l, mats, sizes, targets, score, counter)
+        flips = [v.mirrored for v in views]
+        cost = _level_cost(pose, vol_l, lab_l, mats, flips, sizes, targets, score, counter)
 
         if li == 0:
             es = cma.CMAEvolutionStrategy(

@@ -438,7 +438,7 @@ def _around(
         c0, c1 = max(cols.min() - pad, 0), min(cols.max() + pad + 1, v.width)
         shift = np.array([[1.0, 0.0, -c0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
         crops.append(np.ascontiguousarray(im[r0:r1, c0:c1]))
-        out.append(View(shift @ v.matrix, int(c1 - c0), int(r1 - r0)))
+        out.append(View(shift @ v.matrix, int(c1 - c0), int(r1 - r0), mirrored=v.mirrored))
     return crops, out
 
 
