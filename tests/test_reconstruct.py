@@ -100,7 +100,8 @@ def test_intensity_method_keeps_a_good_contour_fit(xrays):
     assert _symmetric_distance(res.vertices, atlas.faces, target) < 1.5
     assert _symmetric_distance(first.vertices, atlas.faces, target) < 1.5
     # a correction of a few mm / degrees at most, from a start already near
-    assert abs(np.degrees(np.arccos((np.trace(reg.transform.rotation) - 1) / 2))) < 5.0
+    cos = np.clip((np.trace(reg.transform.rotation) - 1) / 2, -1.0, 1.0)
+    assert np.degrees(np.arccos(cos)) < 5.0
     assert np.linalg.norm(reg.transform.apply(first.vertices) - first.vertices, axis=1).max() < 5
     assert res.extra["init"] is first.extra["init"]
     (entry,) = res.report()["registrations"]
@@ -130,7 +131,7 @@ def verse_fold041(data_dir):
         meshes[:-1],
         require(folder / "ref_20.ply"),
         require(folder / "ref_20.json"),
-        [m.with_suffix(".json") for m in meshes[:-1]],
+        [require(m.with_suffix(".json")) for m in meshes[:-1]],
         progress=False,
     )
     raw = trimesh.load(meshes[-1], process=False)
