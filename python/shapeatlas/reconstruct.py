@@ -707,11 +707,7 @@ def reconstruct_from_xrays(
             if shift > max_correction:
                 refused = shift
                 break
-            r_, t_ = reg.transform.rotation, reg.transform.translation
-            t = res.transform
-            res = contour_fit(
-                SimilarityTransform(r_ @ t.rotation, t.scale, r_ @ t.translation + t_)
-            )
+            res = contour_fit(reg.transform @ res.transform)
         if refused is not None:
             warnings.warn(
                 f"the intensity registration moved the instance by {refused:.3g} mm on average "
