@@ -264,13 +264,17 @@ def _same_mesh(a: sa.Mesh, b: sa.Mesh, view: sa.View, q: np.ndarray) -> None:
     ca, cb = a.closest_points(q), b.closest_points(q)
     np.testing.assert_allclose(ca.distance, cb.distance, atol=1e-12)
     np.testing.assert_array_equal(a.contains(q), b.contains(q))
-    # the silhouette: the same contour edges, contours and points (the grouping of faces
-    # the moved mesh reuses only changes the order chains are found in)
-    sa_, sb = sa.silhouette(a, view), sa.silhouette(b, view)
-    edges = [{tuple(sorted(e)) for e in s.mesh_edges.tolist()} for s in (sa_, sb)]
-    assert edges[0] == edges[1]
-    assert (len(sa_), len(sa_.points)) == (len(sb), len(sb.points))
-    assert set(sa_.vertices.tolist()) == set(sb.vertices.tolist())
+    # the silhouette: the same contours, point for point, whether the faces were tested
+    # one by one (a mesh's first silhouettes) or by the patches' normal cones (a mesh seen
+    # in many views; the moved mesh's patches reuse its base's grouping of faces)
+    first = sa.silhouette(b, view)
+    for _ in range(6):
+        sa_, sb = sa.silhouette(a, view), sa.silhouette(b, view)
+        for s in (sa_, sb):
+            np.testing.assert_array_equal(s.vertices, first.vertices)
+            np.testing.assert_array_equal(s.points, first.points)
+            np.testing.assert_array_equal(s.offsets, first.offsets)
+            np.testing.assert_array_equal(s.closed, first.closed)
 
 
 def test_with_vertices_is_the_mesh_built_afresh(data_dir):
@@ -282,7 +286,8 @@ def test_with_vertices_is_the_mesh_built_afresh(data_dir):
     )
     base = sa.Mesh.from_trimesh(tm)
     view = sa.View.from_c_arm(1000, 700, 0.5, (256, 256), isocenter=tm.vertices.mean(axis=0))
-    sa.silhouette(base, view)  # its grouping of faces built, so the moved meshes reuse it
+    for _ in range(6):  # seen in several views: its patches built, the moved meshes reuse them
+        sa.silhouette(base, view)
     rng = np.random.default_rng(3)
     q = tm.vertices.mean(axis=0) + rng.normal(scale=20.0, size=(200, 3))
     moved = base

@@ -94,12 +94,13 @@ class Mesh:
         """The same faces on new vertices: a deformed instance of this mesh (a model instance
         in a fitting loop, a registration's iterate).
 
-        The topology is shared rather than recomputed, and so is the grouping of faces used
-        by :func:`shapeatlas.silhouette` (only its normal cones are recomputed); the BVH is
-        built on the first query that needs it. On an 81,920-face sphere this is ~1.6 ms
-        against ~14 ms for ``Mesh(vertices, faces)`` (2 cores). Every query answers as on
-        ``Mesh(vertices, faces)``, except that a silhouette's chains (the same edges and
-        points) may be found in another order or start at another vertex of a loop.
+        The faces and the topology are shared rather than recomputed, and so is the
+        grouping of faces that :func:`shapeatlas.silhouette` builds for a mesh seen in many
+        views (only its normal cones are recomputed); the BVH is built on the first query
+        that needs it. On a 38,552-face VerSe vertebra this is ~0.4 ms against ~6 ms for
+        ``Mesh(vertices, faces)`` (2 cores). Every query answers exactly as on
+        ``Mesh(vertices, faces)``, silhouettes included (their chains depend on the geometry
+        only).
 
         Parameters
         ----------

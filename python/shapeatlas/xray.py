@@ -516,6 +516,13 @@ def silhouette(mesh: MeshLike, view: View, outer_only: bool = False) -> Silhouet
     sees the mesh outside its image still gives its contours (pixels beyond the image); one
     with the whole mesh behind its source raises.
 
+    The contours depend on the geometry alone, in a fixed order: open chains from their end
+    and junction vertices in vertex order, then loops from their first edge in the mesh's
+    edge order. The first few silhouettes of a mesh test every face (a fitting loop's
+    instance from :meth:`Mesh.with_vertices` is seen once or twice); a mesh seen in more
+    builds face patches with normal cones, which decide most faces a patch at a time. Both
+    give the same result.
+
     Examples
     --------
     >>> import trimesh, shapeatlas as sa

@@ -40,20 +40,42 @@ pub(crate) use crate::vec3::{cross, dot, norm, sub};
 #[derive(Clone)]
 pub struct TriMesh {
     vertices: Vec<P3>,
-    faces: Vec<[u32; 3]>,
+    /// shared by the meshes made with [`with_vertices`](Self::with_vertices)
+    faces: Arc<Vec<[u32; 3]>>,
     /// built on first use by the closest-point and ray queries
     bvh: std::sync::OnceLock<ParryTriMesh>,
     topology: Arc<Topology>,
-    face_normals: Vec<P3>,
+    /// the first three columns of `face_planes`, copied on first use
+    face_normals: std::sync::OnceLock<Vec<P3>>,
     /// `[n, n · v₀]` per face: the plane of each face
     face_planes: Vec<[f64; 4]>,
     /// built on first use by the inside tests
     columns: std::sync::OnceLock<contains::ColumnIndex>,
-    /// built on first use by the silhouettes
+    /// built by the silhouettes once the mesh has been seen in a few
     patches: std::sync::OnceLock<patches::FacePatches>,
+    /// how many silhouettes were asked of this mesh
+    silhouettes: Uses,
     /// the grouping of faces and edges into patches of the mesh this one was made from
     /// (combinatorial, so it holds for new vertices; its cones are recomputed)
     patch_layout: Option<Arc<patches::PatchLayout>>,
+}
+
+/// How many silhouettes of a mesh are made by a plane test of every face before its face
+/// patches are built. A fitting loop's iterate is seen in one or two views; building the
+/// patches (their cones alone, for a mesh made by [`TriMesh::with_vertices`]) costs about as
+/// much as the patches then save in five to ten silhouettes of a 20–50k-face vertebra.
+pub(crate) const SILHOUETTES_BEFORE_PATCHES: u32 = 4;
+
+/// A use counter that a clone copies.
+#[derive(Debug, Default)]
+struct Uses(std::sync::atomic::AtomicU32);
+
+impl Clone for Uses {
+    fn clone(&self) -> Self {
+        Self(std::sync::atomic::AtomicU32::new(
+            self.0.load(std::sync::atomic::Ordering::Relaxed),
+        ))
+    }
 }
 
 impl std::fmt::Debug for TriMesh {
@@ -115,28 +137,29 @@ impl TriMesh {
                 });
             }
         }
-        let (face_normals, face_planes) = face_geometry(&vertices, &faces, "faces")?;
+        let face_planes = face_geometry(&vertices, &faces, "faces")?;
         let topology = Arc::new(Topology::new(nv, &faces));
         Ok(Self {
             vertices,
-            faces,
+            faces: Arc::new(faces),
             bvh: std::sync::OnceLock::new(),
             topology,
-            face_normals,
+            face_normals: std::sync::OnceLock::new(),
             face_planes,
             columns: std::sync::OnceLock::new(),
             patches: std::sync::OnceLock::new(),
+            silhouettes: Uses::default(),
             patch_layout: None,
         })
     }
 
     /// The same faces on new vertices: a deformed instance of this mesh (a model instance in
-    /// a fitting loop, a registration's iterate). The topology is shared, not recomputed,
-    /// and so is the grouping of faces into patches for silhouettes (only their normal cones
-    /// are recomputed); the BVH is built on first use. Several times cheaper than
-    /// [`from_vec`](Self::from_vec) (the faces were checked when this mesh was built). Every
-    /// query answers as on a mesh built afresh, except that a silhouette's chains (the same
-    /// edges and points) may come in another order or start at another vertex of a loop.
+    /// a fitting loop, a registration's iterate). The faces and topology are shared, not
+    /// copied or recomputed, and so is the grouping of faces into patches for silhouettes
+    /// (only their normal cones are recomputed, when a silhouette needs them); the BVH is
+    /// built on first use. Several times cheaper than [`from_vec`](Self::from_vec) (the faces
+    /// were checked when this mesh was built). Every query answers exactly as on a mesh built
+    /// afresh, silhouettes included.
     ///
     /// # Errors
     /// [`Error::Shape`] naming `vertices` when their count is not this mesh's,
@@ -152,7 +175,7 @@ impl TriMesh {
             });
         }
         check_vertex_values(&vertices)?;
-        let (face_normals, face_planes) = face_geometry(&vertices, &self.faces, "vertices")?;
+        let face_planes = face_geometry(&vertices, &self.faces, "vertices")?;
         let patch_layout = self
             .patches
             .get()
@@ -163,10 +186,11 @@ impl TriMesh {
             faces: self.faces.clone(),
             bvh: std::sync::OnceLock::new(),
             topology: self.topology.clone(),
-            face_normals,
+            face_normals: std::sync::OnceLock::new(),
             face_planes,
             columns: std::sync::OnceLock::new(),
             patches: std::sync::OnceLock::new(),
+            silhouettes: Uses::default(),
             patch_layout,
         })
     }
@@ -181,7 +205,12 @@ impl TriMesh {
     }
     /// Unit face normals (right-hand rule on the vertex order), `(F, 3)`.
     pub fn face_normals(&self) -> &[P3] {
-        &self.face_normals
+        self.face_normals.get_or_init(|| {
+            self.face_planes
+                .iter()
+                .map(|p| [p[0], p[1], p[2]])
+                .collect()
+        })
     }
     /// The plane `[n, n · v₀]` of each face (unit normal `n`): a point `p` is in front of face
     /// `f` iff `n · p > n · v₀`.
@@ -212,6 +241,25 @@ impl TriMesh {
         let _ = self.patches.set(built);
         self.patches.get().expect("set just above")
     }
+    /// The face patches for a silhouette, or `None` where a plane test of every face is the
+    /// cheaper way: building the patches (or only their cones, for a mesh made by
+    /// [`with_vertices`](Self::with_vertices)) costs several silhouettes, and pays off only
+    /// for a mesh seen in many — its first [`SILHOUETTES_BEFORE_PATCHES`] are made without.
+    pub(crate) fn silhouette_patches(&self) -> Option<&patches::FacePatches> {
+        use std::sync::atomic::Ordering::Relaxed;
+        if let Some(p) = self.patches.get() {
+            return Some(p);
+        }
+        if self.silhouettes.0.fetch_add(1, Relaxed) < SILHOUETTES_BEFORE_PATCHES {
+            return None;
+        }
+        Some(self.face_patches())
+    }
+    /// Whether the face patches are built.
+    #[cfg(test)]
+    pub(crate) fn has_face_patches(&self) -> bool {
+        self.patches.get().is_some()
+    }
     /// The parry mesh (with its BVH), built on first use.
     pub fn parry(&self) -> &ParryTriMesh {
         self.bvh.get_or_init(|| {
@@ -222,7 +270,7 @@ impl TriMesh {
                 .collect();
             // parry refuses only an empty index buffer (no flags asked for), and a mesh has
             // at least one face (checked when it was built)
-            ParryTriMesh::new(pts, self.faces.clone()).expect("a mesh has at least one face")
+            ParryTriMesh::new(pts, self.faces.to_vec()).expect("a mesh has at least one face")
         })
     }
     /// Axis-aligned bounds `(min, max)`.
@@ -268,52 +316,28 @@ fn check_vertex_values(vertices: &[P3]) -> Result<()> {
     check_magnitude("vertices", vertices)
 }
 
-/// Unit normals and planes `[n, n · v₀]` of the faces.
+/// The planes `[n, n · v₀]` of the faces (unit normals `n`).
 ///
 /// # Errors
 /// [`Error::InvalidArgument`] naming `name` for a face of zero area.
-fn face_geometry(
-    vertices: &[P3],
-    faces: &[[u32; 3]],
-    name: &'static str,
-) -> Result<(Vec<P3>, Vec<[f64; 4]>)> {
+fn face_geometry(vertices: &[P3], faces: &[[u32; 3]], name: &'static str) -> Result<Vec<[f64; 4]>> {
     use rayon::prelude::*;
-    // the unit normal and plane of a face, or None for zero area: |n| ≤ 1e-14 · s², with
-    // s the longer of its two edges from the first vertex (compared as squares: one square
-    // root per face)
-    let geometry = |f: &[u32; 3]| -> Option<(P3, [f64; 4])> {
-        let [a, b, c] = f.map(|i| vertices[i as usize]);
-        let (u, w) = (sub(b, a), sub(c, a));
-        let n = cross(u, w);
-        let len_sq = dot(n, n);
-        let s_sq = dot(u, u).max(dot(w, w));
-        // len² > 1e-28 s⁴, divided by s² so that large coordinates do not overflow
-        if !(len_sq / s_sq.max(f64::MIN_POSITIVE) > 1e-28 * s_sq) || !(len_sq > 0.0) {
-            return None;
-        }
-        let len = len_sq.sqrt();
-        let n = [n[0] / len, n[1] / len, n[2] / len];
-        Some((n, [n[0], n[1], n[2], dot(n, a)]))
-    };
-    // NaN rows mark the faces of zero area (found after, in face order)
-    let mut normals = vec![[0.0; 3]; faces.len()];
-    let mut planes = vec![[0.0; 4]; faces.len()];
-    let fill = |(f, (n, p)): (&[u32; 3], (&mut P3, &mut [f64; 4]))| {
-        (*n, *p) = geometry(f).unwrap_or(([f64::NAN; 3], [f64::NAN; 4]));
-    };
-    if faces.len() >= 8192 {
+    // written once, not zero-filled first (NaN rows mark the faces of zero area, found
+    // after, in face order)
+    let mut planes: Vec<[f64; 4]> = Vec::with_capacity(faces.len());
+    let out = &mut planes.spare_capacity_mut()[..faces.len()];
+    const CHUNK: usize = 8192;
+    if faces.len() >= 4 * CHUNK {
         faces
-            .par_iter()
-            .zip(normals.par_iter_mut().zip(planes.par_iter_mut()))
-            .with_min_len(4096)
-            .for_each(fill);
+            .par_chunks(CHUNK)
+            .zip(out.par_chunks_mut(CHUNK))
+            .for_each(|(f, p)| face_geometry_into(vertices, f, p));
     } else {
-        faces
-            .iter()
-            .zip(normals.iter_mut().zip(planes.iter_mut()))
-            .for_each(fill);
+        face_geometry_into(vertices, faces, out);
     }
-    if let Some(fi) = normals.iter().position(|n| n[0].is_nan()) {
+    // SAFETY: `face_geometry_into` wrote every row
+    unsafe { planes.set_len(faces.len()) };
+    if let Some(fi) = planes.iter().position(|p| p[0].is_nan()) {
         return Err(Error::InvalidArgument {
             name,
             expected: "faces of non-zero area (remove degenerate faces first, e.g. \
@@ -322,7 +346,122 @@ fn face_geometry(
             got: format!("face {fi} = {:?} with zero area", faces[fi]),
         });
     }
-    Ok((normals, planes))
+    Ok(planes)
+}
+
+/// The planes of `faces` into `planes` (NaN rows for faces of zero area: |n| ≤ 1e-14 · s²,
+/// with s the longer of its two edges from the first vertex).
+fn face_geometry_into(
+    vertices: &[P3],
+    faces: &[[u32; 3]],
+    planes: &mut [std::mem::MaybeUninit<[f64; 4]>],
+) {
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above); every face's indices are below
+        // `vertices.len()` (checked when the mesh was built)
+        done = unsafe { face_geometry_avx2(vertices, faces, planes) };
+    }
+    for k in done..faces.len() {
+        planes[k].write(one_face_geometry(vertices, &faces[k]).unwrap_or([f64::NAN; 4]));
+    }
+}
+
+/// The unit normal and plane of a face, or `None` for zero area.
+#[inline]
+fn one_face_geometry(vertices: &[P3], f: &[u32; 3]) -> Option<[f64; 4]> {
+    let [a, b, c] = f.map(|i| vertices[i as usize]);
+    let (u, w) = (sub(b, a), sub(c, a));
+    let n = cross(u, w);
+    let len_sq = dot(n, n);
+    let s_sq = dot(u, u).max(dot(w, w));
+    // |n| > 1e-14 s² (on the square root: s⁴ would overflow for large coordinates)
+    let len = len_sq.sqrt();
+    if !(len > 1e-14 * s_sq) || !(len_sq > 0.0) {
+        return None;
+    }
+    let n = [n[0] / len, n[1] / len, n[2] / len];
+    Some([n[0], n[1], n[2], dot(n, a)])
+}
+
+/// [`one_face_geometry`] four faces at a time (their divisions and square roots were most of
+/// the time, one face at a time), with the same operations in the same order: the same bits.
+/// Returns how many faces it did (a multiple of 4; the caller does the rest).
+///
+/// # Safety
+/// The CPU has AVX2; every index of `faces` is below `vertices.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn face_geometry_avx2(
+    vertices: &[P3],
+    faces: &[[u32; 3]],
+    planes: &mut [std::mem::MaybeUninit<[f64; 4]>],
+) -> usize {
+    use std::arch::x86_64::*;
+    let n = faces.len() / 4 * 4;
+    let zero = _mm256_setzero_pd();
+    let (eps, nan) = (_mm256_set1_pd(1e-14), _mm256_set1_pd(f64::NAN));
+    for i in (0..n).step_by(4) {
+        let f = &faces[i..i + 4];
+        // SAFETY: in bounds (the caller's guarantee)
+        let at = |j: usize, k: usize| unsafe { vertices.get_unchecked(f[j][k] as usize) };
+        let lane =
+            |k: usize, d: usize| _mm256_set_pd(at(3, k)[d], at(2, k)[d], at(1, k)[d], at(0, k)[d]);
+        let (ax, ay, az) = (lane(0, 0), lane(0, 1), lane(0, 2));
+        let (ux, uy, uz) = (
+            _mm256_sub_pd(lane(1, 0), ax),
+            _mm256_sub_pd(lane(1, 1), ay),
+            _mm256_sub_pd(lane(1, 2), az),
+        );
+        let (wx, wy, wz) = (
+            _mm256_sub_pd(lane(2, 0), ax),
+            _mm256_sub_pd(lane(2, 1), ay),
+            _mm256_sub_pd(lane(2, 2), az),
+        );
+        let mul = |a, b| _mm256_mul_pd(a, b);
+        let dot3 = |a: [__m256d; 3], b: [__m256d; 3]| {
+            _mm256_add_pd(
+                _mm256_add_pd(mul(a[0], b[0]), mul(a[1], b[1])),
+                mul(a[2], b[2]),
+            )
+        };
+        let nx = _mm256_sub_pd(mul(uy, wz), mul(uz, wy));
+        let ny = _mm256_sub_pd(mul(uz, wx), mul(ux, wz));
+        let nz = _mm256_sub_pd(mul(ux, wy), mul(uy, wx));
+        let len_sq = dot3([nx, ny, nz], [nx, ny, nz]);
+        let s_sq = _mm256_max_pd(
+            dot3([ux, uy, uz], [ux, uy, uz]),
+            dot3([wx, wy, wz], [wx, wy, wz]),
+        );
+        let len = _mm256_sqrt_pd(len_sq);
+        let ok = _mm256_and_pd(
+            _mm256_cmp_pd::<_CMP_GT_OQ>(len, mul(eps, s_sq)),
+            _mm256_cmp_pd::<_CMP_GT_OQ>(len_sq, zero),
+        );
+
+        let unit = [
+            _mm256_div_pd(nx, len),
+            _mm256_div_pd(ny, len),
+            _mm256_div_pd(nz, len),
+        ];
+        let d = dot3(unit, [ax, ay, az]);
+        // the four columns back to rows: a 4 × 4 transpose
+        let [c0, c1, c2, c3] = [unit[0], unit[1], unit[2], d].map(|v| _mm256_blendv_pd(nan, v, ok));
+        let (t0, t1) = (_mm256_unpacklo_pd(c0, c1), _mm256_unpackhi_pd(c0, c1));
+        let (t2, t3) = (_mm256_unpacklo_pd(c2, c3), _mm256_unpackhi_pd(c2, c3));
+        let rows = [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ];
+        for (l, r) in rows.into_iter().enumerate() {
+            // SAFETY: `planes[i + l]` is in bounds and holds four f64
+            unsafe { _mm256_storeu_pd(planes[i + l].as_mut_ptr().cast(), r) };
+        }
+    }
+    n
 }
 
 /// Checks that there is at least one face and that every vertex index of `faces` is below
@@ -497,6 +636,28 @@ pub(crate) mod test_meshes {
     }
 
     #[test]
+    fn face_planes_in_lanes_are_the_planes_one_face_at_a_time() {
+        // odd face counts (a partial last block), both sides of the parallel threshold
+        for (level, amp) in [(1, 0.0), (3, 0.2), (5, 0.05)] {
+            let base = sphere(3.0, level);
+            let v = wobbled(&base, amp);
+            let faces: Vec<[u32; 3]> = base.faces()[..base.faces().len() - 3].to_vec();
+            let m = TriMesh::from_vec(v.clone(), faces.clone()).unwrap();
+            for (f, (n, p)) in faces
+                .iter()
+                .zip(m.face_normals().iter().zip(m.face_planes()))
+            {
+                let [a, b, c] = f.map(|i| v[i as usize]);
+                let n0 = cross(sub(b, a), sub(c, a));
+                let len = dot(n0, n0).sqrt();
+                let want = [n0[0] / len, n0[1] / len, n0[2] / len];
+                assert_eq!(*n, want);
+                assert_eq!(*p, [want[0], want[1], want[2], dot(want, a)]);
+            }
+        }
+    }
+
+    #[test]
     fn with_vertices_is_the_mesh_built_afresh() {
         let base = sphere(2.0, 3);
         // the base's patches built first, so the new mesh reuses their layout
@@ -508,7 +669,7 @@ pub(crate) mod test_meshes {
             128,
         )
         .unwrap();
-        crate::xray::silhouette_packed(&base, &view, false).unwrap();
+        base.face_patches();
         for amp in [0.0, 0.05, 0.3] {
             let v = wobbled(&base, amp);
             let moved = base.with_vertices(v.clone()).unwrap();
@@ -524,21 +685,13 @@ pub(crate) mod test_meshes {
                 let (a, b) = (moved.closest_point(q), fresh.closest_point(q));
                 assert!((a.1 - b.1).abs() < 1e-12, "amp {amp}: {a:?} vs {b:?}");
             }
-            let (a, b) = (
+            // the same chains, by the shared layout's cones and by every face's plane
+            moved.face_patches();
+            assert_eq!(
                 crate::xray::silhouette_packed(&moved, &view, false).unwrap(),
                 crate::xray::silhouette_packed(&fresh, &view, false).unwrap(),
+                "amp {amp}"
             );
-            let edges = |p: &crate::xray::PackedSilhouette| {
-                let mut e: Vec<[u32; 2]> = p
-                    .mesh_edges
-                    .iter()
-                    .map(|e| [e[0].min(e[1]), e[0].max(e[1])])
-                    .collect();
-                e.sort_unstable();
-                e.dedup();
-                e
-            };
-            assert_eq!(edges(&a), edges(&b), "amp {amp}");
             // a mesh made from the moved one keeps the layout too
             let again = moved.with_vertices(wobbled(&base, amp / 2.0)).unwrap();
             assert!(again.patch_layout.is_some());

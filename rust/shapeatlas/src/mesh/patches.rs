@@ -40,8 +40,8 @@ pub(crate) struct PatchLayout {
     /// [`padded_len`](FacePatches::padded_len), and both faces of a non-manifold edge are
     /// (so that one facing comparison finds boundary edges and never a non-manifold one)
     edge_faces: Vec<[u32; 2]>,
-    /// per edge, in that order: its two vertices
-    edge_verts: Vec<[u32; 2]>,
+    /// per edge, in that order: its index in the mesh's [`Topology`](super::Topology)
+    edge_ids: Vec<u32>,
     gptr: Vec<u32>,
     groups: Vec<(u32, u32)>,
 }
@@ -99,9 +99,8 @@ impl PatchLayout {
                 external[p].push((q, e as u32));
             }
         }
-        let all_edges = mesh.topology().edges();
         let sentinel = (n_p * PATCH) as u32;
-        let record = |e: u32| -> ([u32; 2], [u32; 2]) {
+        let record = |e: u32| -> ([u32; 2], u32) {
             let fp = pairs[e as usize];
             let pos = |f: u32| {
                 if f == NO_FACE || fp[0] == NO_FACE {
@@ -110,11 +109,11 @@ impl PatchLayout {
                     face_pos[f as usize]
                 }
             };
-            ([pos(fp[0]), pos(fp[1])], all_edges[e as usize])
+            ([pos(fp[0]), pos(fp[1])], e)
         };
         let mut ptr = Vec::with_capacity(n_p + 1);
         let mut split = Vec::with_capacity(n_p);
-        let mut edges: Vec<([u32; 2], [u32; 2])> = Vec::with_capacity(pairs.len());
+        let mut edges: Vec<([u32; 2], u32)> = Vec::with_capacity(pairs.len());
         let mut gptr = Vec::with_capacity(n_p + 1);
         let mut groups = Vec::new();
         ptr.push(0u32);
@@ -142,7 +141,7 @@ impl PatchLayout {
             ptr,
             split,
             edge_faces: edges.iter().map(|e| e.0).collect(),
-            edge_verts: edges.iter().map(|e| e.1).collect(),
+            edge_ids: edges.iter().map(|e| e.1).collect(),
             gptr,
             groups,
         }
@@ -354,7 +353,7 @@ impl FacePatches {
 
     /// The edges of patch `p` shared with other patches, grouped by the patch of their other
     /// face (`u32::MAX` for boundary and non-manifold edges), as ranges of
-    /// [`edge_faces`](Self::edge_faces) and [`edge_verts`](Self::edge_verts) (its internal
+    /// [`edge_faces`](Self::edge_faces) and [`edge_ids`](Self::edge_ids) (its internal
     /// edges come first in [`patch_range`](Self::patch_range)).
     #[inline]
     pub(crate) fn patch_groups(&self, p: usize) -> impl Iterator<Item = (u32, Range<usize>)> + '_ {
@@ -384,7 +383,7 @@ impl FacePatches {
     /// If `facing.len() != self.padded_len() + 1 + FACING_SLACK`.
     pub(crate) fn differing(&self, facing: &[u8], range: Range<usize>, out: &mut Vec<u32>) {
         assert_eq!(facing.len(), self.padded_len() + 1 + FACING_SLACK);
-        let ef = &self.layout.edge_faces[range.clone()];
+        let ef = &self.edge_faces()[range.clone()];
         #[cfg(target_arch = "x86_64")]
         if crate::simd::avx512_available() && facing.len() < i32::MAX as usize {
             // SAFETY: the CPU has AVX-512F; every position in `edge_faces` is at most the
@@ -400,10 +399,11 @@ impl FacePatches {
         }
     }
 
-    /// Per edge (in the order of [`patch_range`](Self::patch_range)): its two vertices.
+    /// Per edge (in the order of [`patch_range`](Self::patch_range)): its index in the
+    /// mesh's topology.
     #[inline]
-    pub(crate) fn edge_verts(&self) -> &[[u32; 2]] {
-        &self.layout.edge_verts
+    pub(crate) fn edge_ids(&self) -> &[u32] {
+        &self.layout.edge_ids
     }
 }
 

@@ -90,7 +90,7 @@ impl TriMesh {
             new_v[v] = q;
         }
         let mut faces = Vec::with_capacity(self.faces.len() * 4);
-        for &[a, b, c] in &self.faces {
+        for &[a, b, c] in self.faces.iter() {
             let ab = (nv + edge_id(a, b)) as u32;
             let bc = (nv + edge_id(b, c)) as u32;
             let ca = (nv + edge_id(c, a)) as u32;

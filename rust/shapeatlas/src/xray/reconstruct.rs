@@ -275,12 +275,12 @@ fn nearest_edges(mut e: ExtractedContour, edges: &Edges, radius: f64) -> Extract
 /// The silhouettes of the instance `y` and the contours extracted along them, per view.
 fn extract_all(
     y: &[P3],
-    faces: &[[u32; 3]],
+    base: &TriMesh,
     images: &[XrayImage<'_>],
     gradients: &[ImageGradient],
     options: &ReconstructOptions,
 ) -> Result<Vec<ExtractedContour>> {
-    let mesh = TriMesh::from_vec(y.to_vec(), faces.to_vec())?;
+    let mesh = base.with_vertices(y.to_vec())?;
     let normals = mesh.vertex_normals();
     images
         .iter()
@@ -380,9 +380,10 @@ pub fn reconstruct_from_contours(
             }
         })
         .collect();
+    let base = TriMesh::from_vec(mean.clone(), faces.to_vec())?;
     let ctx = Context {
         phi: &phi,
-        faces,
+        base: &base,
         images,
         gradients: &gradients,
         coarse: &coarse,
@@ -502,7 +503,8 @@ fn jitter(t: &Similarity, centre: P3, seed: u64, spread: (f64, f64)) -> Similari
 /// What every start of a multi-start reconstruction shares.
 struct Context<'a> {
     phi: &'a Phi,
-    faces: &'a [[u32; 3]],
+    /// the mean shape: its faces and topology are shared by every iterate
+    base: &'a TriMesh,
     images: &'a [XrayImage<'a>],
     gradients: &'a [ImageGradient],
     coarse: &'a [ImageGradient],
@@ -517,7 +519,6 @@ impl Context<'_> {
     fn fit_from(&self, init: &Similarity) -> Result<XrayFit> {
         let Context {
             phi,
-            faces,
             images,
             gradients,
             options,
@@ -610,7 +611,7 @@ impl Context<'_> {
                 break;
             }
         }
-        let contours = extract_all(&y, faces, images, gradients, options)?;
+        let contours = extract_all(&y, self.base, images, gradients, options)?;
         let (residuals_px, residuals_mm) = residuals(images, &contours, &y);
         Ok(XrayFit {
             transform: t,
@@ -633,9 +634,9 @@ impl Context<'_> {
     /// edge in any direction, on the coarser gradients.
     fn extract(&self, y: &[P3], shape: bool) -> Result<Vec<ExtractedContour>> {
         if shape {
-            return extract_all(y, self.faces, self.images, self.gradients, self.options);
+            return extract_all(y, self.base, self.images, self.gradients, self.options);
         }
-        let nodes = extract_all(y, self.faces, self.images, self.coarse, self.coarse_options)?;
+        let nodes = extract_all(y, self.base, self.images, self.coarse, self.coarse_options)?;
         Ok(nodes
             .into_iter()
             .zip(self.edges)

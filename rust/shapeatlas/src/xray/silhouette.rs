@@ -4,8 +4,8 @@
 //! templates with 2D–3D correspondence).
 
 use super::View;
-use crate::mesh::patches::{PatchFacing, FACING_SLACK};
-use crate::mesh::{TriMesh, P3};
+use crate::mesh::patches::{FacePatches, PatchFacing, FACING_SLACK};
+use crate::mesh::{TriMesh, NO_FACE, P3};
 use faer::MatRef;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -42,6 +42,12 @@ pub struct Contour {
 /// Edges with an end behind the source are ignored: a view that sees the mesh outside its
 /// image still gives its contours (in pixels beyond the image).
 ///
+/// The contours depend on the geometry alone, in a fixed order: open chains from their end
+/// and junction vertices in vertex order, then loops from their first edge in the
+/// [`Topology`](crate::mesh::Topology)'s order. The first few silhouettes of a mesh test
+/// every face's plane; a mesh seen in more builds its face patches, whose normal cones decide
+/// most faces a patch at a time — with the same result.
+///
 /// # Errors
 /// [`crate::Error::InvalidArgument`] naming `view` when the whole mesh lies behind the
 /// source (see [`View::check_sees`]).
@@ -61,56 +67,22 @@ pub fn silhouette_packed(
     view.check_sees("view", mesh.vertices().iter().copied())?;
     let s = view.source();
     let verts = mesh.vertices();
-    // Faces patches with normal cones: a patch that wholly faces the source (or wholly faces
-    // away) has no contour edge inside; only the edges of mixed patches and the edges between
-    // patches of different facing are tested face by face.
-    let patches = mesh.face_patches();
-    let mut status: Vec<PatchFacing> = (0..patches.len()).map(|p| patches.classify(p, s)).collect();
-    // each face's facing as a byte, in patch order: filled for uniform patches, a plane test
-    // per face (once) for the others — which turn out uniform after all when the cone test
-    // was only conservative
-    // one more byte for "no face" (see `FacePatches::edge_faces`), equal to no facing
-    let sentinel = patches.padded_len();
-    let mut facing = vec![0u8; sentinel + 1 + FACING_SLACK];
-    facing[sentinel] = 2;
-    // (one thread: for two, rayon's hand-over cost more than the half it saved on a
-    // 38k-face vertebra)
-    patches.facing(s, 0, &mut status, &mut facing[..sentinel]);
-    // the edges to test: every edge of a mixed patch, the edges between patches of different
-    // facing, the boundary edges (merged into runs, patches being contiguous)
-    let mut runs: Vec<Range<usize>> = Vec::new();
-    let mut add = |r: Range<usize>| match runs.last_mut() {
-        Some(last) if last.end == r.start => last.end = r.end,
-        _ if r.is_empty() => {}
-        _ => runs.push(r),
+    // the fold and boundary edges, in the topology's order whichever way they were found (so
+    // that the chains are a function of the geometry alone)
+    let ids = match mesh.silhouette_patches() {
+        Some(patches) => contour_edges_by_patch(patches, s),
+        None => contour_edges_by_face(mesh, s),
     };
-    for p in 0..patches.len() {
-        if status[p] == PatchFacing::Mixed {
-            add(patches.patch_range(p));
-        } else {
-            for (q, es) in patches.patch_groups(p) {
-                if q == u32::MAX || status[q as usize] != status[p] {
-                    add(es);
-                }
-            }
-        }
-    }
-    // the candidates: faces of different facing (or a boundary edge, against the sentinel)
-    let ef = patches.edge_faces();
-    let ev = patches.edge_verts();
-    let mut candidates: Vec<u32> = Vec::new();
-    for r in runs {
-        patches.differing(&facing, r, &mut candidates);
-    }
     // edges with an end behind the source are left out (the depth row of `P`)
     let w = view.matrix()[2];
     let in_front = |v: u32| {
         let x = verts[v as usize];
         w[0] * x[0] + w[1] * x[1] + w[2] * x[2] + w[3] > 0.0
     };
-    let mut edges: Vec<([u32; 2], bool)> = candidates
+    let (te, tf) = (mesh.topology().edges(), mesh.topology().edge_face_pairs());
+    let mut edges: Vec<([u32; 2], bool)> = ids
         .iter()
-        .map(|&k| (ev[k as usize], ef[k as usize][1] as usize == sentinel))
+        .map(|&e| (te[e as usize], tf[e as usize][1] == NO_FACE))
         .filter(|(e, _)| in_front(e[0]) && in_front(e[1]))
         .collect();
     if outer_only && !edges.is_empty() {
@@ -157,6 +129,92 @@ pub fn silhouette_packed(
         vertices: chains.vs,
         closed: chains.closed,
     })
+}
+
+/// The fold and boundary edges seen from `s` (their topology indices, ascending), by a plane
+/// test of every face and a look at every edge: no patches to build, for a mesh seen once.
+fn contour_edges_by_face(mesh: &TriMesh, s: P3) -> Vec<u32> {
+    // the same test as the patches' (`FacePatches::facing`), term for term; one more byte (2,
+    // neither facing) stands for a missing face, so that one comparison finds the boundary
+    // edges (`[f, NO_FACE]`) and never a non-manifold one (`[NO_FACE, NO_FACE]`)
+    let planes = mesh.face_planes();
+    let nf = planes.len() as u32;
+    let mut facing: Vec<u8> = planes
+        .iter()
+        .map(|p| (p[0] * s[0] + p[1] * s[1] + p[2] * s[2] > p[3]) as u8)
+        .collect();
+    facing.push(2);
+    // branch-free (which edges differ is not predictable): each edge index is written, and
+    // kept when its faces differ, a block at a time
+    let mut out = Vec::new();
+    let mut block = [0u32; 1024];
+    for (c, pairs) in mesh.topology().edge_face_pairs().chunks(1024).enumerate() {
+        let mut len = 0;
+        for (k, &[a, b]) in pairs.iter().enumerate() {
+            block[len] = (c * 1024 + k) as u32;
+            len += usize::from(facing[a.min(nf) as usize] != facing[b.min(nf) as usize]);
+        }
+        out.extend_from_slice(&block[..len]);
+    }
+    out
+}
+
+/// As [`contour_edges_by_face`], with the normal cones of the face patches: a patch that
+/// wholly faces the source (or wholly faces away) has no contour edge inside; only the edges
+/// of mixed patches and the edges between patches of different facing are tested face by
+/// face.
+fn contour_edges_by_patch(patches: &FacePatches, s: P3) -> Vec<u32> {
+    let mut status: Vec<PatchFacing> = (0..patches.len()).map(|p| patches.classify(p, s)).collect();
+    // each face's facing as a byte, in patch order: filled for uniform patches, a plane test
+    // per face (once) for the others — which turn out uniform after all when the cone test
+    // was only conservative
+    // one more byte for "no face" (see `FacePatches::edge_faces`), equal to no facing
+    let sentinel = patches.padded_len();
+    let mut facing = vec![0u8; sentinel + 1 + FACING_SLACK];
+    facing[sentinel] = 2;
+    // (one thread: for two, rayon's hand-over cost more than the half it saved on a
+    // 38k-face vertebra)
+    patches.facing(s, 0, &mut status, &mut facing[..sentinel]);
+    // the edges to test: every edge of a mixed patch, the edges between patches of different
+    // facing, the boundary edges (merged into runs, patches being contiguous)
+    let mut runs: Vec<Range<usize>> = Vec::new();
+    let mut add = |r: Range<usize>| match runs.last_mut() {
+        Some(last) if last.end == r.start => last.end = r.end,
+        _ if r.is_empty() => {}
+        _ => runs.push(r),
+    };
+    for p in 0..patches.len() {
+        if status[p] == PatchFacing::Mixed {
+            add(patches.patch_range(p));
+        } else {
+            for (q, es) in patches.patch_groups(p) {
+                if q == u32::MAX || status[q as usize] != status[p] {
+                    add(es);
+                }
+            }
+        }
+    }
+    // the candidates: faces of different facing (or a boundary edge, against the sentinel)
+    let mut candidates: Vec<u32> = Vec::new();
+    for r in runs {
+        patches.differing(&facing, r, &mut candidates);
+    }
+    // back to the topology's order: the candidates' edge indices as bits, read in order
+    let ids = patches.edge_ids();
+    let mut bits = vec![0u64; ids.len().div_ceil(64)];
+    for &k in &candidates {
+        let e = ids[k as usize] as usize;
+        bits[e / 64] |= 1 << (e % 64);
+    }
+    let mut out = Vec::with_capacity(candidates.len());
+    for (w, &word) in bits.iter().enumerate() {
+        let mut x = word;
+        while x != 0 {
+            out.push((64 * w) as u32 + x.trailing_zeros());
+            x &= x - 1;
+        }
+    }
+    out
 }
 
 /// The contours of a silhouette in flat arrays (see [`Contour`] for the fields): contour `i`
@@ -532,7 +590,6 @@ fn close_gaps(chains: Vec<Chain>, px: &dyn Fn(u32) -> [f64; 2]) -> Vec<Chain> {
 mod tests {
     use super::*;
     use crate::mesh::test_meshes::sphere;
-    use crate::mesh::NO_FACE;
     use std::collections::HashSet;
 
     #[test]
@@ -576,9 +633,66 @@ mod tests {
 
     #[test]
     fn normal_cone_culling_finds_exactly_the_contour_edges() {
-        // a bumpy, non-convex closed surface
+        // a bumpy, non-convex closed surface, and the same with holes (boundary edges, found
+        // against the facing array's sentinel)
+        let mut meshes = corpus();
+        meshes.truncate(2);
+        assert!(!meshes[1].topology().boundary_edges().is_empty());
+        for mesh in meshes {
+            // the first few silhouettes test every face, later ones the patches' cones
+            check_against_brute_force(&mesh);
+            assert!(!mesh.has_face_patches());
+            mesh.face_patches();
+            check_against_brute_force(&mesh);
+        }
+    }
+
+    /// Four cameras around the origin: far, oblique, close and inside the bumpy sphere.
+    fn views() -> Vec<(P3, View)> {
+        let sources: [P3; 4] = [
+            [0.0, -300.0, 0.0],
+            [120.0, 80.0, -60.0],
+            [0.0, 0.0, 14.0],
+            [2.0, 1.0, 0.5],
+        ];
+        sources
+            .iter()
+            .map(|src| {
+                // camera looking from `src` at the origin
+                let z = {
+                    let l = (src[0] * src[0] + src[1] * src[1] + src[2] * src[2]).sqrt();
+                    [-src[0] / l, -src[1] / l, -src[2] / l]
+                };
+                let up = if z[2].abs() < 0.9 {
+                    [0.0, 0.0, 1.0]
+                } else {
+                    [1.0, 0.0, 0.0]
+                };
+                let x = crate::mesh::cross(z, up);
+                let xl = crate::mesh::norm(x);
+                let x = [x[0] / xl, x[1] / xl, x[2] / xl];
+                let y = crate::mesh::cross(z, x);
+                let r = [x, y, z];
+                let t: P3 = [0, 1, 2].map(|k| -crate::mesh::dot(r[k], *src));
+                let view = View::from_intrinsics(
+                    [[800.0, 0.0, 256.0], [0.0, 800.0, 256.0], [0.0, 0.0, 1.0]],
+                    r,
+                    t,
+                    512,
+                    512,
+                )
+                .unwrap();
+                (*src, view)
+            })
+            .collect()
+    }
+
+    /// The bumpy sphere of the brute-force test, closed, holed (every 7th face left out), and
+    /// with noise on its vertices (hundreds of fragments).
+    fn corpus() -> Vec<TriMesh> {
         let base = sphere(10.0, 4);
-        let verts: Vec<P3> = base
+        let mut rng = crate::random::Rng::new(3);
+        let bumpy: Vec<P3> = base
             .vertices()
             .iter()
             .map(|v| {
@@ -586,9 +700,10 @@ mod tests {
                 [v[0] * r * 1.4, v[1] * r, v[2] * r * 0.8]
             })
             .collect();
-        let closed = TriMesh::from_vec(verts.clone(), base.faces().to_vec()).unwrap();
-        // and the same with holes (every 7th face left out): boundary edges, found against
-        // the facing array's sentinel
+        let noisy: Vec<P3> = bumpy
+            .iter()
+            .map(|v| std::array::from_fn(|i| v[i] + 0.15 * rng.normal()))
+            .collect();
         let holed: Vec<[u32; 3]> = base
             .faces()
             .iter()
@@ -596,45 +711,61 @@ mod tests {
             .filter(|(k, _)| k % 7 != 3)
             .map(|(_, f)| *f)
             .collect();
-        let open = TriMesh::from_vec(verts, holed).unwrap();
-        assert!(!open.topology().boundary_edges().is_empty());
-        for mesh in [closed, open] {
-            check_against_brute_force(&mesh);
+        vec![
+            TriMesh::from_vec(bumpy.clone(), base.faces().to_vec()).unwrap(),
+            TriMesh::from_vec(bumpy, holed).unwrap(),
+            TriMesh::from_vec(noisy, base.faces().to_vec()).unwrap(),
+        ]
+    }
+
+    #[test]
+    fn the_chains_do_not_depend_on_how_the_edges_were_found() {
+        for mesh in corpus() {
+            for (i, (src, view)) in views().into_iter().enumerate() {
+                // a mesh seen for the first time: a plane test of every face
+                let fresh =
+                    TriMesh::from_vec(mesh.vertices().to_vec(), mesh.faces().to_vec()).unwrap();
+                let by_face = silhouette_packed(&fresh, &view, false).unwrap();
+                assert!(!fresh.has_face_patches(), "view {i}");
+                // the same edges by the patches' normal cones, and the same chains
+                assert_eq!(
+                    contour_edges_by_face(&mesh, src),
+                    contour_edges_by_patch(mesh.face_patches(), src),
+                    "view {i}"
+                );
+                assert_eq!(silhouette_packed(&mesh, &view, false).unwrap(), by_face);
+                // and with the patch layout of another shape (a fitting loop's iterate)
+                let other: Vec<P3> = mesh
+                    .vertices()
+                    .iter()
+                    .map(|v| [v[1] * 0.7, -v[0] * 1.2, v[2] + 0.3 * v[0]])
+                    .collect();
+                let other = mesh.with_vertices(other).unwrap();
+                other.face_patches();
+                let iterate = other.with_vertices(mesh.vertices().to_vec()).unwrap();
+                iterate.face_patches();
+                assert_eq!(silhouette_packed(&iterate, &view, false).unwrap(), by_face);
+                // (the last source is inside the closed surfaces: nothing there)
+                assert!(i == 3 || !by_face.is_empty(), "view {i}");
+            }
         }
     }
 
+    #[test]
+    fn a_mesh_seen_again_builds_its_patches() {
+        let mesh = sphere(10.0, 3);
+        let (_, view) = views().swap_remove(0);
+        let first = silhouette_packed(&mesh, &view, false).unwrap();
+        for k in 0..crate::mesh::SILHOUETTES_BEFORE_PATCHES {
+            assert!(!mesh.has_face_patches(), "after {k}");
+            assert_eq!(silhouette_packed(&mesh, &view, false).unwrap(), first);
+        }
+        assert!(mesh.has_face_patches());
+    }
+
     fn check_against_brute_force(mesh: &TriMesh) {
-        let sources: [P3; 4] = [
-            [0.0, -300.0, 0.0],
-            [120.0, 80.0, -60.0],
-            [0.0, 0.0, 14.0],
-            [2.0, 1.0, 0.5],
-        ];
-        for (i, src) in sources.iter().enumerate() {
-            // camera looking from `src` at the origin
-            let z = {
-                let l = (src[0] * src[0] + src[1] * src[1] + src[2] * src[2]).sqrt();
-                [-src[0] / l, -src[1] / l, -src[2] / l]
-            };
-            let up = if z[2].abs() < 0.9 {
-                [0.0, 0.0, 1.0]
-            } else {
-                [1.0, 0.0, 0.0]
-            };
-            let x = crate::mesh::cross(z, up);
-            let xl = crate::mesh::norm(x);
-            let x = [x[0] / xl, x[1] / xl, x[2] / xl];
-            let y = crate::mesh::cross(z, x);
-            let r = [x, y, z];
-            let t: P3 = [0, 1, 2].map(|k| -crate::mesh::dot(r[k], *src));
-            let view = View::from_intrinsics(
-                [[800.0, 0.0, 256.0], [0.0, 800.0, 256.0], [0.0, 0.0, 1.0]],
-                r,
-                t,
-                512,
-                512,
-            )
-            .unwrap();
+        for (i, (src, view)) in views().into_iter().enumerate() {
+            let src = &src;
             let got: HashSet<[u32; 2]> = silhouette(mesh, &view, false)
                 .unwrap()
                 .iter()
