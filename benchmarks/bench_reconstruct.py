@@ -13,12 +13,13 @@ model's best pose (its fit to the true surface):
 - with ``--chest``: AP + lateral of the vertebra placed inside the real LIDC chest CT
   (``synth.ct_phantom(..., into=chest)``, 60 mm right of and 30 mm off the CT's centre, over
   the ribs, heart and lung, the real spine in the lateral view): real anatomy as clutter;
+- with ``--only NAME``: that setup alone (and its intensity twin);
 - with ``--intensity``: each of these also with ``method="intensity"`` (the pose refined by
   the DRR of the voxelized instance, the contours fitted again) from the same starts.
 Errors: mean symmetric surface distance (mm) to the true raw mesh, by our BVH. Next to it:
 the model's own limit on the fold (its fit to the whole true surface). 2 cores.
 
-    python benchmarks/bench_reconstruct.py [--quick] [--chest] [--intensity]
+    python benchmarks/bench_reconstruct.py [--quick] [--chest] [--intensity] [--only AP+lateral]
 """
 
 from __future__ import annotations
@@ -80,6 +81,9 @@ def main() -> None:
             **setups,
             **{f"{k}, intensity": (a, {"method": "intensity"}) for k, (a, _) in setups.items()},
         }
+    if "--only" in sys.argv:  # e.g. --only AP+lateral: the setups of that name (and intensity twin)
+        only = sys.argv[sys.argv.index("--only") + 1]
+        setups = {k: v for k, v in setups.items() if k.split(",")[0] == only}
     rows: dict[str, list[float]] = {k: [] for k in setups}
     times: dict[str, list[float]] = {k: [] for k in setups}
     limits = []
