@@ -41,15 +41,35 @@ impl Topology {
             "at most 1.4e9 faces (got {})",
             faces.len()
         );
-        let mut sides: Vec<(u64, u32)> = Vec::with_capacity(3 * faces.len());
-        for (fi, f) in faces.iter().enumerate() {
+        // sorted in O(F + V): bucketed by their smaller vertex (a counting sort, in face
+        // order), then each bucket — the few sides at one vertex — sorted on its own (the
+        // order a sort of all the pairs gives; one sort of the 3F pairs was most of the time)
+        let side = |f: &[u32; 3], k: usize| (f[k], f[(k + 1) % 3]);
+        let mut start = vec![0usize; n_vertices + 1];
+        for f in faces {
             for k in 0..3 {
-                let (a, b) = (f[k], f[(k + 1) % 3]);
-                let key = (u64::from(a.min(b)) << 32) | u64::from(a.max(b));
-                sides.push((key, ((fi as u32) << 1) | u32::from(a > b)));
+                let (a, b) = side(f, k);
+                start[a.min(b) as usize + 1] += 1;
             }
         }
-        sides.sort_unstable();
+        for v in 0..n_vertices {
+            start[v + 1] += start[v];
+        }
+        let mut sides: Vec<(u64, u32)> = vec![(0, 0); 3 * faces.len()];
+        let mut fill = start.clone();
+        for (fi, f) in faces.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = side(f, k);
+                let key = (u64::from(a.min(b)) << 32) | u64::from(a.max(b));
+                let slot = &mut fill[a.min(b) as usize];
+                sides[*slot] = (key, ((fi as u32) << 1) | u32::from(a > b));
+                *slot += 1;
+            }
+        }
+        for w in start.windows(2) {
+            sides[w[0]..w[1]].sort_unstable();
+        }
+        debug_assert!(sides.windows(2).all(|w| w[0] < w[1]));
         let mut edges: Vec<[u32; 2]> = Vec::with_capacity(faces.len() * 3 / 2 + 3);
         let mut ef_ptr: Vec<u32> = Vec::with_capacity(faces.len() * 3 / 2 + 4);
         let mut ef: Vec<u32> = Vec::with_capacity(sides.len());
