@@ -85,3 +85,22 @@ def test_similarity_transform_checks():
         sa.SimilarityTransform(np.eye(2), 1.0, np.zeros(3))
     with pytest.raises(ValueError, match=r"Expected `matrix` to be a similarity"):
         sa.SimilarityTransform.from_matrix(np.diag([1.0, 2.0, 3.0, 1.0]))
+
+
+def test_rotation_angle_of_2d_and_3d_rotations():
+    from shapeatlas.procrustes import rotation_angle, rotation_from_vector
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        w = rng.normal(size=3)
+        w *= rng.uniform(0.0, np.pi) / np.linalg.norm(w)
+        r = rotation_from_vector(w)
+        assert rotation_angle(r) == pytest.approx(np.linalg.norm(w), abs=1e-7)
+        t = sa.SimilarityTransform(r, 2.0, rng.normal(size=3))
+        assert t.rotation_angle == rotation_angle(r)
+    a = 2.5
+    r2 = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    assert rotation_angle(r2) == pytest.approx(a, abs=1e-12)
+    assert rotation_angle(np.eye(3)) == 0.0
+    with pytest.raises(ValueError, match=r"`rotation` to have shape \(2, 2\) or \(3, 3\)"):
+        rotation_angle(np.eye(4))

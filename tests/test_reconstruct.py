@@ -100,8 +100,7 @@ def test_intensity_method_keeps_a_good_contour_fit(xrays):
     assert _symmetric_distance(res.vertices, atlas.faces, target) < 1.5
     assert _symmetric_distance(first.vertices, atlas.faces, target) < 1.5
     # a correction of a few mm / degrees at most, from a start already near
-    cos = np.clip((np.trace(reg.transform.rotation) - 1) / 2, -1.0, 1.0)
-    assert np.degrees(np.arccos(cos)) < 5.0
+    assert np.degrees(reg.transform.rotation_angle) < 5.0
     assert np.linalg.norm(reg.transform.apply(first.vertices) - first.vertices, axis=1).max() < 5
     assert res.extra["init"] is first.extra["init"]
     (entry,) = res.report()["registrations"]

@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from ._core import ShapeatlasError
 from .mesh import Mesh
 from .model import ShapeModel
-from .procrustes import SimilarityTransform, rotation_from_vector
+from .procrustes import SimilarityTransform, rotation_angle, rotation_from_vector
 
 __all__ = ["SEARCHES", "search_pose"]
 
@@ -43,7 +43,7 @@ def _cube_rotations() -> list[NDArray[np.float64]]:
             for row, (col, sg) in enumerate(zip(perm, signs, strict=True)):
                 m[row, col] = sg
             if np.linalg.det(m) > 0:
-                angle = np.arccos(np.clip((np.trace(m) - 1) / 2, -1, 1))
+                angle = rotation_angle(m)
                 if angle < 1e-9:
                     out.append(np.zeros(3))
                     continue

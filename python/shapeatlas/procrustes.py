@@ -37,6 +37,24 @@ def rotation_from_vector(vector: Any) -> NDArray[np.float64]:
     return np.asarray(np.eye(3) + np.sin(t) * kx + (1 - np.cos(t)) * (kx @ kx))
 
 
+def rotation_angle(rotation: Any) -> float:
+    """The angle in radians, in [0, π], of a (2, 2) or (3, 3) rotation matrix: ``arccos(tr R / 2)``
+    in 2D, ``arccos((tr R − 1) / 2)`` in 3D (clipped against rounding).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from shapeatlas.procrustes import rotation_angle, rotation_from_vector
+    >>> round(float(np.degrees(rotation_angle(rotation_from_vector([0, 0.3, 0])))), 6)
+    17.188734
+    """
+    r = np.asarray(rotation, dtype=np.float64)
+    if r.shape not in ((2, 2), (3, 3)):
+        raise ShapeatlasError(f"Expected `rotation` to have shape (2, 2) or (3, 3), got {r.shape}")
+    c = np.trace(r) / 2 if r.shape == (2, 2) else (np.trace(r) - 1) / 2
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
 class SimilarityTransform:
     """A similarity transform ``y = scale * R @ x + t`` in D dimensions. Immutable.
 
@@ -115,6 +133,12 @@ class SimilarityTransform:
     def rotation(self) -> NDArray[np.float64]:
         """(D, D) orthogonal matrix."""
         return self._rotation
+
+    @property
+    def rotation_angle(self) -> float:
+        """The angle of :attr:`rotation` in radians, in [0, π] (see
+        :func:`shapeatlas.procrustes.rotation_angle`)."""
+        return rotation_angle(self._rotation)
 
     @property
     def scale(self) -> float:

@@ -405,11 +405,7 @@ class XrayReconstruction:
             "history": self.history.tolist(),
             "registrations": [
                 {
-                    "rotation_deg": float(
-                        np.degrees(
-                            np.arccos(np.clip((np.trace(g.transform.rotation) - 1) / 2, -1, 1))
-                        )
-                    ),
+                    "rotation_deg": float(np.degrees(g.transform.rotation_angle)),
                     "translation": g.transform.translation.tolist(),
                     "similarity": g.similarity,
                     "evaluations": g.evaluations,
