@@ -407,6 +407,15 @@ impl FacePatches {
     }
 }
 
+/// Whether the face of the plane `[nx, ny, nz, d]` (`[n, n · v₀]`, see
+/// [`TriMesh::face_planes`]) faces the point `s`: the one expression of the facing test, so
+/// that the silhouettes made with and without the patches decide every face alike (scalars,
+/// so that the patches' loop stays vectorized).
+#[inline(always)]
+pub(crate) fn faces_point(nx: f64, ny: f64, nz: f64, d: f64, s: P3) -> bool {
+    nx * s[0] + ny * s[1] + nz * s[2] > d
+}
+
 /// Bytes of slack [`FacePatches::differing`] needs after the sentinel of the facing array (its vector path
 /// reads 4 bytes per face position).
 pub(crate) const FACING_SLACK: usize = 3;
@@ -483,7 +492,7 @@ fn facing_generic(
                     &fp.d[r],
                 );
                 for i in 0..PATCH {
-                    o[i] = (nx[i] * s[0] + ny[i] * s[1] + nz[i] * s[2] > d[i]) as u8;
+                    o[i] = faces_point(nx[i], ny[i], nz[i], d[i], s) as u8;
                 }
                 let n = fp.patch_len(p);
                 let front = o[..n].iter().map(|&x| x as usize).sum::<usize>();

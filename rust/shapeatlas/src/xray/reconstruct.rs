@@ -380,7 +380,7 @@ pub fn reconstruct_from_contours(
             }
         })
         .collect();
-    let base = TriMesh::from_vec(mean.clone(), faces.to_vec())?;
+    let base = TriMesh::from_vec(mean, faces.to_vec())?;
     let ctx = Context {
         phi: &phi,
         base: &base,

@@ -4,7 +4,7 @@
 //! templates with 2D–3D correspondence).
 
 use super::View;
-use crate::mesh::patches::{FacePatches, PatchFacing, FACING_SLACK};
+use crate::mesh::patches::{faces_point, FacePatches, PatchFacing, FACING_SLACK};
 use crate::mesh::{TriMesh, NO_FACE, P3};
 use faer::MatRef;
 use rayon::prelude::*;
@@ -134,14 +134,14 @@ pub fn silhouette_packed(
 /// The fold and boundary edges seen from `s` (their topology indices, ascending), by a plane
 /// test of every face and a look at every edge: no patches to build, for a mesh seen once.
 fn contour_edges_by_face(mesh: &TriMesh, s: P3) -> Vec<u32> {
-    // the same test as the patches' (`FacePatches::facing`), term for term; one more byte (2,
+    // the patches' test (`faces_point`); one more byte (2,
     // neither facing) stands for a missing face, so that one comparison finds the boundary
     // edges (`[f, NO_FACE]`) and never a non-manifold one (`[NO_FACE, NO_FACE]`)
     let planes = mesh.face_planes();
     let nf = planes.len() as u32;
     let mut facing: Vec<u8> = planes
         .iter()
-        .map(|p| (p[0] * s[0] + p[1] * s[1] + p[2] * s[2] > p[3]) as u8)
+        .map(|p| faces_point(p[0], p[1], p[2], p[3], s) as u8)
         .collect();
     facing.push(2);
     // branch-free (which edges differ is not predictable): each edge index is written, and
