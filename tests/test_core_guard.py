@@ -2437,6 +2437,7 @@ def _base_reconstruct() -> dict[str, Any]:
         **_extract_kw(),
         "n_starts": 2,
         "start_spread": (6.0, 4.0),
+        "centre_search": 40.0,
     }
 
 
@@ -2500,6 +2501,9 @@ def _recipes_reconstruct() -> dict[str, Recipe]:
         "start_spread_negative": Recipe(_val("start_spread", (1.0, -1.0)), RAISE),
         "start_spread_one": Recipe(_val("start_spread", (1.0,)), RAISE),
         "start_spread_zero": Recipe(_val("start_spread", (0.0, 0.0)), OK),
+        "centre_search_nan": Recipe(_val("centre_search", math.nan), RAISE),
+        "centre_search_negative": Recipe(_val("centre_search", -1.0), RAISE),
+        "centre_search_zero": Recipe(_val("centre_search", 0.0), OK),
     }
     r.update(_option_recipes())
     r.update(_extra_arg())

@@ -9,6 +9,8 @@ trimesh's closest points, not our BVH. Every fold is in ``benchmarks/bench_recon
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -140,15 +142,44 @@ def verse_fold041(data_dir):
     return atlas, target, best, views, images
 
 
-def test_intensity_method_mends_a_turn_the_outlines_miss(verse_fold041):
-    """Fold 041, the benchmark's start 1 (seed 901): the contour fit ends turned ~13° about
-    the vertical axis (2.8 mm on this machine; the outlines in AP and lateral barely change
-    with that turn); the DRR of the voxelized instance sees the pedicles and processes, and
-    the contour fit from the corrected pose is under the issue's threshold."""
+def test_the_start_moved_onto_the_bone_mends_a_wrong_pose(verse_fold041):
+    """Fold 041, the benchmark's start 1 (seed 901). Left where it is, the start's outline is
+    pulled to the nearest edges and the fit ends turned ~12° about the vertical axis (2.8 mm
+    on this machine). Moved onto the bone first (``centre_search``, the default: the shift of
+    its projected mask to the best contrast in each view), the same fit is under the issue's
+    threshold."""
     atlas, target, best, views, images = verse_fold041
     centre = best.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
     init = perturb(best, centre, 901)
-    res = sa.reconstruct_from_xrays(atlas, images, views, init, method="intensity")
+    with warnings.catch_warnings():
+        # the centred fit may still creep by > `tolerance` at 40 iterations (at ~1.4 mm)
+        warnings.simplefilter("ignore", UserWarning)
+        res = sa.reconstruct_from_xrays(atlas, images, views, init)
+    kept = sa.reconstruct_from_xrays(atlas, images, views, init, centre_search=0.0)
+    d = _symmetric_distance(res.vertices, atlas.faces, target)
+    d_kept = _symmetric_distance(kept.vertices, atlas.faces, target)
+    assert d < 1.5 < d_kept, (d, d_kept)
+    np.testing.assert_array_equal(kept.extra["centring"], np.zeros(3))
+    # the centring takes the start's centre from 10 mm to a few mm of the bone's
+    moved = init.apply(atlas.mean.reshape(-1, 3)).mean(axis=0) + res.extra["centring"]
+    before = np.linalg.norm(init.apply(atlas.mean.reshape(-1, 3)).mean(axis=0) - centre)
+    assert np.linalg.norm(moved - centre) < 0.5 * before, before
+    with pytest.raises(ValueError, match="centre_search"):
+        sa.reconstruct_from_xrays(atlas, images, views, init, centre_search=-1.0)
+
+
+def test_intensity_method_mends_a_turn_the_outlines_miss(verse_fold041):
+    """Fold 041, the benchmark's start 1 (seed 901), left where it is (``centre_search=0``):
+    the contour fit ends turned ~12° about the vertical axis (2.8 mm on this machine; the
+    outlines in AP and lateral barely change with that turn); the DRR of the voxelized
+    instance sees the pedicles and processes, and the contour fit from the corrected pose is
+    under the issue's threshold."""
+    atlas, target, best, views, images = verse_fold041
+    centre = best.apply(atlas.mean.reshape(-1, 3)).mean(axis=0)
+    init = perturb(best, centre, 901)
+    res = sa.reconstruct_from_xrays(
+        atlas, images, views, init, method="intensity", centre_search=0.0
+    )
     contour = _symmetric_distance(res.extra["contour_only"].vertices, atlas.faces, target)
     d = _symmetric_distance(res.vertices, atlas.faces, target)
     assert d < 1.5, (contour, d)

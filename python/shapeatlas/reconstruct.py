@@ -339,7 +339,9 @@ class XrayReconstruction:
         not, :func:`reconstruct_from_xrays` also warns.
     extra : dict
         ``init`` (the start), ``start`` (which of the multi-start was kept, 0 = ``init``) and
-        ``start_scores`` (each start's final mean ray distance, None where it failed); with
+        ``start_scores`` (each start's final mean ray distance, None where it failed),
+        ``centring`` ((3,) mm: the translation that moved the kept start onto the bone, zero
+        where the start as given was kept; see ``centre_search``); with
         ``method="intensity"`` also ``registrations`` (the :class:`VolumeRegistration` of
         each round: the rigid correction, model instance → world), ``contour_only`` (the
         :class:`XrayReconstruction` of the first contour fit) and ``refused`` (whether a
@@ -475,6 +477,7 @@ def reconstruct_from_xrays(
     min_confidence: float = 0.05,
     n_starts: int = 1,
     start_spread: tuple[float, float] = (6.0, 4.0),
+    centre_search: float = 40.0,
     similarity: str = "ncc",
     levels: tuple[int, ...] = (4, 2),
     rounds: int = 1,
@@ -536,6 +539,18 @@ def reconstruct_from_xrays(
     start_spread : (float, float)
         The jitter of the extra starts: degrees about a random axis through the model's
         centre, and mm.
+    centre_search : float
+        Before the fit, each start is moved onto the bone: in every view its projected mask
+        is shifted (at most this many pixels) to the nearest best contrast between the image
+        under it and in a 6-pixel band around it, and the start translated so that its
+        projections make those shifts (``extra["centring"]``, mm). The contour fit's first
+        stage pulls the outline to the nearest edges, which from a start 10 mm away are
+        often another part's; on the VerSe folds this took the mean from 1.53 to 1.31 mm
+        (BENCHMARKS.md). The start as given is fitted too (in parallel) and kept only where
+        its contours end more than twice closer to their rays (``extra["centring"]`` is then
+        zero): from a start turned far off (a femur turned 40°), the mask's best shift can be
+        another part's. ``0`` keeps the start where it is (one fit). Uses ``polarity`` (no
+        shift with ``"any"``).
     similarity : {"gc", "ncc"}
         ``method="intensity"``: the DRR similarity, NCC or gradient correlation. NCC by
         default: on the VerSe folds where the contours end in a wrong pose, gradient
@@ -621,6 +636,7 @@ def reconstruct_from_xrays(
             check_real(start_spread[0], "start_spread"),
             check_real(start_spread[1], "start_spread"),
         ),
+        "centre_search": check_real(centre_search, "centre_search"),
     }
     if method == "intensity":
         rounds = check_positive_int(rounds, "rounds")
@@ -642,7 +658,7 @@ def reconstruct_from_xrays(
     faces32 = np.ascontiguousarray(model.faces, dtype=np.uint32)
     cores = [v._core for v in vs]
 
-    def contour_fit(start: SimilarityTransform) -> XrayReconstruction:
+    def contour_fit(start: SimilarityTransform, centre: bool = True) -> XrayReconstruction:
         r = _core.reconstruct_from_contours(
             model._core,
             faces32,
@@ -651,7 +667,7 @@ def reconstruct_from_xrays(
             init_rotation=np.ascontiguousarray(start.rotation),
             init_scale=float(start.scale),
             init_translation=np.ascontiguousarray(start.translation),
-            **options,
+            **{**options, "centre_search": options["centre_search"] if centre else 0.0},
         )
         return XrayReconstruction(
             vertices=np.ascontiguousarray(r["vertices"]),
@@ -670,6 +686,7 @@ def reconstruct_from_xrays(
                 "init": start,
                 "start": int(r["start"]),
                 "start_scores": list(r["start_scores"]),
+                "centring": np.asarray(r["centring"]),
             },
         )
 
@@ -703,7 +720,8 @@ def reconstruct_from_xrays(
             if shift > max_correction:
                 refused = shift
                 break
-            res = contour_fit(reg.transform @ res.transform)
+            # the registration placed it: not moved again before the fit
+            res = contour_fit(reg.transform @ res.transform, centre=False)
         if refused is not None:
             warnings.warn(
                 f"the intensity registration moved the instance by {refused:.3g} mm on average "

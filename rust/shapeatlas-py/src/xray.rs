@@ -447,7 +447,7 @@ fn extract_contour<'py>(
 /// (`(H, W)` each) seen in `views`, from the pose `init`; returns a dict of the `XrayFit`
 /// fields (the transform as `rotation`, `scale`, `translation`).
 #[pyfunction]
-#[pyo3(signature = (model, faces, images, views, *, init_rotation, init_scale, init_translation, n_modes, pose, regularization, pose_iterations, max_iterations, tolerance, sigma, min_confidence, n_nodes, search, step, smoothness, polarity, sweeps, n_starts, start_spread))]
+#[pyo3(signature = (model, faces, images, views, *, init_rotation, init_scale, init_translation, n_modes, pose, regularization, pose_iterations, max_iterations, tolerance, sigma, min_confidence, n_nodes, search, step, smoothness, polarity, sweeps, n_starts, start_spread, centre_search))]
 #[allow(clippy::too_many_arguments)]
 fn reconstruct_from_contours<'py>(
     py: Python<'py>,
@@ -474,6 +474,7 @@ fn reconstruct_from_contours<'py>(
     sweeps: usize,
     n_starts: usize,
     start_spread: (f64, f64),
+    centre_search: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let f = crate::conv::triples(&faces, "faces", "F")?;
     if images.len() != views.len() {
@@ -511,6 +512,7 @@ fn reconstruct_from_contours<'py>(
         extract: extract_options(n_nodes, search, step, smoothness, polarity, sweeps)?,
         n_starts,
         start_spread,
+        centre_search,
     };
     let mut pix = Vec::with_capacity(images.len());
     for (i, (im, v)) in images.iter().zip(&views).enumerate() {
@@ -569,6 +571,7 @@ fn reconstruct_from_contours<'py>(
     out.set_item("converged", res.converged)?;
     out.set_item("start", res.start)?;
     out.set_item("start_scores", res.start_scores)?;
+    out.set_item("centring", res.centring.to_vec())?;
     Ok(out)
 }
 

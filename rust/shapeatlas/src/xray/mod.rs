@@ -3,9 +3,11 @@
 //! reconstructed radiographs (`drr.rs`), image similarity measures (`similarity.rs`), contour
 //! extraction (`contour_extraction.rs`), the edge agreement of primitives' limbs
 //! (`limb_agreement.rs`), the limb lines of tubes (`tube_limbs.rs`) and which points lie
-//! inside tubes (`inside_tubes.rs`), triangulation (`triangulate.rs`) and contour-based 2D/3D
-//! reconstruction (`reconstruct.rs`).
+//! inside tubes (`inside_tubes.rs`), triangulation (`triangulate.rs`), the shift of a projected
+//! mask onto the bone (`centre_search.rs`) and contour-based 2D/3D reconstruction
+//! (`reconstruct.rs`).
 
+mod centre_search;
 mod contour_extraction;
 mod drr;
 mod inside_tubes;
@@ -18,6 +20,7 @@ mod triangulate;
 mod tube_limbs;
 mod view;
 
+pub use centre_search::{best_mask_shift, move_to_pixels};
 pub use contour_extraction::{
     extract_contour, extract_contour_oriented, ExtractOptions, ExtractedContour, ImageGradient,
     Polarity,

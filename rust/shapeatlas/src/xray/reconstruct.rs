@@ -1,7 +1,9 @@
 //! Non-rigid 2D/3D reconstruction of a bone from calibrated X-ray images by its statistical
 //! shape model (Zheng & Nolte 2006; Dong et al., Algorithms 2 and 3).
 //!
-//! Each iteration, for the current instance `T(μ + Φ β)`:
+//! The start is first moved onto the bone ([`ReconstructOptions::centre_search`]: the shift of
+//! its projected mask in every view to the nearest best contrast, triangulated). Then each
+//! iteration, for the current instance `T(μ + Φ β)`:
 //! 1. the outer silhouette of the instance in every view ([`silhouette`], `outer_only`) is
 //!    the template, and the image contour is extracted along it ([`extract_contour`]: each
 //!    extracted point stays linked to the mesh vertex its template node came from);
@@ -18,7 +20,8 @@
 //! iterations, i.e. when the contours stop moving.
 
 use super::{
-    extract_contour_oriented, silhouette, ExtractOptions, ExtractedContour, ImageGradient, View,
+    best_mask_shift, extract_contour_oriented, move_to_pixels, project_mask, silhouette,
+    ExtractOptions, ExtractedContour, ImageGradient, View,
 };
 use crate::error::{Error, Result};
 use crate::fitting::{check_surface_model, fit_pose, Observation, Phi, Pose};
@@ -66,6 +69,13 @@ pub struct ReconstructOptions {
     /// The jitter of the extra starts: a rotation (degrees) about a random axis through the
     /// model's centre, and a shift (world units).
     pub start_spread: (f64, f64),
+    /// Before the fit, each start is moved onto the bone: in every view, the shift (at most
+    /// this many pixels) of its projected mask to the nearest best contrast with a band
+    /// around it ([`best_mask_shift`]), and the translation whose projections make those
+    /// shifts ([`move_to_pixels`]). The start as given is fitted too (in parallel), and kept
+    /// only where its contours end much closer to their rays. `0` keeps the start where it
+    /// is (one fit).
+    pub centre_search: f64,
 }
 
 impl Default for ReconstructOptions {
@@ -82,6 +92,7 @@ impl Default for ReconstructOptions {
             extract: ExtractOptions::default(),
             n_starts: 1,
             start_spread: (6.0, 4.0),
+            centre_search: 40.0,
         }
     }
 }
@@ -107,6 +118,13 @@ impl ReconstructOptions {
                 "regularization",
                 "a positive finite noise variance",
                 self.regularization.to_string(),
+            );
+        }
+        if !(self.centre_search >= 0.0 && self.centre_search.is_finite()) {
+            return bad(
+                "centre_search",
+                "a finite radius ≥ 0 (pixels)",
+                self.centre_search.to_string(),
             );
         }
         if self.max_iterations == 0 {
@@ -182,6 +200,10 @@ pub struct XrayFit {
     /// The final mean ray-to-vertex distance of every start (`None` where it failed); the
     /// lowest is kept.
     pub start_scores: Vec<Option<f64>>,
+    /// The translation (world units) that moved the kept start onto the bone before the fit
+    /// ([`ReconstructOptions::centre_search`]; zero when it is 0, and where the fit from the
+    /// start as given was kept).
+    pub centring: P3,
 }
 
 /// Weight of the point-to-point term of a contour point next to its across-contour term: the
@@ -392,8 +414,59 @@ pub fn reconstruct_from_contours(
         options,
         nv,
     };
-    let fits: Vec<Result<XrayFit>> = starts.par_iter().map(|t0| ctx.fit_from(t0)).collect();
+    // no shift without a polarity: no second fit
+    let centring = options.centre_search >= 1.0
+        && options.pose != Pose::Fixed
+        && options.extract.polarity != super::Polarity::Any;
+    // every start centred, and (where the centring is on) as given too: the pair decided by
+    // `centred_or_kept`
+    let runs: Vec<(usize, bool)> = (0..starts.len())
+        .flat_map(|s| {
+            [(s, centring), (s, false)]
+                .into_iter()
+                .take(1 + usize::from(centring))
+        })
+        .collect();
+    let mut fits: Vec<Option<Result<XrayFit>>> = runs
+        .par_iter()
+        .map(|&(s, centre)| Some(ctx.fit_from(&starts[s], centre)))
+        .collect();
+    let fits: Vec<Result<XrayFit>> = if centring {
+        fits.chunks_mut(2)
+            .map(|pair| {
+                let (a, b) = (pair[0].take(), pair[1].take());
+                centred_or_kept(a.expect("run"), b.expect("run"))
+            })
+            .collect()
+    } else {
+        fits.into_iter().map(|f| f.expect("run")).collect()
+    };
     best_fit(fits)
+}
+
+/// How much closer to their rays (the final mean ray distance) the contours of the start as
+/// given must end than the centred start's for the start as given to be kept.
+const KEPT_IF_CLOSER_BY: f64 = 2.0;
+
+/// The fit from the centred start, unless the fit from the start as given ends with its
+/// contours [`KEPT_IF_CLOSER_BY`] times closer to their rays (or the centred one failed).
+/// From a start turned far from the bone (a femur turned 40°, the default start), the mask's
+/// best shift can be another part's and that fit fails grossly (mean ray distance 1.6–6.5 mm
+/// against 0.14–0.28 mm); on the VerSe folds from 10° / 10 mm the two end within the factor
+/// (within 25 % of each other on the 17 starts measured one by one), and the centred one is
+/// the better more often (BENCHMARKS.md).
+fn centred_or_kept(centred: Result<XrayFit>, kept: Result<XrayFit>) -> Result<XrayFit> {
+    let score = |f: &Result<XrayFit>| {
+        f.as_ref()
+            .ok()
+            .and_then(|f| f.history.last().copied())
+            .filter(|x| x.is_finite())
+    };
+    match (score(&centred), score(&kept)) {
+        (Some(a), Some(b)) if b * KEPT_IF_CLOSER_BY < a => kept,
+        (None, Some(_)) => kept,
+        _ => centred,
+    }
 }
 
 /// The checks of [`reconstruct_from_contours`]'s arguments; the model's number of vertices.
@@ -516,7 +589,7 @@ struct Context<'a> {
 
 impl Context<'_> {
     /// One reconstruction from the pose `init`.
-    fn fit_from(&self, init: &Similarity) -> Result<XrayFit> {
+    fn fit_from(&self, init: &Similarity, centre: bool) -> Result<XrayFit> {
         let Context {
             phi,
             images,
@@ -526,7 +599,11 @@ impl Context<'_> {
             ..
         } = *self;
         let k = phi.k;
-        let mut t = init.clone();
+        let (mut t, centring) = if centre {
+            self.centred(init)?
+        } else {
+            (init.clone(), [0.0; 3])
+        };
         let mut beta = vec![0.0; k];
         let mut history = Vec::new();
         let mut converged = false;
@@ -626,7 +703,49 @@ impl Context<'_> {
             converged,
             start: 0,
             start_scores: Vec::new(),
+            centring,
         })
+    }
+
+    /// `init` translated so that the mean shape's projection sits on the bone in every view
+    /// ([`ReconstructOptions::centre_search`]), and the translation.
+    fn centred(&self, init: &Similarity) -> Result<(Similarity, P3)> {
+        let options = self.options;
+        if !(options.centre_search >= 1.0) || options.pose == Pose::Fixed {
+            return Ok((init.clone(), [0.0; 3]));
+        }
+        let y: Vec<P3> = self
+            .base
+            .vertices()
+            .iter()
+            .map(|q| init.apply_point(*q))
+            .collect();
+        let n = y.len().max(1) as f64;
+        let c: P3 = std::array::from_fn(|d| y.iter().map(|q| q[d]).sum::<f64>() / n);
+        let mesh = self.base.with_vertices(y)?;
+        let mut pixels = Vec::with_capacity(self.images.len());
+        for im in self.images {
+            let (w, h) = (im.view.width(), im.view.height());
+            let mask = project_mask(&mesh, im.view)?;
+            let d = best_mask_shift(
+                &mask,
+                im.pixels,
+                w,
+                h,
+                options.centre_search,
+                options.extract.polarity,
+            );
+            let (p, _) = im.view.project_point(c);
+            pixels.push([p[0] + d[0], p[1] + d[1]]);
+        }
+        let views: Vec<&View> = self.images.iter().map(|im| im.view).collect();
+        let moved = move_to_pixels(&views, &pixels, c)?;
+        let shift: P3 = std::array::from_fn(|d| moved[d] - c[d]);
+        let mut t = init.clone();
+        for d in 0..3 {
+            t.translation[d] += shift[d];
+        }
+        Ok((t, shift))
     }
 
     /// The contours of the silhouette of the surface `y` in every image: searched along the
@@ -759,6 +878,15 @@ mod tests {
         .unwrap()
     }
 
+    /// Each view with its image's pixels.
+    fn xray_images<'a>(views: &'a [View], pixels: &'a [Vec<f64>]) -> Vec<XrayImage<'a>> {
+        views
+            .iter()
+            .zip(pixels)
+            .map(|(view, p)| XrayImage { view, pixels: p })
+            .collect()
+    }
+
     #[test]
     fn recovers_an_ellipsoid_from_three_silhouette_images() {
         let base = sphere(1.0, 3);
@@ -802,11 +930,7 @@ mod tests {
                     .collect()
             })
             .collect();
-        let images: Vec<XrayImage<'_>> = views
-            .iter()
-            .zip(&pixels)
-            .map(|(view, p)| XrayImage { view, pixels: p })
-            .collect();
+        let images = xray_images(&views, &pixels);
         let r = Rotation3::from_euler_angles(0.05, -0.04, 0.06);
         let init = Similarity::new(
             DMatrix::from_fn(3, 3, |i, j| r[(i, j)]),
@@ -852,6 +976,116 @@ mod tests {
         assert!(err < 0.2, "mean vertex error {err} mm (start {err0})");
         let rpx: Vec<f64> = fit.residuals_px.iter().flatten().copied().collect();
         assert!(rpx.iter().sum::<f64>() / (rpx.len() as f64) < 0.5);
+    }
+
+    #[test]
+    fn a_start_off_the_bone_is_moved_onto_it() {
+        let base = sphere(10.0, 3);
+        let nv = base.vertices().len();
+        let mean: Vec<f64> = base.vertices().iter().flatten().copied().collect();
+        let basis = Mat::<f64>::from_fn(3 * nv, 1, |i, _| if i == 0 { 1.0 } else { 0.0 });
+        let model = PcaModel::from_parts(mean, basis.as_ref(), vec![1.0], 1.0, 0.0).unwrap();
+        let views = [look_at([0.0, -700.0, 0.0]), look_at([700.0, 0.0, 0.0])];
+        // a bright ball on a ramp, and a brighter one 30 mm away that the search must not take
+        let truth: P3 = [2.0, -1.0, 3.0];
+        let other: P3 = [2.0, -1.0, 33.0];
+        let ball = |c: P3| {
+            let v = base
+                .vertices()
+                .iter()
+                .map(|q| [0, 1, 2].map(|d| q[d] + c[d]))
+                .collect();
+            TriMesh::from_vec(v, base.faces().to_vec()).unwrap()
+        };
+        let pixels: Vec<Vec<f64>> = views
+            .iter()
+            .map(|v| {
+                let (a, b) = (
+                    project_mask(&ball(truth), v).unwrap(),
+                    project_mask(&ball(other), v).unwrap(),
+                );
+                (0..a.len())
+                    .map(|k| {
+                        0.002 * (k % 256) as f64
+                            + f64::from(u8::from(a[k]))
+                            + 3.0 * f64::from(u8::from(b[k]))
+                    })
+                    .collect()
+            })
+            .collect();
+        let images = xray_images(&views, &pixels);
+        let off: P3 = [9.0, -6.0, -5.0];
+        let init = Similarity::new(
+            DMatrix::identity(3, 3),
+            1.0,
+            DVector::from_column_slice(&[0, 1, 2].map(|d| truth[d] + off[d])),
+        )
+        .unwrap();
+        // a search wide enough to reach the brighter ball (86 px away)
+        let opts = ReconstructOptions {
+            pose: Pose::Rigid,
+            max_iterations: 1,
+            pose_iterations: 1,
+            centre_search: 120.0,
+            ..Default::default()
+        };
+        let fit = reconstruct_from_contours(&model, base.faces(), &images, &init, &opts).unwrap();
+        // the centring undoes the offset to within a pixel (0.35 mm here) in each direction
+        for d in 0..3 {
+            assert!(
+                (fit.centring[d] + off[d]).abs() < 0.75,
+                "centring {:?} for an offset {off:?}",
+                fit.centring
+            );
+        }
+        let none = ReconstructOptions {
+            centre_search: 0.0,
+            ..opts
+        };
+        let fit = reconstruct_from_contours(&model, base.faces(), &images, &init, &none).unwrap();
+        assert_eq!(fit.centring, [0.0; 3]);
+    }
+
+    #[test]
+    fn the_start_as_given_is_kept_only_where_it_ends_much_closer() {
+        let fit = |score: f64, shift: f64| XrayFit {
+            transform: Similarity::identity(3),
+            beta: Vec::new(),
+            model_points: Vec::new(),
+            vertices: Vec::new(),
+            contours: Vec::new(),
+            residuals_px: Vec::new(),
+            residuals_mm: Vec::new(),
+            history: vec![9.0, score],
+            iterations: 2,
+            converged: true,
+            start: 0,
+            start_scores: Vec::new(),
+            centring: [shift, 0.0, 0.0],
+        };
+        let pick =
+            |a: Result<XrayFit>, b: Result<XrayFit>| centred_or_kept(a, b).map(|f| f.centring[0]);
+        // within a factor 2: the centred fit
+        assert_eq!(pick(Ok(fit(1.0, 5.0)), Ok(fit(0.6, 0.0))).unwrap(), 5.0);
+        assert_eq!(pick(Ok(fit(1.0, 5.0)), Ok(fit(1.4, 0.0))).unwrap(), 5.0);
+        // more than twice closer: the start as given
+        assert_eq!(pick(Ok(fit(2.1, 5.0)), Ok(fit(1.0, 0.0))).unwrap(), 0.0);
+        // one failed: the other
+        let failed = || {
+            Err(Error::TooFew {
+                name: "images",
+                min: 6,
+                what: "points",
+                got: 0,
+            })
+        };
+        assert_eq!(pick(failed(), Ok(fit(1.0, 0.0))).unwrap(), 0.0);
+        assert_eq!(pick(Ok(fit(1.0, 5.0)), failed()).unwrap(), 5.0);
+        assert_eq!(
+            pick(Ok(fit(f64::NAN, 5.0)), Ok(fit(1.0, 0.0))).unwrap(),
+            0.0
+        );
+        assert!(pick(failed(), failed()).is_err());
     }
 
     #[test]
