@@ -188,46 +188,17 @@ pub fn move_to_pixels(views: &[&View], pixels: &[[f64; 2]], point: P3) -> Result
     }
     // Σ_k (I − r rᵀ) (x − s_k) + ε (x − point) = 0
     let eps = 1e-6 * views.len() as f64;
-    let mut a = [[0.0; 3]; 3];
-    let mut b = [0.0; 3];
-    for (v, px) in views.iter().zip(pixels) {
-        let (s, r) = (v.source(), v.ray_direction(*px));
-        for i in 0..3 {
-            for j in 0..3 {
-                let m = f64::from(u8::from(i == j)) - r[i] * r[j];
-                a[i][j] += m;
-                b[i] += m * s[j];
-            }
-        }
-    }
-    for i in 0..3 {
-        a[i][i] += eps;
-        b[i] += eps * point[i];
-    }
-    solve3(a, b).ok_or_else(|| Error::Numerical {
-        what: "move_to_pixels",
-        detail: "the rays' normal equations are singular".into(),
-    })
-}
-
-/// `a x = b` by Cramer's rule (`None` when `a` is singular).
-fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<P3> {
-    let det = |m: &[[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(&a);
-    if d.abs() < 1e-300 || !d.is_finite() {
-        return None;
-    }
-    Some(std::array::from_fn(|c| {
-        let mut m = a;
-        for (row, bi) in m.iter_mut().zip(b) {
-            row[c] = bi;
-        }
-        det(&m) / d
-    }))
+    let (a, b) = super::triangulate::ray_normal_equations(views, pixels);
+    let a = a + nalgebra::Matrix3::identity() * eps;
+    let b = b + nalgebra::Vector3::from(point) * eps;
+    a.lu()
+        .solve(&b)
+        .filter(|x| x.iter().all(|v| v.is_finite()))
+        .map(|x| [x[0], x[1], x[2]])
+        .ok_or_else(|| Error::Numerical {
+            what: "move_to_pixels",
+            detail: "the rays' normal equations are singular".into(),
+        })
 }
 
 #[cfg(test)]

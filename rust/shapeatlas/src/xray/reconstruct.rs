@@ -420,27 +420,18 @@ pub fn reconstruct_from_contours(
         && options.extract.polarity != super::Polarity::Any;
     // every start centred, and (where the centring is on) as given too: the pair decided by
     // `centred_or_kept`
-    let runs: Vec<(usize, bool)> = (0..starts.len())
-        .flat_map(|s| {
-            [(s, centring), (s, false)]
-                .into_iter()
-                .take(1 + usize::from(centring))
+    let fits: Vec<Result<XrayFit>> = starts
+        .par_iter()
+        .map(|s| {
+            if centring {
+                let (centred, kept) =
+                    rayon::join(|| ctx.fit_from(s, true), || ctx.fit_from(s, false));
+                centred_or_kept(centred, kept)
+            } else {
+                ctx.fit_from(s, false)
+            }
         })
         .collect();
-    let mut fits: Vec<Option<Result<XrayFit>>> = runs
-        .par_iter()
-        .map(|&(s, centre)| Some(ctx.fit_from(&starts[s], centre)))
-        .collect();
-    let fits: Vec<Result<XrayFit>> = if centring {
-        fits.chunks_mut(2)
-            .map(|pair| {
-                let (a, b) = (pair[0].take(), pair[1].take());
-                centred_or_kept(a.expect("run"), b.expect("run"))
-            })
-            .collect()
-    } else {
-        fits.into_iter().map(|f| f.expect("run")).collect()
-    };
     best_fit(fits)
 }
 
@@ -708,12 +699,11 @@ impl Context<'_> {
     }
 
     /// `init` translated so that the mean shape's projection sits on the bone in every view
-    /// ([`ReconstructOptions::centre_search`]), and the translation.
+    /// ([`ReconstructOptions::centre_search`]), and the translation. The caller decides
+    /// whether to centre (a search radius of at least 1 px, a pose that is not fixed, a
+    /// polarity).
     fn centred(&self, init: &Similarity) -> Result<(Similarity, P3)> {
         let options = self.options;
-        if !(options.centre_search >= 1.0) || options.pose == Pose::Fixed {
-            return Ok((init.clone(), [0.0; 3]));
-        }
         let y: Vec<P3> = self
             .base
             .vertices()

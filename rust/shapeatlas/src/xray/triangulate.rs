@@ -35,15 +35,7 @@ pub fn triangulate(views: &[&View], pixels: &[[f64; 2]]) -> Result<P3> {
             row: i,
         });
     }
-    let mut a = nalgebra::Matrix3::<f64>::zeros();
-    let mut b = nalgebra::Vector3::<f64>::zeros();
-    for (v, px) in views.iter().zip(pixels) {
-        let d = nalgebra::Vector3::from(v.ray_direction(*px));
-        let s = nalgebra::Vector3::from(v.source());
-        let m = nalgebra::Matrix3::identity() - d * d.transpose();
-        a += m;
-        b += m * s;
-    }
+    let (a, b) = ray_normal_equations(views, pixels);
     let eig = a.symmetric_eigenvalues();
     let (lo, hi) = (eig.min(), eig.max());
     if !(lo > 1e-6 * hi) {
@@ -82,6 +74,26 @@ pub fn triangulate(views: &[&View], pixels: &[[f64; 2]]) -> Result<P3> {
         });
     }
     Ok(x)
+}
+
+/// The normal equations `A x = b` of the point nearest (in the sum of squared distances) the
+/// rays through `pixels[k]` in `views[k]`: `A = Σ (I − d dᵀ)`, `b = Σ (I − d dᵀ) s` over the
+/// rays' unit directions `d` and sources `s` (`views` and `pixels` of one length, checked by
+/// the callers).
+pub(crate) fn ray_normal_equations(
+    views: &[&View],
+    pixels: &[[f64; 2]],
+) -> (nalgebra::Matrix3<f64>, nalgebra::Vector3<f64>) {
+    let mut a = nalgebra::Matrix3::<f64>::zeros();
+    let mut b = nalgebra::Vector3::<f64>::zeros();
+    for (v, px) in views.iter().zip(pixels) {
+        let d = nalgebra::Vector3::from(v.ray_direction(*px));
+        let s = nalgebra::Vector3::from(v.source());
+        let m = nalgebra::Matrix3::identity() - d * d.transpose();
+        a += m;
+        b += m * s;
+    }
+    (a, b)
 }
 
 #[cfg(test)]
