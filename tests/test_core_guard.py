@@ -861,6 +861,12 @@ def _check_mask(out: Any, a: dict[str, Any]) -> None:
     _arr(out, (a["view"].height, a["view"].width), "mask", np.bool_)
 
 
+def _check_mesh_drr(out: Any, a: dict[str, Any]) -> None:
+    x = _arr(out, (a["view"].height, a["view"].width), "image", np.float32)
+    assert np.isfinite(x).all() and (x >= 0).all(), "a path length that is NaN or negative"
+    assert (x > 0).any(), "the valid call's image is empty"
+
+
 def _check_drr(out: Any, a: dict[str, Any]) -> None:
     shape = GRID_SHAPES.get(id(a["grid"]))
     if shape is not None:
@@ -2680,6 +2686,20 @@ SPECS: dict[str, Spec] = {
         },
     ),
     "drr": Spec(_base_drr, _check_drr, _recipes_drr()),
+    "mesh_drr": Spec(
+        lambda: {"mesh": _mesh(), "view": _femur_view(), "mu": 0.05},
+        _check_mesh_drr,
+        {
+            **_mesh_arg_recipes("mesh", open_mesh=RAISE),
+            **_view_arg_recipes("view"),
+            **_huge_image_recipes("view", RAISE),
+            "mu_nan": Recipe(_val("mu", math.nan), RAISE),
+            "mu_inf": Recipe(_val("mu", -math.inf), RAISE),
+            "mu_str": Recipe(_val("mu", "1"), RAISE),
+            "mu_none": Recipe(_val("mu", None), RAISE),
+            **_extra_arg(),
+        },
+    ),
     "extract_contour": Spec(_base_extract, _check_extract, _recipes_extract(), _extract_fp),
     "triangulate": Spec(_base_triangulate, _check_triangulate, _recipes_triangulate()),
     "reconstruct_from_contours": Spec(

@@ -21,8 +21,9 @@ icp, nonrigid_icp
 fit, complete, fit_to_volume, ShapeModel.posterior
     A shape model fitted to a patient's surface, points or part of a bone, with its
     uncertainty.
-View, silhouette, project_mask, drr
-    Calibrated X-ray views, projected silhouettes, DRRs (and image similarity measures).
+View, silhouette, project_mask, drr, mesh_drr
+    Calibrated X-ray views, projected silhouettes, DRRs of volumes and of meshes (and image
+    similarity measures).
 extract_contour, triangulate, initialize_from_landmarks, reconstruct_from_xrays
     A bone reconstructed from calibrated X-ray images with its shape model.
 femur_primitives, initialize_from_primitives, mean_shape_primitives
@@ -95,6 +96,7 @@ from .xray import (
     View,
     drr,
     gradient_correlation,
+    mesh_drr,
     mutual_information,
     ncc,
     project_mask,
@@ -164,6 +166,7 @@ __all__ = [
     "silhouette",
     "project_mask",
     "drr",
+    "mesh_drr",
     "ncc",
     "gradient_correlation",
     "mutual_information",

@@ -41,6 +41,7 @@ __all__ = [
     "nonrigid_icp",
     "procrustes_fit",
     "project_mask",
+    "mesh_drr",
     "reconstruct_from_contours",
     "render_depth",
     "depth_mesh",
@@ -370,6 +371,7 @@ def fit(
 ) -> dict[str, Any]: ...
 def silhouette(mesh: MeshCore, view: ViewCore, outer_only: bool) -> dict[str, Any]: ...
 def project_mask(mesh: MeshCore, view: ViewCore) -> NDArray[np.bool_]: ...
+def mesh_drr(mesh: MeshCore, view: ViewCore, mu: float = 1.0) -> NDArray[np.float32]: ...
 def drr(
     data: NDArray[Any],
     grid: GridCore,

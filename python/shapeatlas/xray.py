@@ -31,6 +31,7 @@ __all__ = [
     "Silhouette",
     "silhouette",
     "project_mask",
+    "mesh_drr",
     "drr",
     "MU_WATER",
     "ncc",
@@ -79,8 +80,9 @@ class View:
         phantom's centre); the matrix's sign and whether it is mirrored follow from it.
 
     A view that sees nothing of a mesh or volume (all of it behind the source) makes
-    :func:`silhouette`, :func:`project_mask` and :func:`drr` raise rather than return an empty
-    result: a mirrored ``P`` read as a standard one puts everything behind the source.
+    :func:`silhouette`, :func:`project_mask`, :func:`mesh_drr` and :func:`drr` raise rather
+    than return an empty result: a mirrored ``P`` read as a standard one puts everything
+    behind the source.
 
     Examples
     --------
@@ -554,6 +556,57 @@ def project_mask(mesh: MeshLike, view: View) -> NDArray[np.bool_]:
         raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
     m = as_mesh(mesh)
     return _core.project_mask(m._core, view._core)
+
+
+def mesh_drr(mesh: MeshLike, view: View, mu: float = 1.0) -> NDArray[np.float32]:
+    """The DRR of a uniform solid bounded by a closed mesh, without a volume: ``mu`` times
+    the length of each pixel's ray inside the surface.
+
+    The faces are rasterized at the pixel centres their projections cover (with the
+    top-left rule of :func:`project_mask`, so a ray through a shared edge crosses one face of
+    each sheet): a face turned away from the source adds its distance from the source along
+    the ray, a face turned towards it subtracts it. The path length is exact for the
+    polyhedron (no voxels, no sampling step), and costs about as much as :func:`project_mask`:
+    the image of a shape model's instance in a fitting loop, where voxelizing it for
+    :func:`drr` would cost far more. Cavities (an inner surface oriented inwards) subtract;
+    disjoint solids add. No detector distortion.
+
+    Parameters
+    ----------
+    mesh : Mesh or trimesh.Trimesh
+        A closed, consistently oriented surface (an inward-oriented one gives the same image),
+        wholly in front of the view's source.
+    view : View
+    mu : float
+        The attenuation per world unit inside the surface (``MU_WATER * (1 + HU / 1000)`` for
+        a bone of ``HU`` Hounsfield units in mm, as :func:`drr` converts them); 1 gives the path
+        lengths themselves.
+
+    Returns
+    -------
+    (height, width) float32
+        Line integrals in attenuation × world units, as :func:`drr` returns (0 where a ray
+        misses the solid).
+
+    Raises
+    ------
+    ValueError
+        For an open or inconsistently oriented mesh, a vertex at or behind the source's
+        plane, or a non-finite ``mu``.
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh, shapeatlas as sa
+    >>> ball = trimesh.creation.icosphere(5, radius=20.0)
+    >>> view = sa.View.from_c_arm(1000, 700, 0.5, (128, 128))
+    >>> image = sa.mesh_drr(ball, view)
+    >>> round(float(image[64, 64]), 1), float(image[0, 0])   # the diameter, a miss
+    (40.0, 0.0)
+    """
+    if not isinstance(view, View):
+        raise TypeError(f"Expected `view` to be a shapeatlas.View, got {type(view).__name__}")
+    m = as_mesh(mesh)
+    return _core.mesh_drr(m._core, view._core, check_real(mu, "mu"))
 
 
 def drr(

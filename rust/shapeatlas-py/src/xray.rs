@@ -214,6 +214,25 @@ fn project_mask<'py>(
     Ok(numpy::IntoPyArray::into_pyarray(a, py))
 }
 
+/// DRR `(height, width)` float32 of the uniform solid bounded by `mesh`: `mu` times each
+/// pixel's ray's path length inside it.
+#[pyfunction]
+#[pyo3(signature = (mesh, view, mu=1.0))]
+fn mesh_drr<'py>(
+    py: Python<'py>,
+    mesh: &MeshCore,
+    view: &ViewCore,
+    mu: f64,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let v = &view.inner;
+    let inner = &mesh.inner;
+    let img = detached(py, || xray::mesh_drr(inner, v, mu))?;
+    let img: Vec<f32> = img.into_iter().map(|x| x as f32).collect();
+    let a = numpy::ndarray::Array2::from_shape_vec((v.height(), v.width()), img)
+        .map_err(|e| crate::conv::err(e.to_string()))?;
+    Ok(numpy::IntoPyArray::into_pyarray(a, py))
+}
+
 /// DRR `(height, width)` float32 of `data` (float32 or float64, C or Fortran order, read in
 /// place) on `grid`; `include`: optional bool mask in the same memory order as `data`.
 #[pyfunction]
@@ -703,6 +722,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(silhouette, m)?)?;
     m.add_function(wrap_pyfunction!(project_mask, m)?)?;
     m.add_function(wrap_pyfunction!(drr, m)?)?;
+    m.add_function(wrap_pyfunction!(mesh_drr, m)?)?;
     m.add_function(wrap_pyfunction!(extract_contour, m)?)?;
     m.add_function(wrap_pyfunction!(triangulate, m)?)?;
     m.add_function(wrap_pyfunction!(reconstruct_from_contours, m)?)?;

@@ -147,24 +147,33 @@ impl TriMesh {
     /// [`Error::InvalidArgument`] naming `mesh` when it is not watertight, and as
     /// [`contains`](Self::contains).
     pub fn contains_exact(&self, points: MatRef<'_, f64>) -> Result<Vec<bool>> {
-        if !self.is_watertight() {
-            let t = self.topology();
-            return Err(Error::InvalidArgument {
-                name: "mesh",
-                expected: "a closed, consistently oriented mesh for an exact inside test".into(),
-                got: format!(
-                    "{} boundary edges{}",
-                    t.boundary_edges().len(),
-                    if t.is_consistently_oriented() {
-                        ""
-                    } else {
-                        " and inconsistent face orientation"
-                    }
-                ),
-            });
-        }
+        self.check_watertight("an exact inside test")?;
         let q = query_points("points", points)?;
         Ok(self.contains_parity(&q))
+    }
+
+    /// `Ok` for a closed, consistently oriented mesh ([`is_watertight`](Self::is_watertight)).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] naming `mesh` otherwise, saying that `purpose` needs it.
+    pub(crate) fn check_watertight(&self, purpose: &str) -> Result<()> {
+        if self.is_watertight() {
+            return Ok(());
+        }
+        let t = self.topology();
+        Err(Error::InvalidArgument {
+            name: "mesh",
+            expected: format!("a closed, consistently oriented mesh for {purpose}"),
+            got: format!(
+                "{} boundary edges{}",
+                t.boundary_edges().len(),
+                if t.is_consistently_oriented() {
+                    ""
+                } else {
+                    " and inconsistent face orientation"
+                }
+            ),
+        })
     }
 
     pub(crate) fn contains_parity(&self, q: &[P3]) -> Vec<bool> {
