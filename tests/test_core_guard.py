@@ -2510,6 +2510,7 @@ def _recipes_reconstruct() -> dict[str, Recipe]:
         "centre_search_nan": Recipe(_val("centre_search", math.nan), RAISE),
         "centre_search_negative": Recipe(_val("centre_search", -1.0), RAISE),
         "centre_search_zero": Recipe(_val("centre_search", 0.0), OK),
+        "centre_search_huge": Recipe(_val("centre_search", 1e300), OK),
     }
     r.update(_option_recipes())
     r.update(_extra_arg())
@@ -2695,6 +2696,8 @@ SPECS: dict[str, Spec] = {
             **_huge_image_recipes("view", RAISE),
             "mu_nan": Recipe(_val("mu", math.nan), RAISE),
             "mu_inf": Recipe(_val("mu", -math.inf), RAISE),
+            "mu_negative": Recipe(_val("mu", -0.02), RAISE),
+            "mu_huge": Recipe(_val("mu", 1e300), RAISE),
             "mu_str": Recipe(_val("mu", "1"), RAISE),
             "mu_none": Recipe(_val("mu", None), RAISE),
             **_extra_arg(),

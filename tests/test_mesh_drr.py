@@ -86,8 +86,17 @@ def test_bad_input_is_refused(vertebra):
     behind = trimesh.Trimesh(m.vertices - m.vertices.mean(0) + view.source, m.faces, process=False)
     with pytest.raises(ValueError, match="behind the source"):
         sa.mesh_drr(behind, view)
-    with pytest.raises(ValueError, match="mu"):
-        sa.mesh_drr(m, view, mu=float("nan"))
+    for mu in (float("nan"), -1.0, float("inf")):
+        with pytest.raises(ValueError, match="mu"):
+            sa.mesh_drr(m, view, mu=mu)
+    with pytest.raises(ValueError, match="mu.*float32"):
+        sa.mesh_drr(m, view, mu=1e300)
+    # a second, disjoint copy oriented inwards (90 mm nearer the source): no solid's cavity
+    towards = view.source - m.vertices.mean(0)
+    shift = 90.0 * towards / np.linalg.norm(towards)
+    away = trimesh.Trimesh(m.vertices + shift, m.faces[:, ::-1], process=False)
+    with pytest.raises(ValueError, match="negative path length"):
+        sa.mesh_drr(trimesh.util.concatenate([m, away]), view)
     with pytest.raises(TypeError, match="mu"):
         sa.mesh_drr(m, view, mu="1")
     with pytest.raises(TypeError, match="view"):

@@ -341,7 +341,9 @@ class XrayReconstruction:
         ``init`` (the start), ``start`` (which of the multi-start was kept, 0 = ``init``) and
         ``start_scores`` (each start's final mean ray distance, None where it failed),
         ``centring`` ((3,) mm: the translation that moved the kept start onto the bone, zero
-        where the start as given was kept; see ``centre_search``); with
+        where the start as given was kept or no centring was done; see ``centre_search``;
+        with ``method="intensity"`` the final refit starts from the registered pose, not
+        centred again, and the first fit's centring is in ``contour_only``); with
         ``method="intensity"`` also ``registrations`` (the :class:`VolumeRegistration` of
         each round: the rigid correction, model instance → world), ``contour_only`` (the
         :class:`XrayReconstruction` of the first contour fit) and ``refused`` (whether a
@@ -541,16 +543,18 @@ def reconstruct_from_xrays(
         centre, and mm.
     centre_search : float
         Before the fit, each start is moved onto the bone: in every view its projected mask
-        is shifted (at most this many pixels) to the nearest best contrast between the image
-        under it and in a 6-pixel band around it, and the start translated so that its
+        is shifted (at most this many pixels) to a local maximum of the contrast between the
+        image under it and in a 6-pixel band around it (steepest ascent from no shift), and
+        the start translated so that its
         projections make those shifts (``extra["centring"]``, mm). The contour fit's first
         stage pulls the outline to the nearest edges, which from a start 10 mm away are
         often another part's; on the VerSe folds this took the mean from 1.53 to 1.31 mm
         (BENCHMARKS.md). The start as given is fitted too (in parallel) and kept only where
         its contours end more than twice closer to their rays (``extra["centring"]`` is then
         zero): from a start turned far off (a femur turned 40°), the mask's best shift can be
-        another part's. ``0`` keeps the start where it is (one fit). Uses ``polarity`` (no
-        shift with ``"any"``).
+        another part's. Under 1 pixel (``0``), with ``pose=None`` and with
+        ``polarity="any"`` (no bright side to move to) the start stays where it is (one
+        fit).
     similarity : {"gc", "ncc"}
         ``method="intensity"``: the DRR similarity, NCC or gradient correlation. NCC by
         default: on the VerSe folds where the contours end in a wrong pose, gradient

@@ -566,19 +566,20 @@ def mesh_drr(mesh: MeshLike, view: View, mu: float = 1.0) -> NDArray[np.float32]
     top-left rule of :func:`project_mask`, so a ray through a shared edge crosses one face of
     each sheet): a face turned away from the source adds its distance from the source along
     the ray, a face turned towards it subtracts it. The path length is exact for the
-    polyhedron (no voxels, no sampling step), and costs about as much as :func:`project_mask`:
-    the image of a shape model's instance in a fitting loop, where voxelizing it for
-    :func:`drr` would cost far more. Cavities (an inner surface oriented inwards) subtract;
-    disjoint solids add. No detector distortion.
+    polyhedron (no voxels, no sampling step), and costs a little more than
+    :func:`project_mask` (3.0 against 2.4 ms for a 38k-face vertebra at 256², 2 cores; 18×
+    less than voxelizing it for :func:`drr`): the image of a shape model's instance in a
+    fitting loop. Outward-oriented components are solids and add; a component oriented
+    inwards inside a solid is a cavity and subtracts. No detector distortion.
 
     Parameters
     ----------
     mesh : Mesh or trimesh.Trimesh
-        A closed, consistently oriented surface (an inward-oriented one gives the same image),
-        wholly in front of the view's source.
+        A closed surface, consistently oriented across its edges (one oriented inwards as a
+        whole gives the same image), wholly in front of the view's source.
     view : View
     mu : float
-        The attenuation per world unit inside the surface (``MU_WATER * (1 + HU / 1000)`` for
+        The attenuation per world unit inside the surface, ≥ 0 (``MU_WATER * (1 + HU / 1000)`` for
         a bone of ``HU`` Hounsfield units in mm, as :func:`drr` converts them); 1 gives the path
         lengths themselves.
 
@@ -592,7 +593,10 @@ def mesh_drr(mesh: MeshLike, view: View, mu: float = 1.0) -> NDArray[np.float32]
     ------
     ValueError
         For an open or inconsistently oriented mesh, a vertex at or behind the source's
-        plane, or a non-finite ``mu``.
+        plane, components oriented against each other (a negative path length), or a
+        negative or non-finite ``mu``.
+    TypeError
+        For a ``view`` that is not a :class:`View`, or a ``mu`` that is not a number.
 
     Examples
     --------

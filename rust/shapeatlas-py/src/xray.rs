@@ -228,6 +228,12 @@ fn mesh_drr<'py>(
     let inner = &mesh.inner;
     let img = detached(py, || xray::mesh_drr(inner, v, mu))?;
     let img: Vec<f32> = img.into_iter().map(|x| x as f32).collect();
+    if img.iter().any(|x| x.is_infinite()) {
+        return Err(crate::conv::err(format!(
+            "Expected `mu` small enough for float32 line integrals, got {mu} (a path length \
+             times it exceeds 3.4e38)"
+        )));
+    }
     let a = numpy::ndarray::Array2::from_shape_vec((v.height(), v.width()), img)
         .map_err(|e| crate::conv::err(e.to_string()))?;
     Ok(numpy::IntoPyArray::into_pyarray(a, py))

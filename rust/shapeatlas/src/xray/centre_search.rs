@@ -17,15 +17,17 @@ use crate::mesh::P3;
 pub const BAND: usize = 6;
 
 /// The integer shift `(du, dv)` (pixels, `du² + dv² ≤ radius²`) of the `(height, width)`
-/// row-major `mask` that moves it onto the bone: the local maximum, nearest no shift, of the
-/// contrast between the image's `pixels` under the shifted mask and in a band [`BAND`] pixels
-/// wide around it (mean inside minus mean in the band; the sign flipped for
-/// [`Polarity::DarkInside`]). Pixels shifted off the image count as the image's mean.
+/// row-major `mask` that moves it onto the bone: the local maximum reached by steepest ascent
+/// from no shift (over the 8 neighbouring shifts) of the contrast between the image's `pixels`
+/// under the shifted mask and in a band [`BAND`] pixels wide around it (mean inside minus mean
+/// in the band; the sign flipped for [`Polarity::DarkInside`]). Pixels shifted off the image
+/// count as the image's mean.
 ///
-/// The nearest maximum, by steepest ascent over the 8 neighbouring shifts, not the largest
-/// within the radius: in a chest the brightest region within reach may be another bone, and
-/// a band rather than the whole image as reference, for the same reason. `[0, 0]` for an empty
-/// mask, [`Polarity::Any`] or a radius under 1.
+/// A local maximum near no shift, not the largest within the radius: in a chest the brightest
+/// region within reach may be another bone, and a band rather than the whole image as
+/// reference, for the same reason. `[0, 0]` for an empty mask, [`Polarity::Any`] or a radius
+/// under 1; a radius beyond the image's diagonal searches as far as the diagonal (the mask is
+/// then off the image).
 ///
 /// Each row's runs of mask (and band) pixels are summed from the image rows' prefix sums, so a
 /// shift costs one subtraction per run.
@@ -86,18 +88,15 @@ pub fn best_mask_shift(
         s
     };
     let score = |du: i64, dv: i64| sum(&inside, du, dv) / n_in - sum(&band, du, dv) / n_band;
-    let r = radius.floor() as i64;
-    let side = (2 * r + 1) as usize;
-    let mut seen = vec![f64::NAN; side * side];
+    // no farther than the diagonal (a huge radius would overflow the shifts)
+    let radius = radius.min((width as f64).hypot(height as f64) + 1.0);
+    // the shifts scored so far (the ascent visits a few hundred of the disc's shifts)
+    let mut seen: std::collections::HashMap<(i64, i64), f64> = std::collections::HashMap::new();
     let mut at = |du: i64, dv: i64| -> Option<f64> {
         if ((du * du + dv * dv) as f64) > radius * radius {
             return None;
         }
-        let k = (dv + r) as usize * side + (du + r) as usize;
-        if seen[k].is_nan() {
-            seen[k] = score(du, dv);
-        }
-        Some(seen[k])
+        Some(*seen.entry((du, dv)).or_insert_with(|| score(du, dv)))
     };
     let (mut du, mut dv) = (0i64, 0i64);
     let mut here = at(0, 0).unwrap_or(f64::NEG_INFINITY);
@@ -177,7 +176,8 @@ fn dilate(mask: &[bool], width: usize, height: usize, b: usize) -> Vec<bool> {
 /// `point`).
 ///
 /// # Errors
-/// [`Error::InvalidArgument`] when `views` and `pixels` differ in length or are empty.
+/// [`Error::InvalidArgument`] when `views` and `pixels` differ in length or are empty;
+/// [`Error::Numerical`] when the rays' normal equations cannot be solved.
 pub fn move_to_pixels(views: &[&View], pixels: &[[f64; 2]], point: P3) -> Result<P3> {
     if views.is_empty() || views.len() != pixels.len() {
         return Err(Error::InvalidArgument {
@@ -234,6 +234,11 @@ mod tests {
         let inverted: Vec<f64> = image.iter().map(|x| -x).collect();
         let d = best_mask_shift(&mask, &inverted, w, h, 25.0, Polarity::DarkInside);
         assert_eq!(d, [15.0, -8.0]);
+        // a radius far beyond the image searches to its diagonal: the same ascent
+        for huge in [1e4, 1e300, f64::INFINITY] {
+            let d = best_mask_shift(&mask, &image, w, h, huge, Polarity::BrightInside);
+            assert_eq!(d, [15.0, -8.0], "radius {huge}");
+        }
     }
 
     #[test]

@@ -5,6 +5,7 @@
 use super::View;
 use crate::error::{try_vec, Error, Result};
 use crate::mesh::parity::Projected;
+use crate::mesh::patches::faces_point;
 use crate::mesh::TriMesh;
 use rayon::prelude::*;
 
@@ -20,20 +21,24 @@ const BAND_ROWS: usize = 16;
 /// Each face is rasterized at the pixel centres its projection covers (the top-left rule of
 /// [`project_mask`](super::project_mask), so a ray through a shared edge or vertex crosses one
 /// face of each sheet); a face turned away from the source adds the distance from the source
-/// to its plane along the ray, a face turned towards it subtracts it. An inward-oriented mesh
-/// (negative volume) gives the same image. The sum per pixel runs over the faces in their
-/// order (bands of rows in parallel), so the image does not depend on the number of threads.
+/// to its plane along the ray, a face turned towards it subtracts it ([`faces_point`], the
+/// silhouettes' facing test). Outward-oriented components are solids and add; a component
+/// oriented inwards inside a solid is a cavity and subtracts. A mesh oriented inwards as a
+/// whole (negative volume) gives the same image as its outward copy. The sum per pixel runs
+/// over the faces in their order (bands of rows in parallel), so the image does not depend on
+/// the number of threads.
 ///
 /// # Errors
-/// [`Error::InvalidArgument`] naming `mu` when it is not finite, naming `mesh` when it is not
-/// closed and consistently oriented (the path length inside an open surface is undefined) or
-/// when a vertex lies at or behind the source's plane; [`Error::TooLarge`] when the image
-/// cannot be allocated.
+/// [`Error::InvalidArgument`] naming `mu` when it is negative or not finite; naming `mesh`
+/// when it is not closed and consistently oriented across its edges (the path length inside
+/// an open surface is undefined), when a vertex lies at or behind the source's plane, or when
+/// a ray's path length comes out negative (components oriented against each other: a
+/// "cavity" outside any solid); [`Error::TooLarge`] when the image cannot be allocated.
 pub fn mesh_drr(mesh: &TriMesh, view: &View, mu: f64) -> Result<Vec<f64>> {
-    if !mu.is_finite() {
+    if !(mu.is_finite() && mu >= 0.0) {
         return Err(Error::InvalidArgument {
             name: "mu",
-            expected: "a finite attenuation per world unit".into(),
+            expected: "a finite, non-negative attenuation per world unit".into(),
             got: format!("{mu}"),
         });
     }
@@ -58,7 +63,9 @@ pub fn mesh_drr(mesh: &TriMesh, view: &View, mu: f64) -> Result<Vec<f64>> {
     let faces = mesh.faces();
     let planes = mesh.face_planes();
     // the faces' projections and row ranges, and per band of rows the faces that reach it
-    let tris: Vec<Option<(Projected, usize, usize)>> = faces
+    // per face: its projection, its rows and its columns
+    type Raster = (Projected, [usize; 2], [usize; 2]);
+    let tris: Vec<Option<Raster>> = faces
         .par_iter()
         .with_min_len(1024)
         .map(|f| {
@@ -69,13 +76,17 @@ pub fn mesh_drr(mesh: &TriMesh, view: &View, mu: f64) -> Result<Vec<f64>> {
             let i0 = t.lo[1].ceil().max(0.0);
             let i1 = t.hi[1].floor().min((h - 1) as f64);
             let (j0, j1) = (t.lo[0].ceil().max(0.0), t.hi[0].floor().min((w - 1) as f64));
-            (i0 <= i1 && j0 <= j1).then_some((t, i0 as usize, i1 as usize))
+            (i0 <= i1 && j0 <= j1).then_some((
+                t,
+                [i0 as usize, i1 as usize],
+                [j0 as usize, j1 as usize],
+            ))
         })
         .collect();
     let n_bands = h.div_ceil(BAND_ROWS);
     let mut band_faces: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
     for (fi, t) in tris.iter().enumerate() {
-        if let Some((_, i0, i1)) = t {
+        if let Some((_, [i0, i1], _)) = t {
             for list in &mut band_faces[i0 / BAND_ROWS..=i1 / BAND_ROWS] {
                 list.push(fi as u32);
             }
@@ -90,14 +101,16 @@ pub fn mesh_drr(mesh: &TriMesh, view: &View, mu: f64) -> Result<Vec<f64>> {
             let first = b * BAND_ROWS;
             let last = first + rows.len() / w - 1;
             for &fi in list {
-                let (t, i0, i1) = tris[fi as usize].expect("listed faces project");
+                let (t, [i0, i1], [j0, j1]) = tris[fi as usize].expect("listed faces project");
                 let [nx, ny, nz, d] = planes[fi as usize];
-                // n · (x − s) on the face's plane: > 0 where the face turns away from the
-                // source (the ray leaves the solid there)
+                // the ray enters the solid through a face turned towards the source
+                let sign = if faces_point(nx, ny, nz, d, s) {
+                    -1.0
+                } else {
+                    1.0
+                };
+                // n · (x − s) on the face's plane
                 let num = d - (nx * s[0] + ny * s[1] + nz * s[2]);
-                let sign = if num > 0.0 { 1.0 } else { -1.0 };
-                let j0 = t.lo[0].ceil().max(0.0) as usize;
-                let j1 = t.hi[0].floor().min((w - 1) as f64) as usize;
                 for i in i0.max(first)..=i1.min(last) {
                     let row = &mut rows[(i - first) * w..(i - first + 1) * w];
                     for (j, px) in row.iter_mut().enumerate().take(j1 + 1).skip(j0) {
@@ -112,8 +125,25 @@ pub fn mesh_drr(mesh: &TriMesh, view: &View, mu: f64) -> Result<Vec<f64>> {
                 }
             }
         });
-    // an inward-oriented mesh sums to −L; rounding can leave a grazing ray slightly below 0
+    // an inward-oriented mesh sums to −L; rounding can leave a grazing ray slightly below 0,
+    // but not by a fraction of the largest path length
     let orient = if mesh.volume() < 0.0 { -1.0 } else { 1.0 };
+    let top = image.iter().fold(0.0f64, |m, x| m.max(orient * x));
+    if let Some(p) = image
+        .iter()
+        .position(|x| orient * x < -1e-6 * top.max(1e-12))
+    {
+        return Err(Error::InvalidArgument {
+            name: "mesh",
+            expected: "components oriented alike (outwards; inwards only for cavities inside a solid)".into(),
+            got: format!(
+                "a negative path length {:.4} at pixel ({}, {}): a component oriented against the others",
+                orient * image[p],
+                p % w,
+                p / w
+            ),
+        });
+    }
     image
         .par_iter_mut()
         .with_min_len(4096)
@@ -228,6 +258,42 @@ mod tests {
         assert!(ii.iter().filter(|&&x| x > 0.0).count() > 100);
     }
 
+    /// Images whose height is not a whole number of bands: the rows of a taller image with
+    /// the same intrinsics, bit for bit.
+    #[test]
+    fn every_height_gives_the_rows_of_a_taller_image() {
+        let mesh = ball(12.0, [0.0, 0.0, 0.0], 3);
+        let view = |h: usize| {
+            let k = [[800.0, 0.0, 31.5], [0.0, 800.0, 31.5], [0.0, 0.0, 1.0]];
+            let r = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            View::from_intrinsics(k, r, [0.0, 0.0, 700.0], 64, h).unwrap()
+        };
+        let full = mesh_drr(&mesh, &view(100), 1.0).unwrap();
+        for h in [1, 15, 16, 17, 33, 47, 63] {
+            let part = mesh_drr(&mesh, &view(h), 1.0).unwrap();
+            assert_eq!(part, full[..64 * h], "height {h}");
+        }
+        assert!(full[..64 * 47].iter().any(|&x| x > 0.0));
+    }
+
+    #[test]
+    fn components_oriented_against_each_other_are_refused() {
+        let view = c_arm(64, 64);
+        let a = ball(10.0, [-12.0, 0.0, 0.0], 3);
+        let b = ball(6.0, [12.0, 0.0, 0.0], 3);
+        let mut v = a.vertices().to_vec();
+        let n = v.len() as u32;
+        v.extend_from_slice(b.vertices());
+        let mut f = a.faces().to_vec();
+        f.extend(b.faces().iter().map(|t| [t[0] + n, t[2] + n, t[1] + n]));
+        let mixed = TriMesh::from_vec(v, f).unwrap();
+        let e = mesh_drr(&mixed, &view, 1.0).unwrap_err().to_string();
+        assert!(
+            e.contains("mesh") && e.contains("negative path length"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn open_meshes_bad_mu_and_vertices_behind_the_source_are_refused() {
         let view = c_arm(32, 32);
@@ -237,8 +303,10 @@ mod tests {
         let open = TriMesh::from_vec(mesh.vertices().to_vec(), f).unwrap();
         let e = mesh_drr(&open, &view, 1.0).unwrap_err().to_string();
         assert!(e.contains("mesh") && e.contains("boundary"), "{e}");
-        let e = mesh_drr(&mesh, &view, f64::NAN).unwrap_err().to_string();
-        assert!(e.contains("mu"), "{e}");
+        for mu in [f64::NAN, f64::INFINITY, -1.0] {
+            let e = mesh_drr(&mesh, &view, mu).unwrap_err().to_string();
+            assert!(e.contains("mu"), "{e}");
+        }
         let behind = ball(10.0, [0.0, 0.0, -700.0], 2);
         let e = mesh_drr(&behind, &view, 1.0).unwrap_err().to_string();
         assert!(e.contains("behind the source"), "{e}");

@@ -70,11 +70,13 @@ pub struct ReconstructOptions {
     /// model's centre, and a shift (world units).
     pub start_spread: (f64, f64),
     /// Before the fit, each start is moved onto the bone: in every view, the shift (at most
-    /// this many pixels) of its projected mask to the nearest best contrast with a band
-    /// around it ([`best_mask_shift`]), and the translation whose projections make those
-    /// shifts ([`move_to_pixels`]). The start as given is fitted too (in parallel), and kept
-    /// only where its contours end much closer to their rays. `0` keeps the start where it
-    /// is (one fit).
+    /// this many pixels) of its projected mask to a local maximum of the contrast with a band
+    /// around it, by steepest ascent from no shift ([`best_mask_shift`]), and the translation
+    /// whose projections make those shifts ([`move_to_pixels`]). The start as given is
+    /// fitted too (in parallel), and kept only where its contours end much closer to their
+    /// rays. No centring (the start where it is, one fit) under 1 pixel, with
+    /// [`Pose::Fixed`] (the pose is not fitted) and with [`super::Polarity::Any`] (no bright
+    /// side to move to).
     pub centre_search: f64,
 }
 
@@ -201,8 +203,8 @@ pub struct XrayFit {
     /// lowest is kept.
     pub start_scores: Vec<Option<f64>>,
     /// The translation (world units) that moved the kept start onto the bone before the fit
-    /// ([`ReconstructOptions::centre_search`]; zero when it is 0, and where the fit from the
-    /// start as given was kept).
+    /// ([`ReconstructOptions::centre_search`]; zero where no centring is done, and where the
+    /// fit from the start as given was kept).
     pub centring: P3,
 }
 
@@ -447,13 +449,7 @@ const KEPT_IF_CLOSER_BY: f64 = 2.0;
 /// (within 25 % of each other on the 17 starts measured one by one), and the centred one is
 /// the better more often (BENCHMARKS.md).
 fn centred_or_kept(centred: Result<XrayFit>, kept: Result<XrayFit>) -> Result<XrayFit> {
-    let score = |f: &Result<XrayFit>| {
-        f.as_ref()
-            .ok()
-            .and_then(|f| f.history.last().copied())
-            .filter(|x| x.is_finite())
-    };
-    match (score(&centred), score(&kept)) {
+    match (final_score(&centred), final_score(&kept)) {
         (Some(a), Some(b)) if b * KEPT_IF_CLOSER_BY < a => kept,
         (None, Some(_)) => kept,
         _ => centred,
@@ -510,11 +506,17 @@ fn image_gradients(images: &[XrayImage<'_>], sigma: f64) -> Result<Vec<ImageGrad
 
 /// The fit of a multi-start whose contours end closest to their rays, with every start's
 /// score (`None`: that start failed); every start failed: the first start's error.
+/// A fit's final mean ray-to-vertex distance, `None` where it failed (an error, or not
+/// finite).
+fn final_score(fit: &Result<XrayFit>) -> Option<f64> {
+    fit.as_ref()
+        .ok()
+        .and_then(|f| f.history.last().copied())
+        .filter(|x| x.is_finite())
+}
+
 fn best_fit(fits: Vec<Result<XrayFit>>) -> Result<XrayFit> {
-    let scores: Vec<Option<f64>> = fits
-        .iter()
-        .map(|f| f.as_ref().ok().and_then(|f| f.history.last().copied()))
-        .collect();
+    let scores: Vec<Option<f64>> = fits.iter().map(final_score).collect();
     let best = (0..fits.len())
         .filter(|&i| scores[i].is_some())
         .min_by(|&a, &b| {
