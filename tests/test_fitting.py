@@ -139,13 +139,16 @@ def test_pose_prior_between_refined_and_kept(fold):
 
     fit = dict(n_modes=5, refine=None, regularization=256.0, robust="trimmed", trim=0.95)
     free = sa.fit(atlas, part, init=init, pose="rigid", **fit)
-    kept = sa.fit(atlas, part, init=init, pose=None, **fit)
-    tight = sa.fit(atlas, part, init=init, pose="rigid", pose_prior=(1e-5, 1e-5), **fit)
+    # these two to a tight tolerance: at the default (1e-3) they stop after 6 and 4
+    # iterations on one machine (AVX-512) and 0.024 mm apart on average; at 1e-5 0.003 mm
+    close = {**fit, "tolerance": 1e-5, "max_iter": 200}
+    kept = sa.fit(atlas, part, init=init, pose=None, **close)
+    tight = sa.fit(atlas, part, init=init, pose="rigid", pose_prior=(1e-5, 1e-5), **close)
     vast = sa.fit(atlas, part, init=init, pose="rigid", pose_prior=(1e5, 1e6), **fit)
     mid = sa.fit(atlas, part, init=init, pose="rigid", pose_prior=(3.0, 2.0), **fit)
     a_tight, d_tight = moved(tight.transform)
     assert a_tight < 1e-3 and d_tight < 1e-3, (a_tight, d_tight)
-    # (the same to the convergence tolerance: the two stop at different iterations)
+    # (the same to the convergence tolerance)
     gap = np.linalg.norm(tight.model_vertices - kept.model_vertices, axis=1)
     assert gap.mean() < 0.01 and gap.max() < 0.06, (gap.mean(), gap.max())
     a_free, d_free = moved(free.transform)
