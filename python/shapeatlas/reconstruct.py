@@ -545,16 +545,15 @@ def reconstruct_from_xrays(
         Before the fit, each start is moved onto the bone: in every view its projected mask
         is shifted (at most this many pixels) to a local maximum of the contrast between the
         image under it and in a 6-pixel band around it (steepest ascent from no shift), and
-        the start translated so that its
-        projections make those shifts (``extra["centring"]``, mm). The contour fit's first
-        stage pulls the outline to the nearest edges, which from a start 10 mm away are
-        often another part's; on the VerSe folds this took the mean from 1.53 to 1.31 mm
-        (BENCHMARKS.md). The start as given is fitted too (in parallel) and kept only where
-        its contours end more than twice closer to their rays (``extra["centring"]`` is then
-        zero): from a start turned far off (a femur turned 40°), the mask's best shift can be
-        another part's. Under 1 pixel (``0``), with ``pose=None`` and with
-        ``polarity="any"`` (no bright side to move to) the start stays where it is (one
-        fit).
+        the start translated so that its projections make those shifts
+        (``extra["centring"]``, mm). The contour fit's first stage pulls the outline to the
+        nearest edges, which from a start 10 mm away are often another part's; on the VerSe
+        folds this took the mean from 1.53 to 1.31 mm (BENCHMARKS.md). The start as given is
+        fitted too (in parallel) and kept only where its contours end more than twice closer
+        to their rays (``extra["centring"]`` is then zero): from a start turned far off (a
+        femur turned 40°), the mask's best shift can be another part's. Under 1 pixel
+        (``0``), with ``pose=None`` and with ``polarity="any"`` (no bright side to move to)
+        the start stays where it is (one fit).
     similarity : {"gc", "ncc"}
         ``method="intensity"``: the DRR similarity, NCC or gradient correlation. NCC by
         default: on the VerSe folds where the contours end in a wrong pose, gradient
@@ -671,7 +670,7 @@ def reconstruct_from_xrays(
             init_rotation=np.ascontiguousarray(start.rotation),
             init_scale=float(start.scale),
             init_translation=np.ascontiguousarray(start.translation),
-            **{**options, "centre_search": options["centre_search"] if centre else 0.0},
+            **(options if centre else {**options, "centre_search": 0.0}),
         )
         return XrayReconstruction(
             vertices=np.ascontiguousarray(r["vertices"]),

@@ -970,13 +970,20 @@ mod tests {
         assert!(rpx.iter().sum::<f64>() / (rpx.len() as f64) < 0.5);
     }
 
-    #[test]
-    fn a_start_off_the_bone_is_moved_onto_it() {
-        let base = sphere(10.0, 3);
+    /// A ball of radius 10 (icosphere `level`) and a model of it with one mode (the first
+    /// vertex's x), for the tests that need a model but not its shape.
+    fn one_mode_ball(level: usize) -> (TriMesh, PcaModel) {
+        let base = sphere(10.0, level);
         let nv = base.vertices().len();
         let mean: Vec<f64> = base.vertices().iter().flatten().copied().collect();
         let basis = Mat::<f64>::from_fn(3 * nv, 1, |i, _| if i == 0 { 1.0 } else { 0.0 });
         let model = PcaModel::from_parts(mean, basis.as_ref(), vec![1.0], 1.0, 0.0).unwrap();
+        (base, model)
+    }
+
+    #[test]
+    fn a_start_off_the_bone_is_moved_onto_it() {
+        let (base, model) = one_mode_ball(3);
         let views = [look_at([0.0, -700.0, 0.0]), look_at([700.0, 0.0, 0.0])];
         // a bright ball on a ramp, and a brighter one 30 mm away that the search must not take
         let truth: P3 = [2.0, -1.0, 3.0];
@@ -1082,11 +1089,7 @@ mod tests {
 
     #[test]
     fn a_view_that_does_not_see_the_model_is_named() {
-        let base = sphere(10.0, 2);
-        let nv = base.vertices().len();
-        let mean: Vec<f64> = base.vertices().iter().flatten().copied().collect();
-        let basis = Mat::<f64>::from_fn(3 * nv, 1, |i, _| if i == 0 { 1.0 } else { 0.0 });
-        let model = PcaModel::from_parts(mean, basis.as_ref(), vec![1.0], 1.0, 0.0).unwrap();
+        let (base, model) = one_mode_ball(2);
         let view = look_at([0.0, -700.0, 0.0]);
         let px = vec![0.0; 256 * 256];
         let images = [XrayImage {
