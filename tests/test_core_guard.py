@@ -1139,6 +1139,7 @@ def _base_nonrigid() -> dict[str, Any]:
         "normal_threshold": 60.0,
         "exclude_boundary": True,
         "symmetric": True,
+        "symmetric_cell": 0.0,
         "affine_iterations": 3,
         "tolerance": 1e-2,
         "callback": None,
@@ -1944,6 +1945,8 @@ def _recipes_nonrigid() -> dict[str, Recipe]:
     r["exclude_boundary_str"] = Recipe(_val("exclude_boundary", "yes"), RAISE)
     r.update(_uint_recipes("affine_iterations", zero=OK, none=OK))
     r.update(_float_recipes("tolerance", negative=RAISE, inf=OK, none=OK))
+    r.update(_float_recipes("symmetric_cell", negative=RAISE, none=OK))
+    r["symmetric_cell_half"] = Recipe(_val("symmetric_cell", 0.5), OK)
     r["callback_not_callable"] = Recipe(_val("callback", 5), RAISE)
     r["callback_returns_false"] = Recipe(_val("callback", lambda info: False), OK)
 

@@ -361,6 +361,32 @@ def test_nonrigid_without_landmarks_smpl(data_dir):
     assert np.median(corr) < 0.6 * corr_before
 
 
+def test_nonrigid_symmetric_cell():
+    """The symmetric term's bins: cubes far smaller than the target's spacing hold one vertex
+    each (the fit of every vertex on its own); half an edge on a 16× denser target fits as
+    closely, the vertices slid along the surface by a fraction of an edge."""
+    tm = pytest.importorskip("trimesh")
+    template = sa.Mesh.from_trimesh(tm.creation.icosphere(3, radius=10.0))
+    dense = tm.creation.icosphere(5, radius=10.0)
+    dense.vertices *= [1.3, 0.8, 1.1]
+    target = sa.Mesh.from_trimesh(dense)
+    every = sa.nonrigid_icp(template, target)
+    tiny = sa.nonrigid_icp(template, target, symmetric_cell=1e-6)
+    np.testing.assert_allclose(tiny.vertices, every.vertices, rtol=0, atol=1e-6)
+    half = sa.nonrigid_icp(template, target, symmetric_cell=0.5)
+    assert half.mean_distance < 0.02 and every.mean_distance < 0.02
+    edge = np.linalg.norm(np.diff(template.vertices[template.faces[:, :2]], axis=1), axis=2).mean()
+    slide = np.linalg.norm(half.vertices - every.vertices, axis=1).mean()
+    assert 0 < slide < 0.15 * edge, (slide, edge)
+    # the target's own vertices are as close to both fits
+    back = []
+    for r in (half, every):
+        back.append(
+            sa.Mesh(r.vertices, template.faces).closest_points(target.vertices).distance.mean()
+        )
+    assert back[0] < 1.2 * back[1] + 1e-3, back
+
+
 # ---------------------------------------------------------------- registration (bad input)
 trimesh = pytest.importorskip("trimesh")
 
@@ -435,6 +461,8 @@ def test_nonrigid_landmark_errors(template_landmarks, target_landmarks, match):
         ({"stiffness": [(-1.0, 0.0, 3)]}, r"Expected `stiffness` to hold non-negative values"),
         ({"distance_threshold": 0.0}, r"Expected `distance_threshold` to be positive, got 0"),
         ({"distance_threshold": -2.0}, r"Expected `distance_threshold` to be positive"),
+        ({"symmetric_cell": -0.5}, r"Expected `symmetric_cell` to be a finite non-negative"),
+        ({"symmetric_cell": np.inf}, r"Expected `symmetric_cell` to be a finite number"),
     ],
     ids=[
         "stiffness-shape",
@@ -442,6 +470,8 @@ def test_nonrigid_landmark_errors(template_landmarks, target_landmarks, match):
         "stiffness-negative",
         "threshold-zero",
         "threshold-negative",
+        "cell-negative",
+        "cell-inf",
     ],
 )
 def test_nonrigid_option_errors(kwargs, match):

@@ -289,6 +289,7 @@ def nonrigid_icp(
     normal_threshold: float | None = None,
     exclude_boundary: bool | None = None,
     symmetric: bool | None = None,
+    symmetric_cell: float | None = None,
     affine_iterations: int | None = None,
     tolerance: float | None = None,
     callback: Any = None,

@@ -642,7 +642,16 @@ def cmd_body_fit(args: argparse.Namespace) -> int:
         "template": args.template,
         "scan": str(args.scan),
         "seconds": res.seconds,
-        "stages": [vars(st) for st in res.stages],
+        "stages": [
+            {
+                "name": st.name,
+                "seconds": st.seconds,
+                "scan_to_surface": st.scan_to_surface,
+                "surface_to_scan": st.surface_to_scan,
+                "matched": st.matched,
+            }
+            for st in res.stages
+        ],
         "joints": {
             n: j.tolist() for n, j in zip(res.skeleton.names, res.skeleton.joints, strict=True)
         },

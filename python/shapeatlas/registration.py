@@ -234,6 +234,7 @@ def nonrigid_icp(
     *,
     align: bool = True,
     symmetric: bool = True,
+    symmetric_cell: float = 0.0,
     affine_iterations: int | None = None,
     gamma: float | None = None,
     tolerance: float | None = None,
@@ -277,6 +278,12 @@ def nonrigid_icp(
         Also pull each target vertex's closest template vertex towards it (weighted so both
         directions count equally), so that parts of the target far from every template vertex
         get covered.
+    symmetric_cell : float
+        With ``symmetric``, the target's vertices are binned in cubes of this side (in mean
+        template edge lengths) and the vertices of a cube pull as one (their count, at their
+        centroid, with their mean normal). 0 (the default): every vertex pulls on its own.
+        For a target far denser than the template (a depth scan): 0.5 makes the symmetric
+        term several times cheaper (:func:`shapeatlas.body.fit` uses it).
     affine_iterations : int, optional
         Iterations of a global affine ICP (the limit of infinite stiffness) run before the
         first level, until it converges (0: none); default: the core's, 30.
@@ -375,6 +382,7 @@ def nonrigid_icp(
         normal_threshold=_opt_float(normal_threshold),
         exclude_boundary=bool(exclude_boundary),
         symmetric=bool(symmetric),
+        symmetric_cell=check_real(symmetric_cell, "symmetric_cell"),
         affine_iterations=None if affine_iterations is None else int(affine_iterations),
         tolerance=_opt_float(tolerance),
         callback=callback,

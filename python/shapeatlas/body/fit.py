@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -22,16 +22,28 @@ from ..registration import DEFAULT_STIFFNESS, _schedule_of, nonrigid_icp
 from ..spatial import estimate_normals
 from .skeleton import SMPL_N_VERTICES, Skeleton, _as_skeleton
 
-__all__ = ["REINITIALIZE_STIFFNESS", "COARSE_STIFFNESS", "BodyFit", "Stage", "fit"]
+__all__ = [
+    "REINITIALIZE_STIFFNESS",
+    "COARSE_STIFFNESS",
+    "SYMMETRIC_CELL",
+    "BodyFit",
+    "Stage",
+    "fit",
+]
 
 _COS_MATCH = float(np.cos(np.deg2rad(60.0)))
 
-REINITIALIZE_STIFFNESS = ((50.0, 0.0, 4), (20.0, 0.0, 4), (5.0, 0.0, 4))
+REINITIALIZE_STIFFNESS = ((50.0, 0.0, 3), (20.0, 0.0, 3), (5.0, 0.0, 3))
 """The short non-rigid schedule of each re-initialization round of :func:`fit`."""
 
 #: With ``coarse``, the leading levels of the schedule with at least this stiffness (smooth
 #: deformations) run on the coarse template (never the last level).
-COARSE_STIFFNESS = 5.0
+COARSE_STIFFNESS = 2.0
+#: The symmetric term's bins (:func:`shapeatlas.nonrigid_icp`'s ``symmetric_cell``, in mean
+#: template edge lengths): a scan's ~100k points pull as ~20–40k bins. On issue 12's posed
+#: scan the symmetric term's time falls 3–6× and the errors move from 1.48 to 1.52 mm
+#: (surface) and 13.5 to 13.7 mm (vertex correspondence).
+SYMMETRIC_CELL = 0.5
 #: Triangles of the SMPL template.
 SMPL_N_FACES = 13776
 
@@ -85,9 +97,11 @@ def _smpl_coarse() -> _Coarse:
     return _Coarse()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Stage:
-    """Distances after one stage of :func:`fit` (world units).
+    """One stage of :func:`fit`: its wall time, and the distances of its surface to the scan
+    (world units), computed on first access (they cost as much as a fit iteration or more,
+    and are not part of the fit).
 
     Attributes
     ----------
@@ -97,22 +111,46 @@ class Stage:
         ``"subdivided"``.
     seconds : float
         Wall time of the stage.
-    scan_to_surface : float
-        Mean distance of the scan's vertices to the stage's surface (every measurement
-        counts: the one-sided error of a partial scan).
-    surface_to_scan : float
-        Mean distance to the scan of the surface's matched vertices.
-    matched : float
-        Fraction of the surface's vertices matched to the scan: within ``distance_threshold``
-        and facing the same way (normals less than 60° apart), as non-rigid ICP matches them
-        (the side the sensors did not see is not matched).
+    surface : Mesh
+        The stage's surface.
     """
 
     name: str
     seconds: float
-    scan_to_surface: float
-    surface_to_scan: float
-    matched: float
+    surface: Mesh = field(repr=False)
+    _scan: _Scan = field(repr=False)
+    _threshold: float = field(repr=False)
+
+    @cached_property
+    def _distances(self) -> tuple[float, float, float]:
+        scan, surface = self._scan, self.surface
+        back = surface.closest_points(scan.points).distance
+        fwd, scan_normals = scan.matches(np.asarray(surface.vertices))
+        facing = np.einsum("ij,ij->i", scan_normals, surface.vertex_normals)
+        ok = (fwd <= self._threshold) & (facing > _COS_MATCH)
+        return (
+            float(back.mean()),
+            float(fwd[ok].mean()) if ok.any() else float("nan"),
+            float(ok.mean()),
+        )
+
+    @property
+    def scan_to_surface(self) -> float:
+        """Mean distance of the scan's vertices to the stage's surface (every measurement
+        counts: the one-sided error of a partial scan)."""
+        return self._distances[0]
+
+    @property
+    def surface_to_scan(self) -> float:
+        """Mean distance to the scan of the surface's matched vertices (NaN if none is)."""
+        return self._distances[1]
+
+    @property
+    def matched(self) -> float:
+        """Fraction of the surface's vertices matched to the scan: within
+        ``distance_threshold`` and facing the same way (normals less than 60° apart), as
+        non-rigid ICP matches them (the side the sensors did not see is not matched)."""
+        return self._distances[2]
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,8 +171,9 @@ class BodyFit:
         The fitted body's joints (the template skeleton's rings on ``fitted``, or the scan's
         joints for a skeleton without rings).
     stages : tuple of Stage
+        Their distances to the scan are computed when first read.
     seconds : float
-        Total wall time.
+        Total wall time (without the stages' distances).
     """
 
     vertices: NDArray[np.float64]
@@ -221,17 +260,7 @@ def _nearest_on_bones(points: NDArray[np.float64], skeleton: Skeleton) -> NDArra
 
 
 def _stage(name: str, t0: float, surface: Mesh, scan: _Scan, threshold: float) -> Stage:
-    back = surface.closest_points(scan.points).distance
-    fwd, scan_normals = scan.matches(np.asarray(surface.vertices))
-    facing = np.einsum("ij,ij->i", scan_normals, surface.vertex_normals)
-    ok = (fwd <= threshold) & (facing > _COS_MATCH)
-    return Stage(
-        name,
-        time.perf_counter() - t0,
-        float(back.mean()),
-        float(fwd[ok].mean()) if ok.any() else float("nan"),
-        float(ok.mean()),
-    )
+    return Stage(name, time.perf_counter() - t0, surface, scan, threshold)
 
 
 def _markers(
@@ -291,9 +320,10 @@ def fit(
        stiffness at least :data:`COARSE_STIFFNESS` run on a coarse mesh of the SMPL topology
        (3,002 vertices, quadric decimation of the male template, shipped as barycentric
        maps), whose displacements are carried back to the template's vertices; the other
-       levels run on the template itself. On issue 12's posed scan (2 cores): the whole fit
-       4.5–4.8 → 3.2–3.6 s, at nearly the same errors (surface 1.44 → 1.48 mm,
-       correspondence 13.3 → 13.5 mm; BENCHMARKS.md).
+       levels run on the template itself (with the default schedule: stiffness 50, 20, 5
+       and 2 coarse, 0.5 on the template). On issue 12's posed scan (2 cores): the whole fit
+       4.5–4.8 → 1.3–1.8 s at about the same errors (surface 1.44 → 1.37 mm, correspondence
+       13.3 → 13.9 mm; BENCHMARKS.md).
     3. **Loop subdivision** of the result, ``subdivide`` times (the seed raises the
        resolution of the fitted model; it uses Catmull–Clark, the triangle meshes here Loop).
 
@@ -401,6 +431,7 @@ def fit(
             normal_threshold=normal_threshold,
             align=False,
             symmetric=True,
+            symmetric_cell=SYMMETRIC_CELL,
             affine_iterations=None if (affine and not initialize) else 0,
             target_normals=s.normals,
         )

@@ -165,7 +165,7 @@ impl MeshCore {
 
     /// Angle-weighted unit vertex normals `(V, 3)`.
     fn vertex_normals<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        p3_to_py(py, self.inner.vertex_normals())
+        p3_to_py(py, self.inner.vertex_normals().to_vec())
     }
 
     /// Unit face normals `(F, 3)`.

@@ -124,7 +124,7 @@ enum NonrigidTargetArg<'py> {
 /// `(stiffness, landmark weight, max iterations)`). Returns
 /// `(vertices (V, 3), iterations, stopped, converged, mean_distance, matched)`.
 #[pyfunction]
-#[pyo3(signature = (template, target, *, target_normals=None, template_landmarks=None, target_landmarks=None, stiffness=None, gamma=None, distance_threshold=None, normal_threshold=None, exclude_boundary=None, symmetric=None, affine_iterations=None, tolerance=None, callback=None))]
+#[pyo3(signature = (template, target, *, target_normals=None, template_landmarks=None, target_landmarks=None, stiffness=None, gamma=None, distance_threshold=None, normal_threshold=None, exclude_boundary=None, symmetric=None, symmetric_cell=None, affine_iterations=None, tolerance=None, callback=None))]
 #[allow(clippy::too_many_arguments)]
 fn nonrigid_icp<'py>(
     py: Python<'py>,
@@ -139,6 +139,7 @@ fn nonrigid_icp<'py>(
     normal_threshold: Option<f64>,
     exclude_boundary: Option<bool>,
     symmetric: Option<bool>,
+    symmetric_cell: Option<f64>,
     affine_iterations: Option<usize>,
     tolerance: Option<f64>,
     callback: Option<Py<PyAny>>,
@@ -180,6 +181,7 @@ fn nonrigid_icp<'py>(
         normal_threshold: normal_threshold.unwrap_or(dflt.normal_threshold),
         exclude_boundary: exclude_boundary.unwrap_or(dflt.exclude_boundary),
         symmetric: symmetric.unwrap_or(dflt.symmetric),
+        symmetric_cell: symmetric_cell.unwrap_or(dflt.symmetric_cell),
         affine_iterations: affine_iterations.unwrap_or(dflt.affine_iterations),
         tolerance: tolerance.unwrap_or(dflt.tolerance),
     };

@@ -58,6 +58,77 @@ impl TriMesh {
         out
     }
 
+    /// The closest point on the surface to each of `q` that lies within `max_distance` of
+    /// it (`None` beyond), as `(point, distance, face, barycentric)`. `hints` holds a face per
+    /// query (or nothing): one near the query, such as its previous match in an iterative
+    /// fit. Its distance bounds the search from the start, so the BVH walk prunes sooner;
+    /// the answer is the same closest point.
+    pub(crate) fn closest_points_within(
+        &self,
+        q: &[P3],
+        max_distance: f64,
+        hints: &[u32],
+    ) -> Vec<Option<(P3, f64, u32, P3)>> {
+        let order = morton_order(q);
+        let sorted: Vec<Option<(P3, f64, u32, P3)>> = order
+            .par_iter()
+            .with_min_len(64)
+            .map(|&i| {
+                let p = q[i as usize];
+                let hint = hints.get(i as usize).copied();
+                self.closest_point_within(p, max_distance, hint)
+            })
+            .collect();
+        let mut res = vec![None; q.len()];
+        for (k, &i) in order.iter().enumerate() {
+            res[i as usize] = sorted[k];
+        }
+        res
+    }
+
+    /// [`closest_point`](Self::closest_point) within `max_distance`, the search bounded by
+    /// the distance to the face `hint` where one is given.
+    fn closest_point_within(
+        &self,
+        p: P3,
+        max_distance: f64,
+        hint: Option<u32>,
+    ) -> Option<(P3, f64, u32, P3)> {
+        use parry3d_f64::query::PointQuery;
+        let pt = Point::new(p[0], p[1], p[2]);
+        let mut bound = max_distance;
+        if let Some(f) = hint.filter(|&f| (f as usize) < self.faces.len()) {
+            let [a, b, c] = self.faces[f as usize].map(|v| {
+                let v = self.vertices[v as usize];
+                Point::new(v[0], v[1], v[2])
+            });
+            let d = parry3d_f64::shape::Triangle::new(a, b, c).distance_to_local_point(&pt, false);
+            // a hair above the face's own distance, so the search finds it (or a nearer one)
+            bound = bound.min(d * (1.0 + 1e-9) + 1e-300);
+        }
+        let mesh = self.parry();
+        let found = mesh
+            .project_local_point_and_get_location_with_max_dist(&pt, false, bound)
+            .or_else(|| {
+                (bound < max_distance)
+                    .then(|| {
+                        mesh.project_local_point_and_get_location_with_max_dist(
+                            &pt,
+                            false,
+                            max_distance,
+                        )
+                    })
+                    .flatten()
+            })?;
+        let (proj, (face, loc)) = found;
+        let c = [proj.point.x, proj.point.y, proj.point.z];
+        let bary = loc
+            .barycentric_coordinates()
+            .unwrap_or_else(|| barycentric_of(self, face, c));
+        let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+        Some((c, d, face, bary))
+    }
+
     /// Closest point, distance, face, barycentric coordinates of one point.
     #[inline]
     pub(crate) fn closest_point(&self, p: P3) -> (P3, f64, u32, P3) {
@@ -158,5 +229,42 @@ mod tests {
         assert!((r.distances[1] - 0.1).abs() < 1e-12);
         assert!((r.distances[2] - 3f64.sqrt()).abs() < 1e-12);
         assert_eq!(r.points[2], [1.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn closest_points_within_a_distance_and_from_hints() {
+        let s = sphere(2.0, 4);
+        let mut rng = crate::random::Rng::new(7);
+        // points from the centre to twice the radius, in every direction
+        let q: Vec<P3> = (0..500)
+            .map(|_| {
+                let v = [0, 1, 2].map(|_| rng.normal());
+                let r = 4.0 * rng.uniform() / super::super::norm(v);
+                v.map(|c| c * r)
+            })
+            .collect();
+        let all = s.closest_points_of(&q);
+        let max = 0.5;
+        let plain = s.closest_points_within(&q, max, &[]);
+        // hints: the true faces, faces far away, and indices out of range
+        let nf = s.faces().len() as u32;
+        let near: Vec<u32> = all.faces.clone();
+        let far: Vec<u32> = all.faces.iter().map(|f| (f + nf / 2) % nf).collect();
+        let bad: Vec<u32> = vec![u32::MAX; q.len()];
+        for hints in [&near[..], &far[..], &bad[..]] {
+            let got = s.closest_points_within(&q, max, hints);
+            for i in 0..q.len() {
+                if all.distances[i] < max {
+                    let (c, d, f, b) = got[i].expect("within the distance");
+                    assert_eq!(d, all.distances[i]);
+                    assert_eq!((c, f, b), (all.points[i], all.faces[i], all.barycentric[i]));
+                } else {
+                    assert!(got[i].is_none(), "{} beyond {max}", all.distances[i]);
+                }
+                assert_eq!(got[i], plain[i]);
+            }
+        }
+        assert!(all.distances.iter().filter(|&&d| d < max).count() > 100);
+        assert!(all.distances.iter().filter(|&&d| d >= max).count() > 100);
     }
 }

@@ -47,6 +47,8 @@ pub struct TriMesh {
     topology: Arc<Topology>,
     /// the first three columns of `face_planes`, copied on first use
     face_normals: std::sync::OnceLock<Vec<P3>>,
+    /// angle-weighted vertex normals, computed on first use
+    vertex_normals: std::sync::OnceLock<Vec<P3>>,
     /// `[n, n · v₀]` per face: the plane of each face
     face_planes: Vec<[f64; 4]>,
     /// built on first use by the inside tests
@@ -145,6 +147,7 @@ impl TriMesh {
             bvh: std::sync::OnceLock::new(),
             topology,
             face_normals: std::sync::OnceLock::new(),
+            vertex_normals: std::sync::OnceLock::new(),
             face_planes,
             columns: std::sync::OnceLock::new(),
             patches: std::sync::OnceLock::new(),
@@ -187,6 +190,7 @@ impl TriMesh {
             bvh: std::sync::OnceLock::new(),
             topology: self.topology.clone(),
             face_normals: std::sync::OnceLock::new(),
+            vertex_normals: std::sync::OnceLock::new(),
             face_planes,
             columns: std::sync::OnceLock::new(),
             patches: std::sync::OnceLock::new(),

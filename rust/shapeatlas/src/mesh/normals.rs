@@ -5,8 +5,10 @@ use super::{cross, dot, norm, sub, TriMesh, P3};
 impl TriMesh {
     /// Unit vertex normals, the face normals around each vertex weighted by the face's angle
     /// at the vertex (Thürmer & Wüthrich 1998), `(V, 3)`. A vertex with no faces gets `(0,0,0)`.
-    pub fn vertex_normals(&self) -> Vec<P3> {
-        vertex_normals_of(&self.vertices, &self.faces)
+    /// Computed on first use.
+    pub fn vertex_normals(&self) -> &[P3] {
+        self.vertex_normals
+            .get_or_init(|| vertex_normals_of(&self.vertices, &self.faces))
     }
 }
 
@@ -54,7 +56,7 @@ mod tests {
     #[test]
     fn sphere_normals_point_outwards() {
         let s = sphere(3.0, 3);
-        for (v, n) in s.vertices().iter().zip(s.vertex_normals()) {
+        for (v, n) in s.vertices().iter().zip(s.vertex_normals().iter().copied()) {
             let r = super::norm(*v);
             let cos = super::dot(*v, n) / r;
             assert!(cos > 0.999, "{cos}");

@@ -55,6 +55,12 @@ pub struct NonrigidOptions {
     /// pulled; weights scaled so both directions count equally), so that parts of the target
     /// no template vertex is close to get covered.
     pub symmetric: bool,
+    /// Side of the cubes the symmetric term bins the target's vertices in, in mean template
+    /// edge lengths (0, the default: every vertex pulls on its own). The vertices of a cube
+    /// pull as one: their count, at their centroid, with their mean normal. For a dense scan,
+    /// whose vertices far outnumber the template's (108k against 3–7k for a body): the
+    /// points of a cube of half an edge nearly always pull the same template vertex.
+    pub symmetric_cell: f64,
     /// An iteration whose RMS vertex displacement is below this fraction of the mean
     /// template edge length ends its level.
     pub tolerance: f64,
@@ -105,7 +111,11 @@ impl NonrigidOptions {
                 ));
             }
         }
-        for (name, v) in [("gamma", self.gamma), ("tolerance", self.tolerance)] {
+        for (name, v) in [
+            ("gamma", self.gamma),
+            ("tolerance", self.tolerance),
+            ("symmetric_cell", self.symmetric_cell),
+        ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(bad(name, "a finite non-negative number", format!("{v}")));
             }
@@ -133,6 +143,7 @@ impl Default for NonrigidOptions {
             normal_threshold: 60.0,
             exclude_boundary: true,
             symmetric: true,
+            symmetric_cell: 0.0,
             affine_iterations: 30,
             tolerance: 1e-2,
         }
@@ -193,7 +204,7 @@ struct Matches {
     on_boundary: Vec<bool>,
 }
 
-impl NonrigidTarget<'_> {
+impl<'a> NonrigidTarget<'a> {
     fn vertices(&self) -> &[P3] {
         match self {
             Self::Mesh(m) => m.vertices(),
@@ -201,35 +212,54 @@ impl NonrigidTarget<'_> {
         }
     }
 
-    fn vertex_normals(&self) -> Vec<P3> {
-        match self {
+    fn vertex_normals(&self) -> &'a [P3] {
+        match *self {
             Self::Mesh(m) => m.vertex_normals(),
-            Self::Points(_, n) => n.to_vec(),
+            Self::Points(_, n) => n,
         }
     }
 
-    /// Matches of `query`; `bmask` is [`boundary_faces`] of a mesh target.
-    fn matches(&self, query: &[P3], bmask: &[u8]) -> Matches {
+    /// Matches of `query`; `bmask` is [`boundary_faces`] of a mesh target. A surface's
+    /// matches farther than `max_distance` are not searched for: their distance is infinite
+    /// (their point the query's, their normal zero). `hints` (a face per query, or empty)
+    /// bound a surface's searches and are set to the faces matched.
+    fn matches(
+        &self,
+        query: &[P3],
+        bmask: &[u8],
+        max_distance: f64,
+        hints: &mut Vec<u32>,
+    ) -> Matches {
         match self {
             Self::Mesh(target) => {
-                let m = target.closest_points_of(query);
+                let found = target.closest_points_within(query, max_distance, hints);
                 let fnormals = target.face_normals();
-                let (normals, on_boundary) = (0..query.len())
-                    .map(|i| {
-                        let f = m.faces[i] as usize;
-                        let mask = bmask.get(f).copied().unwrap_or(0);
-                        let b = m.barycentric[i];
-                        // edge k = (k, k+1) is opposite vertex k + 2
-                        let edge = (0..3).any(|k| mask & (1 << k) != 0 && b[(k + 2) % 3] < 1e-6);
-                        (fnormals[f], edge)
-                    })
-                    .unzip();
-                Matches {
-                    points: m.points,
-                    distances: m.distances,
-                    normals,
-                    on_boundary,
+                hints.clear();
+                let mut m = Matches {
+                    points: Vec::with_capacity(query.len()),
+                    distances: Vec::with_capacity(query.len()),
+                    normals: Vec::with_capacity(query.len()),
+                    on_boundary: Vec::with_capacity(query.len()),
+                };
+                for (q, r) in query.iter().zip(found) {
+                    let Some((c, d, f, b)) = r else {
+                        hints.push(u32::MAX);
+                        m.points.push(*q);
+                        m.distances.push(f64::INFINITY);
+                        m.normals.push([0.0; 3]);
+                        m.on_boundary.push(false);
+                        continue;
+                    };
+                    hints.push(f);
+                    let mask = bmask.get(f as usize).copied().unwrap_or(0);
+                    // edge k = (k, k+1) is opposite vertex k + 2
+                    let edge = (0..3).any(|k| mask & (1 << k) != 0 && b[(k + 2) % 3] < 1e-6);
+                    m.points.push(c);
+                    m.distances.push(d);
+                    m.normals.push(fnormals[f as usize]);
+                    m.on_boundary.push(edge);
                 }
+                m
             }
             Self::Points(tree, normals) => {
                 let pts = tree.points();
@@ -246,6 +276,22 @@ impl NonrigidTarget<'_> {
                 }
             }
         }
+    }
+}
+
+/// The target's matches in an iterative fit: its boundary faces, and the faces matched last
+/// (which bound the next searches).
+struct Matcher<'a> {
+    target: NonrigidTarget<'a>,
+    /// [`boundary_faces`] of a mesh target (empty: no boundary test)
+    bmask: Vec<u8>,
+    hints: Vec<u32>,
+}
+
+impl Matcher<'_> {
+    fn matches(&mut self, query: &[P3], max_distance: f64) -> Matches {
+        self.target
+            .matches(query, &self.bmask, max_distance, &mut self.hints)
     }
 }
 
@@ -326,20 +372,22 @@ pub fn nonrigid_icp_to(
     for (v, p) in &lm {
         lm_at[*v] = Some(*p);
     }
-    let bmask = match target {
-        NonrigidTarget::Mesh(m) if options.exclude_boundary => boundary_faces(m),
-        _ => Vec::new(),
+    let mut matcher = Matcher {
+        target,
+        bmask: match target {
+            NonrigidTarget::Mesh(m) if options.exclude_boundary => boundary_faces(m),
+            _ => Vec::new(),
+        },
+        hints: Vec::new(),
     };
     let cos_thr = if options.normal_threshold >= 180.0 {
         -2.0
     } else {
         options.normal_threshold.to_radians().cos()
     };
-    let backward = options.symmetric.then(|| Backward {
-        target_normals: target.vertex_normals(),
-        template_boundary: template.topology().boundary_vertices(),
-        cos_thr,
-    });
+    let backward = options
+        .symmetric
+        .then(|| Backward::new(template, target, &frame, cos_thr, options.symmetric_cell));
     let mut system = StiffnessSystem::new(template, options.gamma)?;
 
     // X, (4n, 3): identity affine per vertex
@@ -349,7 +397,7 @@ pub fn nonrigid_icp_to(
             x[(4 * i + a, a)] = 1.0;
         }
     }
-    affine_initialization(&mut x, &d, &lm, target, &bmask, &frame, options);
+    affine_initialization(&mut x, &d, &lm, &mut matcher, &frame, options);
     let mut iterations = 0;
     let mut stopped = false;
     let mut converged = false;
@@ -363,7 +411,7 @@ pub fn nonrigid_icp_to(
             let cur = deform(&d, &x);
             let cur_world: Vec<P3> = cur.iter().map(|p| frame.world(*p)).collect();
             let normals = vertex_normals_of(&cur_world, template.faces());
-            let matches = target.matches(&cur_world, &bmask);
+            let matches = matcher.matches(&cur_world, options.distance_threshold);
             let weights = forward_weights(&matches, &normals, options.distance_threshold, cos_thr);
             let n_w = weights.iter().filter(|&&w| w > 0.0).count();
             let mean_distance = if n_w > 0 {
@@ -376,7 +424,7 @@ pub fn nonrigid_icp_to(
                 f64::NAN
             };
             let (back_w, back_sum) = match &backward {
-                Some(b) => b.pulls(&cur_world, &normals, target, &frame, options),
+                Some(b) => b.pulls(&cur_world, &normals, &frame, options),
                 None => (vec![0.0; n], vec![[0.0; 3]; n]),
             };
             let diagonal: Vec<f64> = (0..n)
@@ -452,7 +500,7 @@ pub fn nonrigid_icp_to(
         // no level iterated (a schedule of zero-iteration levels): the distances of the
         // template as it stands
         None => {
-            let m = target.matches(&vertices, &bmask);
+            let m = matcher.matches(&vertices, f64::INFINITY);
             let d: f64 = m.distances.iter().sum::<f64>() / n.max(1) as f64;
             (d, 1.0)
         }
@@ -593,8 +641,7 @@ fn affine_initialization(
     x: &mut Mat<f64>,
     d: &[[f64; 4]],
     lm: &[(usize, P3)],
-    target: NonrigidTarget<'_>,
-    bmask: &[u8],
+    matcher: &mut Matcher<'_>,
     frame: &Frame,
     options: &NonrigidOptions,
 ) {
@@ -603,7 +650,7 @@ fn affine_initialization(
     for _ in 0..options.affine_iterations {
         let cur = deform(d, x);
         let cur_world: Vec<P3> = cur.iter().map(|p| frame.world(*p)).collect();
-        let matches = target.matches(&cur_world, bmask);
+        let matches = matcher.matches(&cur_world, options.distance_threshold);
         let mut ata = nalgebra::Matrix4::<f64>::zeros();
         let mut atb = nalgebra::Matrix4x3::<f64>::zeros();
         let mut sum_d = 0.0;
@@ -660,46 +707,120 @@ fn forward_weights(matches: &Matches, normals: &[P3], max_distance: f64, cos_thr
         .collect()
 }
 
-/// The symmetric term: each target vertex pulls its nearest template vertex.
+/// The symmetric term: each target vertex pulls its nearest template vertex, the vertices
+/// binned in cubes of [`NonrigidOptions::symmetric_cell`] mean template edge lengths.
 struct Backward {
-    target_normals: Vec<P3>,
+    /// (world) centroid, unit mean normal (zero if they cancel) and count per bin
+    points: Vec<P3>,
+    normals: Vec<P3>,
+    counts: Vec<f64>,
+    /// the number of target vertices
+    total: f64,
     template_boundary: Vec<bool>,
     cos_thr: f64,
 }
 
 impl Backward {
+    fn new(
+        template: &TriMesh,
+        target: NonrigidTarget<'_>,
+        frame: &Frame,
+        cos_thr: f64,
+        cell: f64,
+    ) -> Self {
+        let tv = target.vertices();
+        let tn = target.vertex_normals();
+        let (points, normals, counts) = if cell > 0.0 {
+            // (`as` saturates: a point beyond ±2⁶³ cells shares the outermost ones)
+            bin_points(tv, tn, |p| {
+                frame.local(p).map(|c| (c / cell).floor() as i64)
+            })
+        } else {
+            (tv.to_vec(), tn.to_vec(), vec![1.0; tv.len()])
+        };
+        Self {
+            points,
+            normals,
+            counts,
+            total: tv.len() as f64,
+            template_boundary: template.topology().boundary_vertices(),
+            cos_thr,
+        }
+    }
+
     /// `(weight (n,), weighted sum of the target points pulling (n, 3))` per template vertex
     /// (normalized frame), with weights scaled so both directions count equally.
     fn pulls(
         &self,
         cur_world: &[P3],
         normals: &[P3],
-        target: NonrigidTarget<'_>,
         frame: &Frame,
         options: &NonrigidOptions,
     ) -> (Vec<f64>, Vec<[f64; 3]>) {
         let n = cur_world.len();
         let mut back_w = vec![0.0f64; n];
         let mut back_sum = vec![[0.0f64; 3]; n];
-        let tv = target.vertices();
-        let scale = n as f64 / tv.len() as f64;
-        let nearest = crate::spatial::KdTree::new(cur_world.to_vec()).nearest_each(tv);
-        for (j, t) in tv.iter().enumerate() {
+        let scale = n as f64 / self.total;
+        let nearest = crate::spatial::KdTree::new(cur_world.to_vec()).nearest_each(&self.points);
+        for (j, t) in self.points.iter().enumerate() {
             let Some((v, d2)) = nearest[j] else { continue };
             if !(d2.sqrt() <= options.distance_threshold)
-                || crate::mesh::dot(normals[v], self.target_normals[j]) < self.cos_thr
+                || crate::mesh::dot(normals[v], self.normals[j]) < self.cos_thr
                 || (options.exclude_boundary && self.template_boundary[v])
             {
                 continue;
             }
             let u = frame.local(*t);
-            back_w[v] += scale;
+            let w = scale * self.counts[j];
+            back_w[v] += w;
             for c in 0..3 {
-                back_sum[v][c] += scale * u[c];
+                back_sum[v][c] += w * u[c];
             }
         }
         (back_w, back_sum)
     }
+}
+
+/// The points binned by `cell` (the cell coordinates of a point): per occupied cell, in the
+/// order of the cells' coordinates, the centroid of its points, their mean unit normal (zero
+/// where the normals cancel) and their count.
+fn bin_points(
+    points: &[P3],
+    normals: &[P3],
+    cell: impl Fn(P3) -> [i64; 3],
+) -> (Vec<P3>, Vec<P3>, Vec<f64>) {
+    let mut keyed: Vec<([i64; 3], u32)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (cell(*p), i as u32))
+        .collect();
+    keyed.sort_unstable();
+    let (mut centres, mut mean_normals, mut counts) = (Vec::new(), Vec::new(), Vec::new());
+    let mut start = 0;
+    while start < keyed.len() {
+        let key = keyed[start].0;
+        let mut end = start;
+        let (mut c, mut nsum) = ([0.0; 3], [0.0; 3]);
+        while end < keyed.len() && keyed[end].0 == key {
+            let i = keyed[end].1 as usize;
+            for a in 0..3 {
+                c[a] += points[i][a];
+                nsum[a] += normals[i][a];
+            }
+            end += 1;
+        }
+        let k = (end - start) as f64;
+        let l = crate::mesh::norm(nsum);
+        centres.push(c.map(|x| x / k));
+        mean_normals.push(if l > 0.0 {
+            nsum.map(|x| x / l)
+        } else {
+            [0.0; 3]
+        });
+        counts.push(k);
+        start = end;
+    }
+    (centres, mean_normals, counts)
 }
 
 /// The normal equations' sparse matrix: the stiffness term (fixed pattern: a 4 × 4 block per
@@ -813,5 +934,85 @@ mod tests {
             .unwrap();
         let mean = cp.distances.iter().sum::<f64>() / cp.distances.len() as f64;
         assert!(mean < 0.05, "mean distance {mean}");
+    }
+
+    #[test]
+    fn bin_points_sums_each_cell() {
+        let pts = [
+            [0.1, 0.1, 0.1],
+            [0.3, 0.2, 0.0],
+            [1.5, 0.0, 0.0],
+            [0.2, 0.4, 0.3],
+        ];
+        let nrm = [
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [-1.0, 0.0, 0.0],
+        ];
+        let (c, n, k) = bin_points(&pts, &nrm, |p| p.map(|x| x.floor() as i64));
+        // two cells, in the order of their coordinates: (0, 0, 0) holds points 0, 1 and 3
+        assert_eq!(k, vec![3.0, 1.0]);
+        let mean = [0.6 / 3.0, 0.7 / 3.0, 0.4 / 3.0];
+        for a in 0..3 {
+            assert!((c[0][a] - mean[a]).abs() < 1e-15);
+        }
+        // normals 0 and 3 cancel: the mean is point 1's
+        assert_eq!(n[0], [0.0, 1.0, 0.0]);
+        assert_eq!((c[1], n[1]), (pts[2], nrm[2]));
+        // cancelling normals give a zero normal
+        let (_, n, _) = bin_points(&pts[..1], &[[0.0; 3]], |_| [0; 3]);
+        assert_eq!(n[0], [0.0; 3]);
+    }
+
+    #[test]
+    fn binned_symmetric_term_fits_as_every_point() {
+        // a target four times finer than the template: its bins of half an edge hold a few
+        // vertices each; the fit ends where the unbinned one does
+        let s = sphere(10.0, 3);
+        let fine = sphere(10.0, 5);
+        let e_verts: Vec<P3> = fine
+            .vertices()
+            .iter()
+            .map(|v| [v[0] * 1.3 + 1.0, v[1] * 0.8, v[2] * 1.1 - 0.5])
+            .collect();
+        let e = TriMesh::from_vec(e_verts, fine.faces().to_vec()).unwrap();
+        let fit = |cell: f64| {
+            let options = NonrigidOptions {
+                symmetric_cell: cell,
+                ..NonrigidOptions::default()
+            };
+            nonrigid_icp(&s, &e, &[], &options, &mut |_| true).unwrap()
+        };
+        let (binned, every) = (fit(0.5), fit(0.0));
+        // both on the surface, and the target covered as well (its vertices' distances to
+        // the fitted template, which the symmetric term is for)
+        let back = |r: &NonrigidResult| {
+            let m = TriMesh::from_vec(r.vertices.clone(), s.faces().to_vec()).unwrap();
+            let d = m.closest_points_of(e.vertices()).distances;
+            d.iter().sum::<f64>() / d.len() as f64
+        };
+        let (b_binned, b_every) = (back(&binned), back(&every));
+        assert!(binned.mean_distance < 0.02 && every.mean_distance < 0.02);
+        assert!(
+            b_binned < 1.2 * b_every + 1e-3,
+            "{b_binned} against {b_every}"
+        );
+        // the vertices slide along the surface a little: on average a tenth of an edge
+        let edge = Frame::of(&s).unit;
+        let gap = binned
+            .vertices
+            .iter()
+            .zip(&every.vertices)
+            .map(|(a, b)| crate::mesh::norm(crate::mesh::sub(*a, *b)))
+            .sum::<f64>()
+            / s.vertices().len() as f64;
+        assert!(gap < 0.15 * edge, "mean gap {gap}, edge {edge}");
+        let bad = NonrigidOptions {
+            symmetric_cell: -1.0,
+            ..NonrigidOptions::default()
+        };
+        let err = nonrigid_icp(&s, &e, &[], &bad, &mut |_| true).unwrap_err();
+        assert!(format!("{err}").contains("symmetric_cell"), "{err}");
     }
 }
