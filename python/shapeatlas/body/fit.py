@@ -322,7 +322,7 @@ def fit(
        maps), whose displacements are carried back to the template's vertices; the other
        levels run on the template itself (with the default schedule: stiffness 50, 20, 5
        and 2 coarse, 0.5 on the template). On issue 12's posed scan (2 cores): the whole fit
-       4.5–4.8 → 1.3–1.8 s at about the same errors (surface 1.44 → 1.37 mm, correspondence
+       4.5–4.8 → 1.7–2.0 s at about the same errors (surface 1.44 → 1.37 mm, correspondence
        13.3 → 13.9 mm; BENCHMARKS.md).
     3. **Loop subdivision** of the result, ``subdivide`` times (the seed raises the
        resolution of the fitted model; it uses Catmull–Clark, the triangle meshes here Loop).
