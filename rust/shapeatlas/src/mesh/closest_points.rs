@@ -32,17 +32,7 @@ impl TriMesh {
 
     /// As [`closest_points`](Self::closest_points), for points already validated.
     pub(crate) fn closest_points_of(&self, q: &[P3]) -> ClosestPoints {
-        // queries in Morton order: neighbouring queries walk the same BVH nodes
-        let order = morton_order(q);
-        let sorted: Vec<(P3, f64, u32, P3)> = order
-            .par_iter()
-            .with_min_len(64)
-            .map(|&i| self.closest_point(q[i as usize]))
-            .collect();
-        let mut res = vec![([0.0; 3], 0.0, 0u32, [0.0; 3]); q.len()];
-        for (k, &i) in order.iter().enumerate() {
-            res[i as usize] = sorted[k];
-        }
+        let res = in_morton_order(q, |i| self.closest_point(q[i]));
         let mut out = ClosestPoints {
             points: Vec::with_capacity(q.len()),
             distances: Vec::with_capacity(q.len()),
@@ -69,21 +59,9 @@ impl TriMesh {
         max_distance: f64,
         hints: &[u32],
     ) -> Vec<Option<(P3, f64, u32, P3)>> {
-        let order = morton_order(q);
-        let sorted: Vec<Option<(P3, f64, u32, P3)>> = order
-            .par_iter()
-            .with_min_len(64)
-            .map(|&i| {
-                let p = q[i as usize];
-                let hint = hints.get(i as usize).copied();
-                self.closest_point_within(p, max_distance, hint)
-            })
-            .collect();
-        let mut res = vec![None; q.len()];
-        for (k, &i) in order.iter().enumerate() {
-            res[i as usize] = sorted[k];
-        }
-        res
+        in_morton_order(q, |i| {
+            self.closest_point_within(q[i], max_distance, hints.get(i).copied())
+        })
     }
 
     /// [`closest_point`](Self::closest_point) within `max_distance`, the search bounded by
@@ -122,6 +100,7 @@ impl TriMesh {
             })?;
         let (proj, (face, loc)) = found;
         let c = [proj.point.x, proj.point.y, proj.point.z];
+        // (interior of a solid, not used with solid = false: the projection's coordinates)
         let bary = loc
             .barycentric_coordinates()
             .unwrap_or_else(|| barycentric_of(self, face, c));
@@ -132,18 +111,28 @@ impl TriMesh {
     /// Closest point, distance, face, barycentric coordinates of one point.
     #[inline]
     pub(crate) fn closest_point(&self, p: P3) -> (P3, f64, u32, P3) {
-        let pt = Point::new(p[0], p[1], p[2]);
-        let (proj, (face, loc)) = self
-            .parry()
-            .project_local_point_and_get_location(&pt, false);
-        let c = [proj.point.x, proj.point.y, proj.point.z];
-        let bary = loc.barycentric_coordinates().unwrap_or_else(|| {
-            // interior of a solid: not used with solid = false; fall back to the projection
-            barycentric_of(self, face, c)
-        });
-        let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
-        (c, d, face, bary)
+        // (parry's unbounded search is its bounded one at `f64::MAX`)
+        self.closest_point_within(p, f64::MAX, None)
+            .expect("a mesh has a face within f64::MAX of a finite point")
     }
+}
+
+/// `f(i)` for each query `i` of `q` (in parallel), evaluated in the Morton order of the
+/// queries (neighbouring queries walk the same BVH nodes) and returned in their own order.
+fn in_morton_order<T: Send + Clone>(q: &[P3], f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let order = morton_order(q);
+    let sorted: Vec<T> = order
+        .par_iter()
+        .with_min_len(64)
+        .map(|&i| f(i as usize))
+        .collect();
+    let mut res: Vec<Option<T>> = vec![None; q.len()];
+    for (k, &i) in order.iter().enumerate() {
+        res[i as usize] = Some(sorted[k].clone());
+    }
+    res.into_iter()
+        .map(|r| r.expect("each query once"))
+        .collect()
 }
 
 /// Indices of `q` sorted along a Morton (Z-order) curve of their bounding box.
